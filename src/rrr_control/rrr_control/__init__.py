@@ -1,0 +1,1 @@
+"""Computed-torque control with PD or H-infinity feedback, state estimation, homing, identification."""

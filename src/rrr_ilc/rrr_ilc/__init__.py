@@ -1,0 +1,1 @@
+"""Frequency-domain iterative learning control: FRFs, ZPETC learning filter, robustness filter, trial analysis."""

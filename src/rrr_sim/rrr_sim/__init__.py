@@ -1,0 +1,1 @@
+"""Simulated RRR robot plant: rigid-body dynamics, friction, base flexibility, delay, encoders, homing sensors."""

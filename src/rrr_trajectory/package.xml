@@ -1,0 +1,16 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypelayout="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>rrr_trajectory</name>
+  <version>0.1.0</version>
+  <description>Operational-space tip trajectories: start-up segment, circles, writing task, exciting trajectories.</description>
+  <maintainer email="maintainers@rrr-robot.invalid">RRR stack maintainers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,1 @@
+"""Operational-space tip trajectories: start-up segment, circles, writing task, exciting trajectories."""
