@@ -1,1 +1,18 @@
-"""Operational-space tip trajectories: start-up segment, circles, writing task, exciting trajectories."""
+"""Operational-space tip trajectories: start-up segment, circles, writing task, exciting trajectories.
+
+Core API (ROS-free): ``make_plan(cfg) -> Plan`` builds a validated trial from a config dict
+(the keys of config/trajectory.yaml); ``Circle``, ``Writing`` (tip paths), ``Line`` and
+``JointMove`` (start-up segments) each have ``duration``, ``sample(t) -> (9,)`` and
+``evaluate(t) -> (N, 9)``. Errors: ``TrajectoryError`` (a ``ValueError``); kinematics
+errors of ``rrr_kinematics`` propagate with the sample and time in the message.
+"""
+from .circle import Circle
+from .errors import TrajectoryError
+from .plan import (Limits, Plan, PlanCheck, default_config_path, load_config, make_path,
+                   make_plan, merge_config)
+from .profiles import JointMove, Line, cycloidal, quintic
+from .writing import Writing, text_strokes
+
+__all__ = ["Circle", "JointMove", "Limits", "Line", "Plan", "PlanCheck", "TrajectoryError",
+           "Writing", "cycloidal", "default_config_path", "load_config", "make_path",
+           "make_plan", "merge_config", "quintic", "text_strokes"]
