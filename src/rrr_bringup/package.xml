@@ -9,6 +9,14 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>rrr_kinematics</exec_depend>
+  <exec_depend>rrr_trajectory</exec_depend>
+  <exec_depend>rrr_control</exec_depend>
+  <exec_depend>rrr_ilc</exec_depend>
+  <exec_depend>rrr_sim</exec_depend>
+  <exec_depend>rrr_common</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -7,6 +7,8 @@ PACKAGE = "rrr_bringup"
 
 # Console scripts: each is a node/tool, found by `ros2 run rrr_bringup <name>` on a ROS install.
 CONSOLE_SCRIPTS = [
+    "rrr-demo = rrr_bringup.demo:main",
+    "rrr-offline = rrr_bringup.offline:main",
 ]
 
 setup(
