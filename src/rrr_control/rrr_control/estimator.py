@@ -63,17 +63,31 @@ class JointKalman:
         self.L_q, self.L_qd = gains[:, 0].copy(), gains[:, 1].copy()
         self.reset()
 
-    def reset(self, q0=None) -> None:
-        """Start from q0 at rest (the first measurement if q0 is None)."""
+    def reset(self, q0=None, qd0=None) -> None:
+        """Restart: the prior of the next sample is (q0, qd0); q0 None: its measurement."""
         self.q = None if q0 is None else np.array(q0, dtype=float)
-        self.qd = np.zeros(3)
+        self.qd = np.zeros(3) if qd0 is None else np.array(qd0, dtype=float)
+        self._first = True
         self._pending = deque([np.zeros(3)] * self.delay, maxlen=self.delay + 1)
         self._a_now = np.zeros(3)  # acceleration acting during the current sample
+        self._pushed = True
 
     def update(self, y, a=None) -> tuple[np.ndarray, np.ndarray]:
+        """Correct with the encoder angles y of this sample; returns (q̂, q̂d).
+
+        ``a`` (optional) is this sample's acceleration command; when it depends on the
+        estimate, call ``push(a)`` after computing it instead (once per sample).
+        """
+        if not self._pushed:
+            self.push(None)
+        self._pushed = False
         y = np.asarray(y, dtype=float)
         if self.q is None:
             self.q = y.copy()
+        elif self._first:  # the reset state is the prior of this sample: correct only
+            r = y - self.q
+            self.q = self.q + self.L_q * r
+            self.qd = self.qd + self.L_qd * r
         else:
             Ts = self.Ts
             a_k = self._a_now
@@ -82,10 +96,16 @@ class JointKalman:
             r = y - q_pred
             self.q = q_pred + self.L_q * r
             self.qd = qd_pred + self.L_qd * r
-        # the command issued now acts `delay` samples later
+        self._first = False
+        if a is not None:
+            self.push(a)
+        return self.q, self.qd
+
+    def push(self, a) -> None:
+        """The acceleration command issued at this sample; it acts ``delay`` samples later."""
         if self.use_input and a is not None:
-            self._pending.append(np.asarray(a, dtype=float))
+            self._pending.append(np.array(a, dtype=float))
         else:
             self._pending.append(np.zeros(3))
-        self._a_now = self._pending.popleft() if len(self._pending) > self.delay else np.zeros(3)
-        return self.q, self.qd
+        self._a_now = self._pending.popleft()
+        self._pushed = True

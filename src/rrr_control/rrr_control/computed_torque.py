@@ -1,0 +1,105 @@
+"""Computed-torque control (feedback linearisation, SPEC §4.1).
+
+    τ = D̄(q)(q̈_r + w + u_ilc) + C̄(q, q̇) q̇ + ḡ(q) + τ̄_f(q̇) = R(q, q̇, v) p̄,   v = q̈_r + w + u_ilc
+
+The model is linear in the base parameters (SPEC §3.2), so the inverse model is the
+base regressor evaluated at the outer-loop acceleration v, times the model parameters
+p̄: the physical ones from robot.yaml by default, or identified ones from a YAML file.
+q and q̇ come from the Kalman estimator (encoders give quantised angles only).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .estimator import JointKalman
+
+
+class ModelError(ValueError):
+    """Bad model-parameter file or values; the message names the file and the key."""
+
+
+def load_model_params(regressor, path: str | Path | None = None, load: str | None = None) -> np.ndarray:
+    """Base parameters p̄ (m,) for the computed torque.
+
+    ``path`` None or "": the physical parameters of robot.yaml (load case ``load``).
+    Otherwise a YAML file ``base_parameters: {name: value, ...}`` keyed by the
+    regressor's base-combination names (as written by the identification), all m present.
+    """
+    if not path:
+        return regressor.base_params(load=load)
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ModelError(f"cannot read model parameters {path}: {exc}") from None
+    except yaml.YAMLError as exc:
+        raise ModelError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("base_parameters"), dict):
+        raise ModelError(f"{path}: needs a mapping 'base_parameters: {{name: value}}'")
+    given = doc["base_parameters"]
+    missing = [n for n in regressor.names if n not in given]
+    extra = [n for n in given if n not in regressor.names]
+    if missing or extra:
+        raise ModelError(f"{path}: base_parameters must name exactly the {regressor.m} base "
+                         f"combinations; missing {missing}, unknown {extra}")
+    p = np.empty(regressor.m)
+    for i, n in enumerate(regressor.names):
+        try:
+            p[i] = float(given[n])
+        except (TypeError, ValueError):
+            raise ModelError(f"{path}: base_parameters['{n}'] is not a number: {given[n]!r}") from None
+        if not np.isfinite(p[i]):
+            raise ModelError(f"{path}: base_parameters['{n}'] is not finite")
+    return p
+
+
+def save_model_params(path: str | Path, regressor, p, note: str = "") -> None:
+    """Write p̄ in the format ``load_model_params`` reads."""
+    doc = {"note": note, "base_parameters": {n: float(v) for n, v in zip(regressor.names, p)}}
+    Path(path).write_text(yaml.safe_dump(doc, sort_keys=False, allow_unicode=True))
+
+
+class ComputedTorque:
+    """Per-sample computed-torque controller.
+
+    ``step(y, ref, u_ilc)``: y encoder angles (3,) (already calibrated to absolute
+    angles), ref = [q_r, qd_r, qdd_r] (9,), u_ilc (3,) or None → τ (3,) saturated at
+    tau_max. After a step, ``e`` (q_r − y), ``q_hat``, ``qd_hat``, ``v`` and
+    ``saturated`` describe the sample.
+    """
+
+    def __init__(self, regressor, p, feedback, estimator: JointKalman, tau_max):
+        self.reg = regressor
+        self.p = np.asarray(p, dtype=float)
+        if self.p.shape != (regressor.m,):
+            raise ModelError(f"model parameters must have {regressor.m} values, got {self.p.shape}")
+        self.feedback = feedback
+        self.est = estimator
+        self.tau_max = np.asarray(tau_max, dtype=float)
+        self.e = np.zeros(3)
+        self.v = np.zeros(3)
+        self.q_hat = np.zeros(3)
+        self.qd_hat = np.zeros(3)
+        self.saturated = False
+
+    def reset(self, q0=None, qd0=None) -> None:
+        self.est.reset(q0, qd0)
+        self.feedback.reset()
+
+    def step(self, y, ref, u_ilc=None) -> np.ndarray:
+        q, qd = self.est.update(y)
+        q_r, qd_r, qdd_r = ref[0:3], ref[3:6], ref[6:9]
+        e_hat = q_r - q
+        w = self.feedback.step(e_hat, qd_r - qd)
+        v = qdd_r + w if u_ilc is None else qdd_r + w + u_ilc
+        self.est.push(v)
+        tau = self.reg.R(q, qd, v) @ self.p
+        clipped = np.clip(tau, -self.tau_max, self.tau_max)
+        self.saturated = bool(np.any(clipped != tau))
+        self.e = q_r - np.asarray(y, dtype=float)
+        self.v = v
+        self.q_hat, self.qd_hat = q, qd
+        return clipped
