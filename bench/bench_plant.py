@@ -1,0 +1,57 @@
+"""Cost of the simulated plant per 1 ms sample (rrr_sim.plant, SPEC §6).
+
+A PD-like torque sequence (precomputed, so only the plant is timed) moves all joints with
+reversals, sticking and Z-pulse crossings. Best of several repetitions (shared machine).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from bench import Row
+from rrr_sim.plant import Plant, PlantConfig
+from rrr_sim.plant_config import EFFECTS
+
+N = 3000
+REPEATS = 5
+
+
+def _torques(n: int) -> list[np.ndarray]:
+    t = np.arange(n) * 1e-3
+    tau = np.stack([4.0 * np.sin(2 * np.pi * 0.8 * t),
+                    0.8 + 2.5 * np.sin(2 * np.pi * 1.1 * t),
+                    0.4 * np.sin(2 * np.pi * 1.7 * t)], axis=1)
+    return [row.copy() for row in tau]
+
+
+def _time_per_sample(cfg: PlantConfig) -> float:
+    plant = Plant(cfg, seed=0)
+    taus = _torques(N)
+    best = float("inf")
+    for _ in range(REPEATS):
+        plant.reset(seed=0)
+        t0 = time.perf_counter()
+        for tau in taus:
+            plant.step(tau)
+        best = min(best, (time.perf_counter() - t0) / N)
+    return best * 1e6
+
+
+def rows() -> list[Row]:
+    on = PlantConfig.load()
+    off = PlantConfig.from_dict({"effects": {name: False for name in EFFECTS}})
+    us_on = _time_per_sample(on)
+    us_off = _time_per_sample(off)
+    Ts_us = on.Ts * 1e6
+    note = f"{on.integration.method}, {on.integration.substeps} substep(s)/sample"
+    return [
+        Row("plant step, all effects on", us_on, "µs/sample", "<= 50", note),
+        Row("plant step, all effects off", us_off, "µs/sample", "", "rigid ABA + RK4 only"),
+        Row("plant real-time factor, all effects on", Ts_us / us_on, "x", "",
+            "simulated time / wall time"),
+    ]
+
+
+if __name__ == "__main__":
+    for r in rows():
+        print(r)

@@ -1,0 +1,131 @@
+# Simulated RRR arm: the "laboratory robot" of SPEC §6. Loaded by rrr_sim.plant_config
+# (PlantConfig.load()); a partial dict/file given to PlantConfig.from_dict/load is merged
+# over this file, unknown keys are errors. SI units, radians. Angles called "true" are the
+# plant's ground truth (the controller never sees them: it sees encoder readings).
+#
+# Angle conventions
+#   motor angle  q_true[i]      : what encoder i measures (joint 1: the motor rotor)
+#   link angle   q_link_true[i] : what the homing sensors and the tip see; equal to the motor
+#                                 angle for joints 2 and 3, joint 1 differs by the column
+#                                 twist (flexibility below).
+
+Ts: 0.001                     # sample time [s] (SPEC: 1 kHz)
+
+robot:
+  description: null           # robot.yaml path; null = rrr_kinematics' packaged file
+  load: null                  # no_rod | rod | rod_payload; null = robot.yaml's `load`
+
+# Every effect can be switched off. All off = rigid robot.yaml model integrated with
+# pinocchio's ABA under piecewise-constant torque (nothing else), start at initial.q or home.
+effects:
+  gravity: true
+  friction: true              # Coulomb with true sticking + viscous (values below)
+  stribeck: true              # static friction f_s > f_c decaying with speed (needs friction)
+  flexibility: true           # torsion of the base column: a ~28 Hz mode in joint 1
+  delay: true                 # delay_samples of transport delay on the torque
+  quantisation: true          # encoder counts of encoder.resolution
+  random_start: true          # true start angles uniform in initial.q_min..q_max (per seed),
+                              # and a random phase of the encoder's count edges
+  saturation: true            # |tau| clipped at the motor limits
+  disturbance: true           # seeded band-limited torque noise (+ encoder.noise if > 0)
+  tip_sensor: true            # Measurement.tip_true (else None)
+
+integration:
+  # Per substep: one explicit step of `method` for the smooth dynamics (rigid body, gravity,
+  # viscous friction, column spring/damper, torques), then the Coulomb/Stribeck friction as
+  # a velocity-level impulse with exact sticking (projected Gauss-Seidel over the joints).
+  # rk4 with 1 substep per 1 ms sample is the default: tests/unit/test_plant.py measures its
+  # error against a 16-substep run and against scipy's solve_ivp (see the report there).
+  method: rk4                 # rk4 | heun
+  substeps: 1
+
+# True friction of the plant, per joint: deliberately somewhat different from the model in
+# robot.yaml (f_c 1.2/0.8/0.3, b 0.6/0.3/0.1), and with a Stribeck effect that a
+# Coulomb + viscous model cannot capture:
+#   sliding:  f = (f_c + (f_s - f_c) exp(-(qd/v_s)^2)) sign(qd) + b qd
+#   sticking: qd = 0 exactly while the other torques stay within +-f_s
+friction:
+  f_c: [1.35, 0.72, 0.34]     # Coulomb [N·m]
+  f_s: [1.90, 1.00, 0.46]     # static (breakaway) [N·m], >= f_c
+  v_s: [0.04, 0.04, 0.05]     # Stribeck velocity [rad/s]
+  b: [0.52, 0.34, 0.085]      # viscous [N·m·s/rad]
+
+# Torsional flexibility of the base column (joint 1). mode `column`: the motor rotor and the
+# column (motor_side_inertia about axis 1, taken out of link 1's inertia, so that the rigid
+# limit is exactly robot.yaml's model) are joined to the shoulder by a torsion spring; the
+# encoder, the motor torque and the joint-1 friction act on the motor side. The stiffness is
+# set so that the free (motor torques zero), undamped torsion mode is at frequency_hz in
+# posture reference_q with load reference_load, the damping so that this mode has
+# damping_ratio (k = w^2 / Minv_tt, c = 2 zeta w / Minv_tt; with the defaults k = 2543 N·m/rad,
+# c = 0.867 N·m·s/rad). Joint-1 FRF (torque -> encoder, rod, joints 2 and 3 free): resonance
+# 26.5 Hz stretched, 28.0 at reference_q, 27.8 folded, 31.2 at (q2, q3) = (45, 90) deg; with
+# the upper arm vertical (q2 = +-90 deg) it couples with the free shoulder (lateral offset
+# d2 + d3) and rises to 34-50 Hz, or 29-31 Hz if joints 2, 3 are held (Plant.linearize(
+# locked=...)). The collocated anti-resonance below it: 11-19 Hz (upper arm within +-45 deg).
+# mode `base`: the stator/base (base_inertia) on a torsion spring to the ground instead. The
+# motor torque is internal to the arm, so this mode (with the motors free) does not move with
+# the posture: kept to study, not the default.
+flexibility:
+  mode: column                # column | base
+  frequency_hz: 28.0
+  damping_ratio: 0.03
+  reference_q: [0.0, 0.0, 1.5707963267948966]
+  reference_load: rod
+  motor_side_inertia: 0.11    # [kg·m²], mode column; < link 1's inertia about its axis (0.12)
+  base_inertia: 1.5           # [kg·m²], mode base
+
+# Transport delay: the torque commanded at sample k (Plant.step at k) acts during
+# [(k+d) Ts, (k+d+1) Ts), so it first changes the measured angle of sample k+d+1.
+# The encoder itself is sampled without delay (Measurement.q at k is the angle at k Ts).
+delay_samples: 2
+
+# Incremental encoders: they read `offset` at power-up, whatever the true angle is; a count
+# is `resolution` rad. Z-pulses (index) at the true motor angles z_phase[i] + n 2 pi/z_per_rev.
+# z_phase is placed so that the Z-pulse just below each homing sensor is at home - delta:
+#   delta = [0.0437, 0.0281, 0.0619] rad,  home = [0, -pi/2, 0] (robot.yaml)
+#   homing Z-pulse true angles = [-0.0437, -1.5988963267948966, -0.0619]
+# so homing (SPEC §4.3) ends at the home pose by moving +delta from that Z-pulse.
+encoder:
+  resolution: [1.0e-5, 1.0e-5, 1.0e-5]
+  offset: [0.0, 0.0, 0.0]
+  z_per_rev: 60
+  z_phase: [-0.0437, -1.5988963267948966, -0.0619]
+  noise: [0.0, 0.0, 0.0]      # std [rad] of white noise on the reading before quantisation
+                              # (only with effects.disturbance)
+
+# Homing sensors (SPEC §4.3): sensor i sees its link while the true link angle (mod 2 pi) is
+# in [centre - width/2, centre + width/2]. Each window lies between two Z-pulses: its upper
+# edge (where a link moving in the negative direction is detected) is half a Z-pulse pitch
+# (pi/60 = 0.05236 rad) above the homing Z-pulse, its lower edge 0.02236 rad above it, so the
+# next Z-pulse after detection, moving negative, is always the homing one. Upper edges:
+# [0.008660, -1.546536, -0.009540]. Sensors 2 and 3 see their links only while link 1 is
+# within link1_gate (full width [rad], centred on sensor 1's centre).
+homing_sensor:
+  centre: [-0.006340122440170119, -1.5615364492350665, -0.024540122440170113]
+  width: [0.03, 0.03, 0.03]
+  link1_gate: 0.1
+
+# Power-up state: at rest, true link angles initial.q if given, else (effects.random_start)
+# uniform in [q_min, q_max] per seed, else robot.yaml's home. The default ranges lie above
+# each sensor (homing moves in the negative direction) and inside the static-friction band
+# of the hanging links 2 and 3, so the arm stays put with the motors off.
+initial:
+  q: null
+  q_min: [0.05, -1.5408, 0.0]
+  q_max: [0.80, -1.5158, 0.06]
+
+saturation:
+  tau_max: null               # [N·m] per joint; null = robot.yaml tau_max (60, 30, 15)
+
+# Band-limited torque noise added to the motor torques (not reported in Measurement.tau):
+# first-order low-pass filtered white noise, stationary std torque_std, -3 dB at bandwidth_hz.
+disturbance:
+  torque_std: [0.03, 0.02, 0.008]
+  bandwidth_hz: 30.0
+
+# True tip position: forward kinematics of the true link angles plus a quasi-static bending
+# of the rod (link 3): the tip moves by -compliance * tau_3 along the direction in which a
+# positive joint-3 rotation moves it (a cantilever: delta = M L^2 / (3 E I); steel rod of
+# 1.22 kg, 0.415 m: d = 22 mm, EI = 2.3e3 N·m², 2.5e-5 m/(N·m)). tau_3 = applied motor torque.
+tip_sensor:
+  compliance: 2.5e-5          # [m/(N·m)]
