@@ -7,6 +7,7 @@ PACKAGE = "rrr_sim"
 
 # Console scripts: each is a node/tool, found by `ros2 run rrr_sim <name>` on a ROS install.
 CONSOLE_SCRIPTS = [
+    "plant_node = rrr_sim.plant_node:main",
 ]
 
 setup(

@@ -1,0 +1,170 @@
+"""The main() of every RRR node: init, build, spin, clean exit — and publisher/subscription
+helpers that take a :class:`rrr_common.topics.Topic`.
+
+``run(node_factory, args)``:
+
+- ``rclpy.init(args=args)``; ``node_factory()`` builds the node (it declares and
+  validates its parameters there).
+- A ``ValueError`` while building (``ParameterError``, a bad config file, ...) prints one
+  line ``<node>: <message>`` to stderr and returns exit code 2 — no traceback.
+- Spins until the context shuts down (SIGINT / SIGTERM: rclpy's signal handlers shut the
+  context down), or the node sets ``node.exit_code`` (e.g. the plant after
+  ``max_samples``). SIGINT / SIGTERM: exit 0, no traceback.
+- Fast path: if the node lists ``hot_subscriptions`` (the per-sample critical path, e.g.
+  the plant's /tau), :func:`spin` serves them from one reused wait set and calls their
+  callbacks directly, with the node's timers; everything else (parameter services, ...)
+  goes through a SingleThreadedExecutor polled every 10 ms. A SingleThreadedExecutor
+  alone costs about 100 µs per callback (it rebuilds its wait set from every entity each
+  time); with the fast path a plant ↔ controller ping-pong runs at about 3000-4600 round
+  trips/s instead of about 1500 on this machine. ``RRR_PLAIN_EXECUTOR=1`` disables it.
+- An exception inside a callback is a bug: logged with its traceback, exit code 1.
+- Always destroys the node and calls ``rclpy.try_shutdown()``.
+
+A node may define ``on_exit()`` (called once before destruction, e.g. to flush a file or
+wait for the last samples to be acknowledged).
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+import traceback
+from typing import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerGuardCondition
+
+from rrr_common.topics import Topic
+
+EXIT_OK, EXIT_ERROR, EXIT_CONFIG = 0, 1, 2
+
+
+def publisher(node, topic: Topic):
+    """A publisher of ``topic`` with its type and QoS (name relative to the node's
+    namespace, see :attr:`Topic.ros_name`)."""
+    return node.create_publisher(topic.type, topic.ros_name, topic.qos)
+
+
+def subscription(node, topic: Topic, callback, qos=None):
+    """A subscription to ``topic`` with its type and QoS (or ``qos``, e.g. a deeper one)."""
+    return node.create_subscription(topic.type, topic.ros_name, callback, qos or topic.qos)
+
+
+def _stop_requested(node) -> bool:
+    return getattr(node, "exit_code", None) is not None
+
+
+def _spin_plain(node, executor) -> None:
+    ctx = executor.context
+    while ctx.ok() and not _stop_requested(node):
+        executor.spin_once()
+
+
+def _spin_fast(node, executor, hot, poll: float = 0.01) -> None:
+    """Serve ``hot`` subscriptions and the node's timers from one reused wait set (the
+    same rclpy WaitSet calls rclpy.wait_for_message uses); poll ``executor`` for the rest."""
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    ctx = node.context
+    sigint = SignalHandlerGuardCondition(context=ctx)
+    timers = list(node.timers)
+    ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
+    sub_ptrs = [s.handle.pointer for s in hot]
+    tmr_ptrs = [t.handle.pointer for t in timers]
+    poll_ns = int(poll * 1e9)
+    last_poll = time.monotonic()
+    try:
+        while ctx.ok() and not _stop_requested(node):
+            ws.clear_entities()
+            for s in hot:
+                ws.add_subscription(s.handle)
+            for t in timers:
+                ws.add_timer(t.handle)
+            ws.add_guard_condition(sigint.handle)
+            ws.wait(poll_ns)
+            subs_ready = ws.get_ready_entities("subscription")
+            if subs_ready:
+                for s, ptr in zip(hot, sub_ptrs):
+                    if ptr in subs_ready:
+                        taken = s.handle.take_message(s.msg_type, s.raw)
+                        if taken is not None:
+                            s.callback(taken[0])
+            timers_ready = ws.get_ready_entities("timer")
+            if timers_ready:
+                for t, ptr in zip(timers, tmr_ptrs):
+                    if ptr in timers_ready and t.handle.is_timer_ready():
+                        t.handle.call_timer()
+                        t.callback()
+            now = time.monotonic()
+            if now - last_poll >= poll:  # services, events, anything else of the node
+                last_poll = now
+                if ctx.ok() and not _stop_requested(node):
+                    executor.spin_once(timeout_sec=0)
+    finally:
+        sigint.destroy()
+
+
+def spin(node, executor=None) -> None:
+    """Spin ``node`` until shutdown or ``node.exit_code`` is set (fast path if the node has
+    ``hot_subscriptions``, see the module doc)."""
+    if executor is None:
+        executor = SingleThreadedExecutor(context=node.context)
+        executor.add_node(node)
+    hot = list(getattr(node, "hot_subscriptions", ()) or ())
+    if hot and os.environ.get("RRR_PLAIN_EXECUTOR", "") not in ("1", "true"):
+        try:
+            _spin_fast(node, executor, hot)
+            return
+        except (ImportError, AttributeError) as ex:  # rclpy internals changed: plain path
+            node.get_logger().warning(f"fast path unavailable ({ex}); using the executor")
+    _spin_plain(node, executor)
+
+
+def _prog_name(args) -> str:
+    argv = args if args is not None else sys.argv
+    return os.path.basename(argv[0]) if argv else "node"
+
+
+def run(node_factory: Callable[[], object], args: list[str] | None = None,
+        name: str | None = None) -> int:
+    """Run one node to completion; returns the process exit code (see module doc)."""
+    name = name or _prog_name(args)
+    try:
+        rclpy.init(args=args)
+    except Exception as ex:  # e.g. malformed --ros-args, unreadable params file
+        print(f"{name}: cannot start ROS: {ex}", file=sys.stderr)
+        return EXIT_CONFIG
+    node = None
+    code = EXIT_OK
+    try:
+        try:
+            node = node_factory()
+        except ValueError as ex:
+            print(f"{name}: {ex}", file=sys.stderr)
+            return EXIT_CONFIG
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            spin(node, executor)
+            code = getattr(node, "exit_code", None) or EXIT_OK
+        except (KeyboardInterrupt, ExternalShutdownException):
+            code = EXIT_OK
+        except Exception:  # a bug in a callback: say where, exit 1
+            print(f"{name}: unexpected error:\n{traceback.format_exc()}", file=sys.stderr)
+            code = EXIT_ERROR
+        return code
+    except KeyboardInterrupt:  # Ctrl-C while building the node
+        return EXIT_OK
+    finally:
+        try:
+            if node is not None:
+                on_exit = getattr(node, "on_exit", None)
+                if on_exit is not None:
+                    on_exit()
+                node.destroy_node()
+        except KeyboardInterrupt:
+            pass
+        except Exception:
+            print(f"{name}: error while shutting down:\n{traceback.format_exc()}",
+                  file=sys.stderr)
+        rclpy.try_shutdown()

@@ -1,0 +1,49 @@
+"""QoS profiles of the RRR graph; each topic in :mod:`rrr_common.topics` names one.
+
+Why these (measured on this 2-core machine, Fast DDS, localhost, docs/interfaces.md):
+
+- ``STREAM`` and ``COMMAND`` (1 kHz, per sample): RELIABLE. Lock-step must not lose a
+  sample (a lost /tau or /joint_states would stall the loop for ``command_timeout``) and
+  recorders must see every sample. On localhost reliability costs little: plant ↔
+  controller round trip median 320 µs RELIABLE vs 280 µs BEST_EFFORT (ping-pong of the
+  same messages). KEEP_LAST, VOLATILE: a late joiner gets no history.
+  Depth 100 (0.1 s at 1 kHz) for streams so a recorder that stalls briefly loses nothing
+  (a RELIABLE KEEP_LAST writer overwrites unacknowledged samples once its history is
+  full); 10 for commands (lock-step has one command in flight).
+- ``CLOCK``: RELIABLE depth 10 — compatible with rclpy's own /clock subscription
+  (BEST_EFFORT, depth 1) and with RELIABLE readers.
+- ``STATUS``: RELIABLE, TRANSIENT_LOCAL, depth 1: a late subscriber gets the latest
+  counters at once.
+- ``TRIAL`` (whole-trial messages: u_ilc, schedule): RELIABLE, TRANSIENT_LOCAL, depth 1
+  ("latched"): published once, before the samples that use it, and a node that starts
+  later still receives it. Subscribers must use TRANSIENT_LOCAL too (a VOLATILE writer
+  with a TRANSIENT_LOCAL reader is incompatible; the reverse works but gets no history).
+"""
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+
+def _profile(depth: int, reliable: bool = True, latched: bool = False) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+STREAM = _profile(100)
+"""1 kHz sample streams (/joint_states, /homing_sensors, /sim/*, /p_r, /q_r, /e)."""
+
+COMMAND = _profile(10)
+"""Per-sample commands (/tau)."""
+
+CLOCK = _profile(10)
+"""/clock (lock-step simulated time)."""
+
+STATUS = _profile(1, latched=True)
+"""Low-rate diagnostics (/plant/status)."""
+
+TRIAL = _profile(1, latched=True)
+"""Whole-trial messages, latched (/u_ilc, /schedule)."""

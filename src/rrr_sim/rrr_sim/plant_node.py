@@ -1,0 +1,349 @@
+"""plant_node: the simulated robot (rrr_sim.plant) on the ROS graph, lock-step or real time.
+
+Thin node (docs/development.md): parameters, topics, timers; the physics is the core.
+Topics, layouts and the lock-step protocol: docs/interfaces.md.
+
+lock-step (``mode: lockstep``, default): for sample k the node publishes /clock t_k, then
+/joint_states, /homing_sensors (and /sim/* if enabled); it steps the plant to k+1 as soon
+as the /tau command with index k arrives, inside that subscription callback (no timer on
+the critical path). A command for an older sample is ignored (``stale``), one for a future
+sample rejected (``rejected``). No command for k within ``command_timeout`` wall seconds:
+a throttled error naming topic and sample, zero torque, go on (``timeouts``). Until the
+first command arrives the node republishes sample 0 every 100 ms, so start order does not
+matter (``start_timeout`` > 0: start anyway after that many seconds).
+
+real time (``mode: realtime``): a 1 kHz wall-clock timer steps the plant with a
+zero-order hold of the last valid command; a tick more than ``late_threshold`` past its
+slot counts as ``late`` (missed slots are caught up), a tick without a command for the
+current sample as ``missed``; no valid command for ``command_timeout``: zero torque.
+
+Both modes: a malformed command (wrong size, NaN/inf) is rejected with a throttled error
+naming topic and field and counted; the last valid command (or zero) is applied. Torques
+beyond the motor limits are saturated by the core (``saturated``). Counters are published
+as JSON on /plant/status about every ``status_period`` wall seconds and at the end.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import String
+
+from rrr_common import topics as T
+from rrr_common.msgs import (ArrayPacker, JointStatePacker, MessageError, k_to_stamp,
+                             unpack_command)
+from rrr_common.node import publisher, run, subscription
+from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
+from rrr_sim.plant import Plant, PlantConfig, PlantConfigError
+
+try:
+    from rrr_sim.plant_config import EFFECTS, LOAD_CASES
+except ImportError:  # pragma: no cover - older core layout
+    EFFECTS, LOAD_CASES = (), ("no_rod", "rod", "rod_payload")
+
+NAME = "plant_node"
+START_REPUBLISH = 0.1  # [s] wall: sample 0 is republished this often until a command comes
+
+
+def _effects_rule():
+    return ("must list effects of " + ", ".join(EFFECTS),
+            lambda v: all(e in EFFECTS for e in v) if EFFECTS else True)
+
+
+PARAMS = (
+    Param("mode", "lockstep", "lockstep: step when the command for the current sample "
+          "arrives (sim time on /clock); realtime: a 1 kHz wall-clock timer steps",
+          one_of("lockstep", "realtime")),
+    Param("seed", 0, "seed of the plant's random effects (start angles, disturbances)",
+          at_least(0)),
+    Param("plant_config", "", "plant core YAML merged over the packaged plant.yaml "
+          "('' = packaged default only)"),
+    Param("load", "", "load case override ('' = the plant config's)",
+          one_of("", *LOAD_CASES)),
+    Param("disable_effects", [], "plant effects to switch off on top of the plant config",
+          _effects_rule(), type=Parameter.Type.STRING_ARRAY),
+    Param("command_timeout", 0.5, "wall seconds without a /tau command for the current "
+          "sample (lockstep) or without any valid command (realtime) before zero torque",
+          greater_than(0.0)),
+    Param("start_timeout", 0.0, "wall seconds to wait for the first command before "
+          "starting anyway (0 = wait for a controller forever)", at_least(0.0)),
+    Param("max_samples", 0, "stop (exit 0) after this many steps, i.e. once sample "
+          "max_samples is published (0 = run until shut down)", at_least(0)),
+    Param("publish_true_state", True, "publish the ground truth /sim/joint_states_true "
+          "and /sim/tip_true (if the plant's tip sensor is on)"),
+    Param("late_threshold", 0.5e-3, "realtime: a tick later than this past its slot is "
+          "counted late [s]", greater_than(0.0)),
+    Param("status_period", 0.1, "wall seconds between /plant/status messages",
+          greater_than(0.0)),
+)
+
+COUNTERS = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed")
+
+
+class PlantNode(Node):
+    def __init__(self):
+        super().__init__(NAME)
+        p = self.p = declare(self, PARAMS)
+        try:
+            cfg = PlantConfig.load(p.plant_config or None)
+        except PlantConfigError as ex:
+            raise ParameterError("plant_config", f"= {p.plant_config!r}: {ex}") from None
+        over = {}
+        if p.load:
+            over["robot"] = {"load": p.load}
+        if p.disable_effects:
+            over["effects"] = {e: False for e in p.disable_effects}
+        if over:
+            cfg = cfg.with_overrides(over)
+        self.plant = Plant(cfg, seed=p.seed)
+        self.lockstep = p.mode == "lockstep"
+        self.exit_code = None
+        self.log = self.get_logger()
+
+        self.n = {c: 0 for c in COUNTERS}
+        self.timing = {"step": 0.0, "publish": 0.0, "wait": 0.0}  # sums [s], lock-step
+        self.zero = np.zeros(3)
+        self.last_tau = self.zero.copy()    # last valid command (ZOH, bad-input fallback)
+        self.t_last_valid = None            # wall time of the last valid command
+        self.cmd_k = -1                     # realtime: sample index of the held command
+        self.started = False
+        self.finished = False
+
+        # prebuilt messages, reused every sample
+        self.clock_msg = ClockMsg()
+        self.js = JointStatePacker(T.JOINT_NAMES)
+        self.js_true = JointStatePacker(T.JOINT_NAMES)
+        self.homing = ArrayPacker(T.HOMING_SENSORS)
+        self.tip = ArrayPacker(T.TIP_TRUE)
+        self.status_msg = String()
+        self.qd_enc = np.zeros(3)
+        self.q_prev = None
+
+        self.pub_clock = publisher(self, T.CLOCK) if self.lockstep else None
+        self.pub_js = publisher(self, T.JOINT_STATES)
+        self.pub_homing = publisher(self, T.HOMING_SENSORS)
+        self.pub_true = publisher(self, T.JOINT_STATES_TRUE) if p.publish_true_state else None
+        self.pub_tip = publisher(self, T.TIP_TRUE) if p.publish_true_state else None
+        self.pub_status = publisher(self, T.PLANT_STATUS)
+        self.sub_tau = subscription(self, T.TAU, self._on_tau)
+        self.hot_subscriptions = [self.sub_tau]  # rrr_common.node fast path
+        self.tau_name = self.sub_tau.topic_name   # resolved (namespaced) name, for messages
+
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        period = min(0.05, p.command_timeout / 4, p.status_period)
+        self.watchdog = self.create_timer(period, self._on_watchdog, clock=steady)
+        self.ticker = None
+        if not self.lockstep:
+            self.ticker = self.create_timer(T.Ts, self._on_tick, clock=steady)
+            self.ticker.cancel()  # started by the first command
+        self.t_begin = time.monotonic()
+        self.t_status = self.t_begin
+        self.k_status = 0
+        self.t_sent = self.t_begin          # wall time sample self.k was published
+        self.m = self.plant.measure()
+        self._publish(self.m)
+        self.log.info(f"{p.mode} plant ready at sample {self.m.k}, seed {p.seed}, "
+                      f"config {cfg.source or 'packaged plant.yaml'}; waiting for {self.tau_name}")
+
+    # --- per sample --------------------------------------------------------------------
+    def _publish(self, m) -> None:
+        k = m.k
+        if self.pub_clock is not None:
+            k_to_stamp(k, self.clock_msg.clock)
+            self.pub_clock.publish(self.clock_msg)
+        if self.q_prev is None:
+            self.q_prev = np.array(m.q, dtype=float)
+        else:
+            np.subtract(m.q, self.q_prev, out=self.qd_enc)
+            self.qd_enc *= 1.0 / T.Ts
+            self.q_prev[:] = m.q
+        self.pub_js.publish(self.js.pack(k, m.q, self.qd_enc, m.tau))
+        self.pub_homing.publish(self.homing.pack(k, m.homing_sensor, m.z_pulse, m.z_latch))
+        if self.pub_true is not None:
+            self.pub_true.publish(self.js_true.pack(k, m.q_true, m.qd_true, m.tau))
+            if m.tip_true is not None:
+                self.pub_tip.publish(self.tip.pack(k, m.tip_true))
+
+    def _step(self, tau) -> None:
+        t0 = time.perf_counter()
+        m = self.m = self.plant.step(tau)
+        t1 = time.perf_counter()
+        self._publish(m)
+        t2 = time.perf_counter()
+        self.timing["step"] += t1 - t0
+        self.timing["publish"] += t2 - t1
+        self.n["samples"] += 1
+        self.t_sent = time.monotonic()
+        self._t_sent_perf = t2
+        if self.p.max_samples and m.k >= self.p.max_samples:
+            self._finish()
+
+    def _on_tau(self, msg) -> None:
+        t_in = time.perf_counter()
+        if self.finished:
+            return
+        try:
+            k, tau = unpack_command(msg, name=self.tau_name)
+        except MessageError as ex:
+            self.n["rejected"] += 1
+            this = ex.k is not None and ex.k == self.m.k and self.started
+            self.log.error(f"rejected command: {ex}; applying the last valid command"
+                           + ("" if this else " (waiting for a valid one)"),
+                           throttle_duration_sec=1.0)
+            if this and self.lockstep:
+                self._start_if_needed()
+                self._count_wait(t_in)
+                self._step(self.last_tau)
+            return
+        kp = self.m.k
+        if k < kp:
+            self.n["stale"] += 1
+            return
+        if k > kp:
+            self.n["rejected"] += 1
+            self.log.error(f"{self.tau_name}: data[0] (k) = {k} is ahead of the plant's sample "
+                           f"{kp}; rejected", throttle_duration_sec=1.0)
+            return
+        self.last_tau[:] = tau
+        self.t_last_valid = time.monotonic()
+        self._start_if_needed()
+        if self.lockstep:
+            self._count_wait(t_in)
+            self._step(tau)
+        else:
+            self.cmd_k = k
+
+    def _count_wait(self, t_in: float) -> None:
+        t_sent = getattr(self, "_t_sent_perf", None)
+        if t_sent is not None:
+            self.timing["wait"] += t_in - t_sent
+
+    # --- start, watchdog, real-time tick -----------------------------------------------
+    def _start_if_needed(self, reason: str = "") -> None:
+        if self.started:
+            return
+        self.started = True
+        self.t_sent = time.monotonic()
+        self.t_run = self.t_sent
+        if reason:
+            self.log.warning(reason)
+        else:
+            self.log.info(f"first command received; running from sample {self.m.k}")
+        if self.ticker is not None:
+            self.slot0 = time.monotonic()
+            self.j = 0  # ticks since start: slot j is at slot0 + j·Ts
+            self.ticker.reset()
+
+    def _on_watchdog(self) -> None:
+        now = time.monotonic()
+        if self.finished:
+            return
+        if not self.started:
+            if self.p.start_timeout and now - self.t_begin >= self.p.start_timeout:
+                self._start_if_needed(f"no {self.tau_name} command within start_timeout "
+                                      f"{self.p.start_timeout:g} s; starting without one")
+                self.t_sent = now - 0.0
+            elif now - self.t_sent >= START_REPUBLISH:
+                self._publish(self.m)  # sample 0 again: start order does not matter
+                self.t_sent = now
+        elif self.lockstep and now - self.t_sent >= self.p.command_timeout:
+            self.n["timeouts"] += 1
+            self.log.error(f"no {self.tau_name} command for sample {self.m.k} within "
+                           f"{self.p.command_timeout:g} s; applying zero torque",
+                           throttle_duration_sec=1.0)
+            self._t_sent_perf = None
+            self._step(self.zero)
+        if now - self.t_status >= self.p.status_period:
+            self._publish_status(now)
+
+    def _on_tick(self) -> None:
+        now = time.monotonic()
+        if self.finished:
+            return
+        behind = now - (self.slot0 + (self.j + 1) * T.Ts)
+        if behind < 0:  # timer fired early: wait for the next one
+            return
+        if behind > self.p.late_threshold:
+            self.n["late"] += 1
+        if behind > 0.1:  # far behind (machine stalled): re-base instead of a long burst
+            self.log.warning(f"realtime: {behind * 1e3:.0f} ms behind at sample {self.m.k}; "
+                             "re-basing the wall clock", throttle_duration_sec=1.0)
+            self.slot0 = now - (self.j + 1) * T.Ts
+            behind = 0.0
+        n = 1 + int(behind / T.Ts)  # catch up missed slots
+        for _ in range(n):
+            self.j += 1
+            if self.cmd_k == self.m.k:
+                tau = self.last_tau
+            else:
+                self.n["missed"] += 1
+                tau = self.last_tau
+                if self.t_last_valid is None or now - self.t_last_valid >= self.p.command_timeout:
+                    self.n["timeouts"] += 1
+                    self.log.error(f"no valid {self.tau_name} command for "
+                                   f"{self.p.command_timeout:g} s (sample {self.m.k}); "
+                                   "applying zero torque", throttle_duration_sec=1.0)
+                    tau = self.zero
+            self._step(tau)
+            if self.finished:
+                return
+
+    # --- status and end ----------------------------------------------------------------
+    def status(self, now: float | None = None) -> dict:
+        now = time.monotonic() if now is None else now
+        n = dict(self.n)
+        n["saturated"] = int(getattr(self.plant, "saturation_count", 0))
+        steps = max(n["samples"], 1)
+        dt = now - self.t_status
+        return {
+            "node": NAME, "mode": self.p.mode, "k": int(self.m.k), "t": float(self.m.t),
+            "started": self.started, "finished": self.finished, **n,
+            "rate_hz": round((self.m.k - self.k_status) / dt, 1) if dt > 0 else 0.0,
+            "mean_rate_hz": round(n["samples"] / (now - self.t_run), 1)
+            if self.started and now > self.t_run else 0.0,
+            "timing_us": {key: round(v / steps * 1e6, 1) for key, v in self.timing.items()},
+        }
+
+    def _publish_status(self, now: float) -> dict:
+        s = self.status(now)
+        self.status_msg.data = json.dumps(s)
+        self.pub_status.publish(self.status_msg)
+        self.t_status, self.k_status = now, self.m.k
+        return s
+
+    def _finish(self) -> None:
+        self.finished = True
+        if self.ticker is not None:
+            self.ticker.cancel()
+        s = self._publish_status(time.monotonic())
+        self.log.info(f"finished at sample {self.m.k}: {json.dumps(s)}")
+        self.exit_code = 0
+
+    def on_exit(self) -> None:
+        """Give subscribers the last samples: wait (<= 1 s) until all are acknowledged."""
+        from rclpy import ok
+        if not ok():
+            return
+        for pub in (self.pub_js, self.pub_homing, self.pub_true, self.pub_tip,
+                    self.pub_status, self.pub_clock):
+            if pub is not None:
+                try:
+                    pub.wait_for_all_acked(Duration(seconds=1.0))
+                except Exception:  # best effort only
+                    pass
+
+
+def main(args=None) -> int:
+    return run(PlantNode, args, name=NAME)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
