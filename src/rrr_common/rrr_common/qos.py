@@ -12,12 +12,16 @@ Why these (measured on this 2-core machine, Fast DDS, localhost, docs/interfaces
   full); 10 for commands (lock-step has one command in flight).
 - ``CLOCK``: RELIABLE depth 10 — compatible with rclpy's own /clock subscription
   (BEST_EFFORT, depth 1) and with RELIABLE readers.
-- ``STATUS``: RELIABLE, TRANSIENT_LOCAL, depth 1: a late subscriber gets the latest
-  counters at once.
-- ``TRIAL`` (whole-trial messages: u_ilc, schedule): RELIABLE, TRANSIENT_LOCAL, depth 1
-  ("latched"): published once, before the samples that use it, and a node that starts
-  later still receives it. Subscribers must use TRANSIENT_LOCAL too (a VOLATILE writer
-  with a TRANSIENT_LOCAL reader is incompatible; the reverse works but gets no history).
+- ``STATUS`` (/plant/status, /homing/state, /trial/status) and ``TRIAL`` (whole-trial
+  messages: /u_ilc, /trial, /schedule): RELIABLE, TRANSIENT_LOCAL, depth 1 ("latched"):
+  published once or at low rate, and a node that starts later still receives the latest.
+  Subscribers must use TRANSIENT_LOCAL too to get it (a TRANSIENT_LOCAL reader of a
+  VOLATILE writer is incompatible: no data at all). A topic whose late joiners need more
+  than the latest message (e.g. several schedule entries) uses ``with_depth(TRIAL, n)``
+  on both sides.
+
+Readers that buffer ahead (a controller receiving references published ``lead`` samples
+ahead of the plant) subscribe with ``with_depth(STREAM, lead + margin)``.
 """
 from __future__ import annotations
 
@@ -43,7 +47,13 @@ CLOCK = _profile(10)
 """/clock (lock-step simulated time)."""
 
 STATUS = _profile(1, latched=True)
-"""Low-rate diagnostics (/plant/status)."""
+"""Low-rate diagnostics and state changes, latched (/plant/status, /homing/state)."""
 
 TRIAL = _profile(1, latched=True)
-"""Whole-trial messages, latched (/u_ilc, /schedule)."""
+"""Whole-trial messages, latched (/u_ilc, /trial, /schedule)."""
+
+
+def with_depth(profile: QoSProfile, depth: int) -> QoSProfile:
+    """``profile`` with another KEEP_LAST depth (depth does not affect matching)."""
+    return QoSProfile(history=profile.history, depth=int(depth),
+                      reliability=profile.reliability, durability=profile.durability)

@@ -25,7 +25,6 @@ as JSON on /plant/status about every ``status_period`` wall seconds and at the e
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 
@@ -43,19 +42,14 @@ from rrr_common.msgs import (ArrayPacker, JointStatePacker, MessageError, k_to_s
 from rrr_common.node import publisher, run, subscription
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
 from rrr_sim.plant import Plant, PlantConfig, PlantConfigError
-
-try:
-    from rrr_sim.plant_config import EFFECTS, LOAD_CASES
-except ImportError:  # pragma: no cover - older core layout
-    EFFECTS, LOAD_CASES = (), ("no_rod", "rod", "rod_payload")
+from rrr_sim.plant_config import EFFECTS, LOAD_CASES
 
 NAME = "plant_node"
 START_REPUBLISH = 0.1  # [s] wall: sample 0 is republished this often until a command comes
 
 
 def _effects_rule():
-    return ("must list effects of " + ", ".join(EFFECTS),
-            lambda v: all(e in EFFECTS for e in v) if EFFECTS else True)
+    return ("must list effects of " + ", ".join(EFFECTS), lambda v: all(e in EFFECTS for e in v))
 
 
 PARAMS = (

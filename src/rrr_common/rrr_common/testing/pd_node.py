@@ -16,6 +16,7 @@ import sys
 import time
 
 import numpy as np
+import rclpy
 from rclpy.node import Node
 
 from rrr_common import topics as T
@@ -100,7 +101,11 @@ class PDNode(Node):
         tmp = path + ".tmp.npz"
         np.savez(tmp, **{key: v[: self.i] for key, v in self.rec.items()})
         os.replace(tmp, path)
-        self.log.info(f"recorded {self.i} samples to {path}")
+        msg = f"recorded {self.i} samples to {path}"
+        if rclpy.ok():
+            self.log.info(msg)
+        else:  # after SIGINT/SIGTERM the context (and rosout) is gone
+            print(f"[{NAME}] {msg}", file=sys.stderr)
 
 
 def main(args=None) -> int:

@@ -1,0 +1,219 @@
+"""rrr_common in one process: topic table, QoS, message packing/validation, parameters.
+
+(In tests/integration because rrr_common is ROS plumbing: these need rclpy, not DDS
+traffic; they run in a second.)
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
+
+from rrr_common import qos
+from rrr_common import topics as T
+from rrr_common.msgs import (ArrayPacker, CommandPacker, JointStatePacker, MessageError,
+                             k_to_stamp, stamp_to_k, unpack_array, unpack_command,
+                             unpack_joint_state)
+from rrr_common.params import (Param, ParameterError, at_least, declare, greater_than,
+                               length, one_of)
+from rrr_kinematics.description import load_description
+
+
+# --- topics and QoS -----------------------------------------------------------------------
+def test_topic_table_is_consistent():
+    names = [t.name for t in T.ALL]
+    assert len(names) == len(set(names))
+    assert T.JOINT_NAMES == tuple(load_description().joints)
+    for t in T.ALL:
+        assert t.name.startswith("/")
+        assert t.ros_name == (t.name if t is T.CLOCK else t.name[1:])
+        if t.fields and t.qos is qos.STREAM or t is T.TAU:
+            assert t.fields[0] == "k", t.name
+    assert T.TAU.fields == ("k", "tau1", "tau2", "tau3")
+    assert T.TAU.label == "k,tau1,tau2,tau3"
+    assert not any(t.planned for t in (T.JOINT_STATES, T.TAU, T.CLOCK, T.HOMING_SENSORS))
+
+
+def test_qos_profiles():
+    for p in (qos.STREAM, qos.COMMAND, qos.CLOCK, qos.STATUS, qos.TRIAL):
+        assert p.reliability == ReliabilityPolicy.RELIABLE
+    assert qos.STREAM.durability == DurabilityPolicy.VOLATILE
+    assert qos.TRIAL.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert qos.STATUS.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    deep = qos.with_depth(qos.STREAM, 5000)
+    assert deep.depth == 5000 and deep.reliability == qos.STREAM.reliability
+
+
+# --- stamps ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("k", [0, 1, 999, 1000, 1001, 123456789])
+def test_stamp_round_trip_is_exact(k):
+    s = k_to_stamp(k)
+    assert s.sec == k // 1000 and s.nanosec == (k % 1000) * 1_000_000
+    assert stamp_to_k(s) == k
+
+
+def test_stamp_off_the_grid_is_an_error():
+    s = k_to_stamp(5)
+    s.nanosec += 1
+    with pytest.raises(MessageError, match=r"/joint_states: header.stamp .* not on the Ts"):
+        stamp_to_k(s, "/joint_states")
+
+
+# --- /tau -----------------------------------------------------------------------------------
+def _cmd(data) -> Float64MultiArray:
+    m = Float64MultiArray()
+    m.data = [float(v) for v in data]
+    return m
+
+
+def test_command_round_trip_and_reuse():
+    p = CommandPacker()
+    m = p.pack(42, np.array([1.0, -2.0, 3.5]))
+    assert m is p.pack(43, [0.0, 0.0, 0.0]) and list(m.data) == [43, 0, 0, 0]
+    m = p.pack(42, np.array([1.0, -2.0, 3.5]))
+    assert m.layout.dim[0].label == "k,tau1,tau2,tau3" and m.layout.dim[0].size == 4
+    k, tau = unpack_command(m)
+    assert k == 42 and isinstance(k, int) and tau.tolist() == [1.0, -2.0, 3.5]
+    tau[0] = 99.0  # a copy: the message is not changed
+    assert m.data[1] == 1.0
+
+
+@pytest.mark.parametrize("data, message, k", [
+    ([1, 2, 3], "/tau: data has 3 values, expected 4 = [k, tau1, tau2, tau3]", 1),
+    ([], "/tau: data has 0 values, expected 4 = [k, tau1, tau2, tau3]", None),
+    ([7, 1, 2, 3, 4], "/tau: data has 5 values, expected 4", 7),
+    ([7, 1, math.nan, 3], "/tau: data[2] (tau2) is NaN", 7),
+    ([7, 1, 2, -math.inf], "/tau: data[3] (tau3) is infinite", 7),
+    ([-1, 1, 2, 3], "/tau: data[0] (k) = -1.0 is not a sample index", None),
+    ([2.5, 1, 2, 3], "/tau: data[0] (k) = 2.5 is not a sample index", None),
+    ([math.nan, 1, 2, 3], "/tau: data[0] (k) = nan is not a sample index", None),
+])
+def test_bad_commands_name_topic_and_field(data, message, k):
+    with pytest.raises(MessageError) as ei:
+        unpack_command(_cmd(data))
+    assert str(ei.value).startswith(message), str(ei.value)
+    assert isinstance(ei.value, ValueError) and ei.value.topic == "/tau"
+    assert ei.value.k == k
+
+
+def test_command_error_uses_the_resolved_name():
+    with pytest.raises(MessageError, match=r"^/ns1/tau: data\[1\] \(tau1\) is NaN"):
+        unpack_command(_cmd([3, math.nan, 0, 0]), name="/ns1/tau")
+
+
+def test_unpack_command_is_fast():
+    m = CommandPacker().pack(5, [1.0, 2.0, 3.0])
+    n = 20000
+    t0 = time.perf_counter()
+    for _ in range(n):
+        unpack_command(m)
+    per = (time.perf_counter() - t0) / n
+    assert per < 20e-6, f"unpack_command takes {per * 1e6:.1f} µs"
+
+
+# --- arrays, joint states --------------------------------------------------------------------
+def test_homing_sensor_array_allows_nan_latch_only():
+    p = ArrayPacker(T.HOMING_SENSORS)
+    m = p.pack(9, np.array([True, False, True]), np.zeros(3, bool), np.array([np.nan, 1.0, 2.0]))
+    assert m.layout.dim[0].label.startswith("k,sensor1,sensor2,sensor3,z_pulse1")
+    nan_ok = ("z_latch1", "z_latch2", "z_latch3")
+    k, v = unpack_array(m, T.HOMING_SENSORS, nan_ok=nan_ok)
+    assert k == 9 and v[:3].tolist() == [1, 0, 1] and math.isnan(v[6]) and v[7] == 1.0
+    with pytest.raises(MessageError, match=r"/homing_sensors: data\[7\] \(z_latch1\) is NaN"):
+        unpack_array(m, T.HOMING_SENSORS)
+    with pytest.raises(ValueError, match="packed 7 values, expected 10"):
+        p.pack(1, np.zeros(3), np.zeros(3))
+
+
+def test_joint_state_round_trip():
+    p = JointStatePacker()
+    m = p.pack(1234, np.array([0.1, 0.2, 0.3]), np.array([1.0, 2.0, 3.0]), np.zeros(3))
+    assert list(m.name) == ["joint1", "joint2", "joint3"] and m.header.frame_id == ""
+    k, q, qd, tau = unpack_joint_state(m)
+    assert k == 1234 and q.tolist() == [0.1, 0.2, 0.3] and qd.tolist() == [1, 2, 3]
+    assert tau.tolist() == [0, 0, 0]
+    empty = JointStatePacker(velocity=False, effort=False).pack(1, [1.0, 2.0, 3.0])
+    k, q, qd, tau = unpack_joint_state(empty)
+    assert qd is None and tau is None
+
+
+def test_bad_joint_states_name_the_field():
+    p = JointStatePacker()
+    m = p.pack(3, np.array([0.0, np.nan, 0.0]))
+    with pytest.raises(MessageError, match=r"^/joint_states: position\[1\] \(joint2\) is NaN"):
+        unpack_joint_state(m)
+    m = JointStatePacker(names=("a", "b", "c")).pack(3, np.zeros(3))
+    with pytest.raises(MessageError, match=r"/joint_states: name = \['a', 'b', 'c'\]"):
+        unpack_joint_state(m)
+    m = JointStatePacker().pack(3, np.zeros(3))
+    m.velocity = [1.0, 2.0]
+    with pytest.raises(MessageError, match=r"velocity has 2 values, expected 3"):
+        unpack_joint_state(m)
+
+
+# --- parameters -------------------------------------------------------------------------------
+SPECS = (
+    Param("mode", "lockstep", "mode", one_of("lockstep", "realtime")),
+    Param("seed", 0, "seed", at_least(0)),
+    Param("timeout", 0.5, "timeout [s]", greater_than(0.0)),
+    Param("gains", [1.0, 2.0, 3.0], "gains", length(3)),
+    Param("names", [], "names", type=Parameter.Type.STRING_ARRAY),
+    Param("flag", True, "a flag"),
+)
+
+
+@pytest.fixture
+def make_node():
+    made = []
+
+    def make(**overrides):
+        ctx = Context()
+        rclpy.init(context=ctx)
+        node = Node("param_test", context=ctx, start_parameter_services=False,
+                    parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        made.append((ctx, node))
+        return node
+
+    yield make
+    for ctx, node in made:
+        node.destroy_node()
+        ctx.try_shutdown()
+
+
+def test_parameters_defaults_and_overrides(make_node):
+    p = declare(make_node(), SPECS)
+    assert (p.mode, p.seed, p.timeout, p.gains, p.names, p.flag) == \
+        ("lockstep", 0, 0.5, [1.0, 2.0, 3.0], [], True)
+    node = make_node(mode="realtime", seed=7, timeout=2, gains=[1, 2, 4], names=["x"])
+    p = declare(node, SPECS)
+    assert (p.mode, p.seed, p.timeout, p.gains, p.names) == \
+        ("realtime", 7, 2.0, [1.0, 2.0, 4.0], ["x"])
+    assert isinstance(p.timeout, float)
+    d = node.describe_parameter("timeout")
+    assert d.description == "timeout [s] (must be > 0)" and d.read_only
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"mode": "fast"}, "parameter 'mode' must be one of 'lockstep', 'realtime', got 'fast'"),
+    ({"seed": -1}, "parameter 'seed' must be >= 0, got -1"),
+    ({"seed": 1.5}, "parameter 'seed' must be an integer, got 1.5 (double)"),
+    ({"timeout": "x"}, "parameter 'timeout' must be a number, got 'x' (string)"),
+    ({"timeout": math.nan}, "parameter 'timeout' must be finite, got nan"),
+    ({"gains": [1.0, 2.0]}, "parameter 'gains' must have 3 values, got [1.0, 2.0]"),
+    ({"names": [1, 2]}, "parameter 'names' must be a list of strings, got [1, 2]"),
+    ({"flag": 1}, "parameter 'flag' must be a boolean, got 1 (integer)"),
+    ({"sede": 3}, "parameter 'sede' is unknown to this node (known: flag, gains, mode,"),
+])
+def test_bad_parameters_name_parameter_and_rule(make_node, overrides, message):
+    with pytest.raises(ParameterError) as ei:
+        declare(make_node(**overrides), SPECS)
+    assert str(ei.value).startswith(message), str(ei.value)
+    assert isinstance(ei.value, ValueError)
