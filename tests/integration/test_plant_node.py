@@ -127,6 +127,14 @@ def test_bad_parameter_exits_2_naming_it(nodes, params, message):
     assert log.strip().splitlines()[-1].startswith("plant_node: ")
 
 
+def test_unreadable_parameter_file_exits_2(nodes):
+    p = nodes.start("plant_node", config=None, extra=["--params-file", "/nonexistent/p.yaml"])
+    assert p.wait(timeout=30) == 2
+    log = p.log()
+    assert "plant_node: cannot start ROS" in log and "/nonexistent/p.yaml" in log
+    assert "Traceback" not in log
+
+
 def test_integer_for_a_float_parameter_is_accepted(nodes):
     p = nodes.start("plant_node", {"command_timeout": 1, "start_timeout": 1,
                                    "max_samples": 1})
@@ -177,13 +185,15 @@ def test_plant_alone_reports_missing_commands_and_keeps_going(nodes):
 
 def test_realtime_mode_runs_at_wall_clock_speed(nodes):
     n = 1000
-    pd = nodes.start("pd_test_node", {})
+    pd = nodes.start("pd_test_node", {"nan_at": 300})
     plant = nodes.start("plant_node", {"mode": "realtime", "max_samples": n})
     assert plant.wait(timeout=60) == 0, plant.log()[-3000:]
     s = plant.status()
     assert s["samples"] == n
-    for key in ("late", "missed", "timeouts", "rejected"):
+    for key in ("late", "missed", "timeouts", "stale"):
         assert isinstance(s[key], int)
+    assert s["rejected"] == 1  # the NaN command, whether it came in time or not
+    assert f"{nodes.ns}/tau: data[2] (tau2) is NaN" in plant.log()
     # stepping n samples took about n ms of wall time (not faster: a wall-clock timer)
     stamps = [float(m.group(1)) for m in re.finditer(
         r"\[(\d+\.\d+)\] \[[\w.]+\]: (?:first command received|finished at sample)", plant.log())]

@@ -149,9 +149,12 @@ def run(node_factory: Callable[[], object], args: list[str] | None = None,
             code = getattr(node, "exit_code", None) or EXIT_OK
         except (KeyboardInterrupt, ExternalShutdownException):
             code = EXIT_OK
-        except Exception:  # a bug in a callback: say where, exit 1
-            print(f"{name}: unexpected error:\n{traceback.format_exc()}", file=sys.stderr)
-            code = EXIT_ERROR
+        except Exception:
+            if not node.context.ok():  # SIGINT/SIGTERM raced with a wait: a clean stop
+                code = EXIT_OK
+            else:  # a bug in a callback: say where, exit 1
+                print(f"{name}: unexpected error:\n{traceback.format_exc()}", file=sys.stderr)
+                code = EXIT_ERROR
         return code
     except KeyboardInterrupt:  # Ctrl-C while building the node
         return EXIT_OK

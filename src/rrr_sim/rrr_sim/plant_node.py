@@ -141,7 +141,8 @@ class PlantNode(Node):
         self.t_begin = time.monotonic()
         self.t_status = self.t_begin
         self.k_status = 0
-        self.t_sent = self.t_begin          # wall time sample self.k was published
+        self.t_sent = self.t_begin          # wall time the current sample was published
+        self._t_sent_perf = None            # perf_counter of the same (lock-step timing)
         self.m = self.plant.measure()
         self._publish(self.m)
         self.log.info(f"{p.mode} plant ready at sample {self.m.k}, seed {p.seed}, "
@@ -216,7 +217,7 @@ class PlantNode(Node):
             self.cmd_k = k
 
     def _count_wait(self, t_in: float) -> None:
-        t_sent = getattr(self, "_t_sent_perf", None)
+        t_sent = self._t_sent_perf
         if t_sent is not None:
             self.timing["wait"] += t_in - t_sent
 
