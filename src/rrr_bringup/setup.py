@@ -9,6 +9,8 @@ PACKAGE = "rrr_bringup"
 CONSOLE_SCRIPTS = [
     "rrr-demo = rrr_bringup.demo:main",
     "rrr-offline = rrr_bringup.offline:main",
+    "rrr-bringup = rrr_bringup.bringup:main",
+    "rrr-trial = rrr_bringup.trial:main",
 ]
 
 setup(

@@ -1,0 +1,31 @@
+# The RRR node graph for rrr-bringup, rrr-trial --bringup, the main job (./run) and the
+# integration tests (rrr_bringup.bringup.Graph). Nodes start in this order (plant first),
+# each as `.venv/bin/<exe> --ros-args --params-file <params_file> -p <name>:=<value> ...`.
+# Paths are relative to the workspace root. Override on the command line:
+#   rrr-bringup --mode realtime --seed 3 --set controller_node.feedback=hinf
+mode: lockstep            # lockstep (sim time, as fast as the loop runs) | realtime (1 kHz wall)
+seed: 0                   # plant seed: random start angles, encoder offsets, disturbances
+namespace: ""             # ROS namespace of the whole graph ("" = root)
+mode_params: [plant_node.mode]   # where `mode` goes
+seed_params: [plant_node.seed]   # where `seed` goes
+mode_overrides:           # parameters set in one mode only (before --set overrides)
+  realtime: [trajectory_node.pace=joint_states]   # no /clock in real time: pace by /joint_states
+startup_timeout: 60.0     # [s] wall for every node to appear on the ROS graph
+startup_settle: 0.5       # [s] a node must then stay alive this long more
+stop_grace: 5.0           # [s] after SIGINT before SIGKILL
+nodes:                    # in this order; wait: true = start once the nodes before are up
+  - name: plant_node
+    params_file: config/plant.yaml
+  - name: controller_node
+    params_file: config/controller.yaml
+  - name: trajectory_node
+    params_file: config/trajectory.yaml
+  - name: ik_node
+    params_file: config/ik.yaml
+  - name: homing_node
+    params_file: config/homing.yaml
+    wait: true              # start once the others are up: homing starts the clock
+trial:                    # defaults of the trial runner (rrr-trial, the demo)
+  lead: 500               # k0 = k_done + lead [samples] (docs/architecture.md)
+  margin: 500             # hand back to homing at k0 + n + margin [samples]
+  fault_timeout: 5.0      # [s] wall without /e progress that aborts a trial

@@ -1,0 +1,601 @@
+"""Bring up the RRR node graph as processes (there is no `ros2 launch` in the wheels).
+
+    rrr-bringup [--config config/bringup.yaml] [--mode lockstep|realtime] [--seed N]
+                [--set node.param=value ...] [--namespace /ns] [--log-dir DIR] [--quiet]
+
+Starts every node of ``config/bringup.yaml`` in order (plant first) as
+``.venv/bin/<exe> --ros-args [-r __ns:=NS] --params-file <file> [-p name:=value ...]``,
+with the project's DDS environment (scripts/env.sh: ROS_AUTOMATIC_DISCOVERY_RANGE=
+LOCALHOST, ROS_DOMAIN_ID, RMW_IMPLEMENTATION; set here when unset). Each node's output
+(stdout and stderr, merged) is read by a thread, prefixed ``[name]`` and echoed, and
+written to ``<log dir>/<name>.log``. Ctrl-C / SIGTERM stops every node cleanly: SIGINT
+to each, wait ``stop_grace`` seconds, then SIGKILL. If a node dies, the others are
+stopped and the command exits non-zero naming the node, its exit code and its last log
+lines (a bad parameter: exit code 2 and the node's one-line message).
+
+Python API (the trial runner, the demo, the tests and the benchmarks use it)::
+
+    with Graph(mode="lockstep", seed=3, overrides=["trajectory_node.type=circle"]) as g:
+        g.start()            # raises GraphError naming a node that dies at start-up
+        ...                  # g.alive(), g.dead_nodes(), g.proc("controller_node")
+    # stop() on exit: SIGINT, wait, SIGKILL
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import ctypes
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+DEFAULT_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "57",
+               "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
+TAIL_LINES = 40
+EXIT_NODE_DIED, EXIT_CONFIG = 1, 2
+
+
+class GraphError(RuntimeError):
+    """A node could not start or died; the message names it (with its last log lines)."""
+
+    def __init__(self, message: str, node: str | None = None, returncode: int | None = None):
+        self.node, self.returncode = node, returncode
+        super().__init__(message)
+
+
+def repo_root() -> Path:
+    """The workspace root (holds config/): $RRR_ROOT, the cwd or an ancestor, or the
+    checkout this file lives in (editable install)."""
+    env = os.environ.get("RRR_ROOT")
+    if env:
+        return Path(env).resolve()
+    for p in (Path.cwd(), *Path.cwd().parents):
+        if (p / "config" / "bringup.yaml").exists():
+            return p
+    here = Path(__file__).resolve()
+    for p in here.parents:
+        if (p / "config").is_dir() and (p / "src").is_dir():
+            return p
+    return Path.cwd()
+
+
+def default_config_path() -> Path:
+    return repo_root() / "config" / "bringup.yaml"
+
+
+def ensure_env(env: dict | None = None) -> dict:
+    """``env`` (default os.environ, modified in place) with the project DDS defaults set
+    where unset: localhost discovery, domain 57, Fast DDS."""
+    env = os.environ if env is None else env
+    for k, v in DEFAULT_ENV.items():
+        if not env.get(k):
+            env[k] = v
+    return env
+
+
+def parse_value(text: str):
+    """A --set value as YAML (1 -> int, 1.5 -> float, true, [1, 2], text)."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def parse_overrides(items) -> dict[str, dict]:
+    """["node.param=value", ...] or {node: {param: value}} -> {node: {param: value}}.
+
+    The node is the text before the first dot; the parameter may contain dots
+    (``trajectory_node.circle.n_circles=1``)."""
+    out: dict[str, dict] = {}
+    if not items:
+        return out
+    if isinstance(items, dict):
+        for node, params in items.items():
+            out.setdefault(node, {}).update(params or {})
+        return out
+    for item in items:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise GraphError(f"--set {item!r}: expected node.param=value "
+                             "(e.g. plant_node.seed=3)")
+        key, value = item.split("=", 1)
+        node, param = key.split(".", 1)
+        out.setdefault(node, {})[param] = parse_value(value)
+    return out
+
+
+def _ros_value(v) -> str:
+    """A parameter value for ``-p name:=value`` (YAML, as rcl parses it)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return yaml.safe_dump(v, default_style="'").strip() if v == "" or \
+            parse_value(v) != v else v
+    return yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
+
+
+@dataclass
+class NodeSpec:
+    """One node of the graph: console script, parameter files, overrides."""
+
+    name: str
+    exe: str
+    params_files: list[Path] = field(default_factory=list)
+    params: dict = field(default_factory=dict)
+    wait: bool = False  # start only once every node started before it is on the ROS graph
+
+    def command(self, bin_dir: Path, namespace: str = "") -> list[str]:
+        exe = bin_dir / self.exe
+        path = str(exe) if exe.exists() else (shutil.which(self.exe) or str(exe))
+        args = [path, "--ros-args"]
+        if namespace:
+            args += ["-r", f"__ns:={namespace}"]
+        if self.name != self.exe:
+            args += ["-r", f"__node:={self.name}"]
+        for f in self.params_files:
+            args += ["--params-file", str(f)]
+        for k, v in self.params.items():
+            args += ["-p", f"{k}:={_ros_value(v)}"]
+        return args
+
+
+@dataclass
+class GraphConfig:
+    nodes: list[NodeSpec]
+    mode: str = "lockstep"
+    seed: int = 0
+    namespace: str = ""
+    startup_timeout: float = 60.0
+    startup_settle: float = 0.5
+    stop_grace: float = 5.0
+    source: str = ""
+
+
+def load_config(config=None, mode: str | None = None, seed: int | None = None,
+                overrides=None, namespace: str | None = None,
+                only: list[str] | None = None) -> GraphConfig:
+    """The graph of ``config`` (a path or a dict; default config/bringup.yaml) with the
+    mode, seed, namespace and parameter overrides applied."""
+    root = repo_root()
+    src = ""
+    if config is None or isinstance(config, (str, Path)):
+        path = Path(config) if config is not None else default_config_path()
+        if not path.is_absolute() and not path.exists():
+            path = root / path
+        if not path.exists():
+            raise GraphError(f"bringup config {path} not found")
+        src = str(path)
+        try:
+            doc = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as ex:
+            raise GraphError(f"{path}: not valid YAML: {ex}") from None
+    else:
+        doc = dict(config)
+        src = "<dict>"
+    known = {"mode", "seed", "namespace", "nodes", "mode_params", "seed_params",
+             "startup_timeout", "startup_settle", "stop_grace", "trial", "mode_overrides"}
+    bad = sorted(set(doc) - known)
+    if bad:
+        raise GraphError(f"{src}: unknown key(s) {bad}; known: {sorted(known)}")
+    mode = mode or doc.get("mode", "lockstep")
+    if mode not in ("lockstep", "realtime"):
+        raise GraphError(f"mode must be lockstep or realtime, got {mode!r}")
+    seed = int(doc.get("seed", 0) if seed is None else seed)
+    if seed < 0:
+        raise GraphError(f"seed must be >= 0, got {seed}")
+    ovr = parse_overrides(overrides)
+    nodes: list[NodeSpec] = []
+    for i, nd in enumerate(doc.get("nodes") or []):
+        if isinstance(nd, str):
+            nd = {"name": nd}
+        if "name" not in nd:
+            raise GraphError(f"{src}: nodes[{i}] has no name")
+        files = nd.get("params_file", nd.get("params_files", []))
+        files = [files] if isinstance(files, str) else list(files or [])
+        paths = []
+        for f in files:
+            p = Path(f)
+            p = p if p.is_absolute() else root / p
+            if not p.exists():
+                raise GraphError(f"{src}: params file {p} of {nd['name']} not found")
+            paths.append(p)
+        bad = sorted(set(nd) - {"name", "exe", "params_file", "params_files", "params", "wait"})
+        if bad:
+            raise GraphError(f"{src}: nodes[{i}] ({nd['name']}): unknown key(s) {bad}")
+        nodes.append(NodeSpec(name=nd["name"], exe=nd.get("exe", nd["name"]),
+                              params_files=paths, params=dict(nd.get("params") or {}),
+                              wait=bool(nd.get("wait", False))))
+    if not nodes:
+        raise GraphError(f"{src}: no nodes")
+    by_name = {n.name: n for n in nodes}
+    for target in doc.get("mode_params", ["plant_node.mode"]):
+        node, param = target.split(".", 1)
+        if node in by_name:
+            by_name[node].params[param] = mode
+    for target in doc.get("seed_params", ["plant_node.seed"]):
+        node, param = target.split(".", 1)
+        if node in by_name:
+            by_name[node].params[param] = seed
+    mode_ovr = (doc.get("mode_overrides") or {}).get(mode) or []
+    for node, params in parse_overrides(mode_ovr).items():
+        if node in by_name:
+            by_name[node].params.update(params)
+    for node, params in ovr.items():
+        if node not in by_name:
+            raise GraphError(f"--set {node}.…: no node {node!r} in the graph (nodes: "
+                             + ", ".join(by_name) + ")")
+        by_name[node].params.update(params)
+    if only is not None:
+        missing = [n for n in only if n not in by_name]
+        if missing:
+            raise GraphError(f"no node(s) {missing} in the graph (nodes: {', '.join(by_name)})")
+        nodes = [n for n in nodes if n.name in only]
+    ns = doc.get("namespace", "") if namespace is None else namespace
+    if ns and not ns.startswith("/"):
+        ns = "/" + ns
+    return GraphConfig(nodes=nodes, mode=mode, seed=seed, namespace=ns or "",
+                       startup_timeout=float(doc.get("startup_timeout", 60.0)),
+                       startup_settle=float(doc.get("startup_settle", 0.5)),
+                       stop_grace=float(doc.get("stop_grace", 5.0)), source=src)
+
+
+# --- processes -------------------------------------------------------------------------------
+_libc = None
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    if _libc is not None:
+        _libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: no orphans if we are killed
+
+
+class NodeProcess:
+    """A running node: its Popen, a reader thread and the last lines of its output."""
+
+    def __init__(self, spec: NodeSpec, args: list[str], env: dict, log_path: Path | None,
+                 echo, cwd: Path):
+        global _libc
+        if _libc is None and sys.platform.startswith("linux"):
+            try:
+                _libc = ctypes.CDLL("libc.so.6", use_errno=True)
+            except OSError:
+                pass
+        self.spec, self.name, self.args = spec, spec.name, args
+        self.tail: collections.deque[str] = collections.deque(maxlen=TAIL_LINES)
+        self.echo = echo
+        self.log_path = log_path
+        self._log = open(log_path, "w", buffering=1) if log_path else None
+        self.t_start = time.monotonic()
+        self.t_exit: float | None = None
+        self.proc = subprocess.Popen(
+            args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            env=env, cwd=cwd, start_new_session=True,  # our Ctrl-C handling stops it
+            preexec_fn=_die_with_parent if _libc is not None else None)
+        self.pid = self.proc.pid
+        self._reader = threading.Thread(target=self._read, name=f"log-{self.name}",
+                                        daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        prefix = f"[{self.name}] "
+        for raw in iter(self.proc.stdout.readline, b""):
+            line = raw.decode(errors="replace").rstrip("\n")
+            self.tail.append(line)
+            if self._log is not None:
+                self._log.write(line + "\n")
+            if self.echo is not None and self.echo(line):
+                sys.stdout.write(prefix + line + "\n")
+                sys.stdout.flush()
+        self.proc.stdout.close()
+
+    @property
+    def returncode(self) -> int | None:
+        rc = self.proc.poll()
+        if rc is not None and self.t_exit is None:
+            self.t_exit = time.monotonic()
+        return rc
+
+    def signal(self, sig: int) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+
+    def join_reader(self, timeout: float = 2.0) -> None:
+        self._reader.join(timeout)
+        if self._log is not None and not self._reader.is_alive():
+            self._log.close()
+            self._log = None
+
+    def last_lines(self, n: int = 10) -> list[str]:
+        return list(self.tail)[-n:]
+
+
+def echo_policy(level: str):
+    """A line filter: "all" echoes every line, "warn" warnings, errors and anything that
+    is not an INFO/DEBUG log line (tracebacks, one-line failures), "none" nothing."""
+    if level == "all":
+        return lambda line: True
+    if level == "none":
+        return None
+    return lambda line: not (line.startswith("[INFO]") or line.startswith("[DEBUG]"))
+
+
+@dataclass
+class DeadNode:
+    name: str
+    returncode: int
+    lines: list[str]
+
+    def describe(self, n: int = 10) -> str:
+        what = {-signal.SIGKILL: "was killed (SIGKILL)", -signal.SIGTERM: "was terminated",
+                -signal.SIGSEGV: "crashed (SIGSEGV)"}.get(self.returncode,
+                                                          f"exited with code {self.returncode}")
+        body = "\n".join("    " + ln for ln in self.lines[-n:]) or "    (no output)"
+        return f"{self.name} {what}; last log lines:\n{body}"
+
+
+class Graph:
+    """The node graph as processes (module doc). A context manager: stop() on exit."""
+
+    def __init__(self, config=None, *, mode: str | None = None, seed: int | None = None,
+                 overrides=None, namespace: str | None = None, log_dir: str | Path | None = None,
+                 echo: str = "all", env: dict | None = None, only: list[str] | None = None):
+        self.cfg = load_config(config, mode, seed, overrides, namespace, only)
+        self.env = ensure_env(dict(os.environ) if env is None else dict(env))
+        ensure_env()  # this process's own rclpy (the trial runner) on the same domain
+        self.env["PYTHONUNBUFFERED"] = "1"
+        self.env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+        self.log_dir = Path(log_dir) if log_dir else None
+        self.echo = echo_policy(echo)
+        self.bin_dir = Path(sys.executable).parent
+        self.procs: dict[str, NodeProcess] = {}
+        self._stopping = False
+        self._dead_before_stop: dict[str, DeadNode] = {}
+
+    # --- properties ----------------------------------------------------------------------
+    @property
+    def mode(self) -> str:
+        return self.cfg.mode
+
+    @property
+    def seed(self) -> int:
+        return self.cfg.seed
+
+    @property
+    def namespace(self) -> str:
+        return self.cfg.namespace
+
+    @property
+    def names(self) -> list[str]:
+        return [n.name for n in self.cfg.nodes]
+
+    def proc(self, name: str) -> NodeProcess:
+        return self.procs[name]
+
+    def command(self, name: str) -> list[str]:
+        spec = next(n for n in self.cfg.nodes if n.name == name)
+        return spec.command(self.bin_dir, self.namespace)
+
+    # --- start ---------------------------------------------------------------------------
+    def start(self, wait: bool = True, timeout: float | None = None) -> "Graph":
+        """Start every node in order; ``wait``: until all are on the ROS graph and none
+        died (GraphError naming the node, with its last log lines, otherwise). A node with
+        ``wait: true`` in the config starts only once the nodes before it are up (so the
+        homing node, which starts the lock-step clock, finds everyone listening)."""
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+        root = repo_root()
+        timeout = timeout if timeout is not None else self.cfg.startup_timeout
+        for spec in self.cfg.nodes:
+            if spec.name in self.procs:
+                continue
+            if spec.wait and self.procs:
+                try:
+                    self.wait_ready(timeout, names=list(self.procs), settle=0.0)
+                except BaseException:
+                    self.stop()
+                    raise
+            args = spec.command(self.bin_dir, self.namespace)
+            if not Path(args[0]).exists():
+                self.stop()
+                raise GraphError(f"{spec.name}: console script {spec.exe} not found in "
+                                 f"{self.bin_dir} (run ./scripts/bootstrap)", node=spec.name)
+            log = self.log_dir / f"{spec.name}.log" if self.log_dir else None
+            self.procs[spec.name] = NodeProcess(spec, args, self.env, log, self.echo, root)
+        if wait:
+            try:
+                self.wait_ready(timeout)
+            except BaseException:
+                self.stop()
+                raise
+        return self
+
+    def _raise_if_dead(self, during: str) -> None:
+        dead = self.dead_nodes()
+        if dead:
+            d = dead[0]
+            for p in self.procs.values():
+                p.join_reader(0.5) if p.returncode is not None else None
+            d = DeadNode(d.name, d.returncode, self.procs[d.name].last_lines(TAIL_LINES))
+            raise GraphError(f"{during}: {d.describe()}", node=d.name, returncode=d.returncode)
+
+    def wait_ready(self, timeout: float = 60.0, names: list[str] | None = None,
+                   settle: float | None = None) -> None:
+        """Wait until every node (or ``names``) is on the ROS graph (its name in its
+        namespace), then ``startup_settle`` (or ``settle``) seconds more; GraphError if
+        one dies or the time runs out."""
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.node import Node
+
+        ctx = Context()
+        rclpy.init(context=ctx)
+        node = Node("_rrr_bringup_probe", context=ctx, start_parameter_services=False,
+                    enable_rosout=False)
+        want = {(n, self.namespace or "/") for n in (names or self.names)}
+        try:
+            end = time.monotonic() + timeout
+            while True:
+                self._raise_if_dead("start-up")
+                have = set(node.get_node_names_and_namespaces())
+                missing = sorted(n for n, ns in want if (n, ns) not in have)
+                if not missing:
+                    break
+                if time.monotonic() > end:
+                    tails = "\n".join(
+                        f"  {m}: " + (" | ".join(self.procs[m].last_lines(3)) or "(no output)")
+                        for m in missing)
+                    raise GraphError(f"start-up: node(s) {', '.join(missing)} not on the ROS "
+                                     f"graph after {timeout:g} s:\n{tails}", node=missing[0])
+                time.sleep(0.1)
+            settle_end = time.monotonic() + (self.cfg.startup_settle if settle is None
+                                             else settle)
+            while time.monotonic() < settle_end:
+                self._raise_if_dead("start-up")
+                time.sleep(0.05)
+        finally:
+            node.destroy_node()
+            ctx.try_shutdown()
+
+    # --- monitor -------------------------------------------------------------------------
+    def alive(self) -> bool:
+        """True if every started node is still running."""
+        return bool(self.procs) and all(p.returncode is None for p in self.procs.values())
+
+    def dead_nodes(self) -> list[DeadNode]:
+        """Nodes that exited on their own (not by stop()), first to die first."""
+        if not self._stopping:
+            for name, p in self.procs.items():
+                rc = p.returncode
+                if rc is not None and name not in self._dead_before_stop:
+                    self._dead_before_stop[name] = DeadNode(name, rc, p.last_lines(TAIL_LINES))
+        for name, d in self._dead_before_stop.items():  # refresh their tails
+            d.lines = self.procs[name].last_lines(TAIL_LINES)
+        return sorted(self._dead_before_stop.values(),
+                      key=lambda d: self.procs[d.name].t_exit or 0.0)
+
+    def describe_dead(self) -> str:
+        return "\n".join(d.describe() for d in self.dead_nodes())
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        """Send ``sig`` to one node (fault-injection in tests)."""
+        self.procs[name].signal(sig)
+
+    # --- stop ----------------------------------------------------------------------------
+    def stop(self, grace: float | None = None) -> dict[str, int | None]:
+        """SIGINT to every node, wait up to ``grace`` s (config stop_grace), SIGKILL the
+        rest; returns the exit codes."""
+        self.dead_nodes()  # remember who died on their own
+        self._stopping = True
+        grace = self.cfg.stop_grace if grace is None else grace
+        for p in self.procs.values():
+            p.signal(signal.SIGINT)
+        end = time.monotonic() + grace
+        for p in self.procs.values():
+            try:
+                p.proc.wait(timeout=max(0.0, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        for p in self.procs.values():
+            if p.proc.poll() is None:
+                sys.stderr.write(f"[bringup] {p.name} did not stop within {grace:g} s; "
+                                 "SIGKILL\n")
+                p.signal(signal.SIGKILL)
+                try:
+                    p.proc.wait(timeout=5.0)
+                except subprocess.TimeoutExpired:
+                    pass
+        for p in self.procs.values():
+            p.join_reader()
+        return {n: p.proc.returncode for n, p in self.procs.items()}
+
+    def __enter__(self) -> "Graph":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+# --- command line ----------------------------------------------------------------------------
+def add_graph_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--config", default=None, help="bringup config (default config/bringup.yaml)")
+    ap.add_argument("--mode", choices=("lockstep", "realtime"), help="plant mode (default: config)")
+    ap.add_argument("--seed", type=int, help="seed of the plant (default: config)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="parameter override, repeatable (e.g. plant_node.command_timeout=0.2)")
+    ap.add_argument("--namespace", default=None, help="ROS namespace of the whole graph")
+    ap.add_argument("--log-dir", default=None, help="write <node>.log files here")
+
+
+class _Stop(Exception):
+    pass
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="rrr-bringup", description=__doc__.splitlines()[0])
+    add_graph_arguments(ap)
+    ap.add_argument("--quiet", action="store_true", help="echo only warnings and errors")
+    args = ap.parse_args(argv)
+    stop = threading.Event()
+
+    def on_signal(signum, _frame):
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        g = Graph(args.config, mode=args.mode, seed=args.seed, overrides=args.overrides,
+                  namespace=args.namespace, log_dir=args.log_dir,
+                  echo="warn" if args.quiet else "all")
+    except GraphError as ex:
+        print(f"rrr-bringup: {ex}", file=sys.stderr)
+        return EXIT_CONFIG
+    print(f"[bringup] {g.mode}, seed {g.seed}, ROS_DOMAIN_ID {g.env['ROS_DOMAIN_ID']}, nodes: "
+          + ", ".join(g.names), flush=True)
+    code = 0
+    try:
+        g.start(wait=False)
+        ready_thread_err: list[BaseException] = []
+
+        def ready():
+            try:
+                g.wait_ready(g.cfg.startup_timeout)
+                print("[bringup] all nodes up", flush=True)
+            except BaseException as ex:  # reported by the loop below
+                ready_thread_err.append(ex)
+
+        threading.Thread(target=ready, daemon=True).start()
+        while not stop.is_set():
+            dead = g.dead_nodes()
+            if dead:
+                time.sleep(0.2)  # let the reader threads catch the last lines
+                d = g.dead_nodes()[0]
+                print(f"rrr-bringup: {d.describe()}", file=sys.stderr)
+                code = EXIT_CONFIG if d.returncode == EXIT_CONFIG else EXIT_NODE_DIED
+                break
+            if ready_thread_err and isinstance(ready_thread_err[0], GraphError) \
+                    and not g.dead_nodes():
+                print(f"rrr-bringup: {ready_thread_err[0]}", file=sys.stderr)
+                code = EXIT_NODE_DIED
+                break
+            stop.wait(0.2)
+    finally:
+        codes = g.stop()
+        bad = {n: c for n, c in codes.items() if c not in (0, None, -signal.SIGINT)}
+        if code == 0 and bad:
+            print(f"[bringup] stopped; exit codes {bad}", file=sys.stderr)
+        else:
+            print("[bringup] stopped", file=sys.stderr)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

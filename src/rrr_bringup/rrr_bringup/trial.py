@@ -1,0 +1,855 @@
+"""The trial runner: home, run a trial, record it to a bag, hand back to homing, summarise.
+
+    rrr-trial [--attach | --bringup] --trajectory writing|circle [--feedback pd|hinf[,...]]
+              [--trials N] [--out out/trials/<name>] [--lead 500] [--margin 500]
+              [--fault-timeout 5] [bringup options: --mode --seed --set node.param=value]
+
+An rclpy node in this process follows docs/architecture.md "A trial, sample by sample":
+
+1. wait for /homing/state = done at sample k_done (for the 2nd and later trials: a done
+   after the previous hand-back);
+2. k0 = k_done + lead; publish /trial [trial_id, k0, n, feedback] (n = the plan's sample
+   count, computed here from the trajectory node's parameters, or 0 if unknown);
+3. wait for trajectory_node's /trial/status: refused -> error naming the sample and the
+   reason, nothing run, exit 2; accepted -> publish /schedule [k0, 2] (if k0 is already
+   too close the trial is not started: "lead too short", the arm stays with homing);
+4. record every 1 kHz topic (/joint_states, /tau, /p_r, /q_r, /e, /controller/state,
+   /homing_sensors, /sim/joint_states_true, /sim/tip_true) for k0 … k0+n−1, plus the event
+   topics (/trial, /schedule, /homing/state, /plant/status, /trial/status), into a
+   rosbag2 folder (MCAP, written with rosbags: recorder.py), stamped with sample time
+   k·Ts; progress about twice a second;
+5. publish /schedule [k0+n+margin, 1] (``margin`` samples before the trial's end, so it is
+   never late) and /trial/status finished; summary.json, summary.md and plots
+   (analysis.py) into the trial's folder.
+
+Faults: a node of the graph dies (with --bringup / the Graph API: the process monitor),
+or /e makes no progress for ``fault_timeout`` wall seconds -> the trial is aborted: the
+bag recorded so far is closed (readable), the summary says aborted and why, /trial/status
+aborted is published, and the arm is NOT handed back to homing (the plant goes to zero
+torque after its command_timeout: safe by default). Exit codes: 0 all trials finished,
+1 a trial aborted (or the graph failed), 2 a trial refused / bad arguments.
+
+Output folder ``--out`` (default out/trials/<trajectory>-<time>): one sub-folder per trial
+``NN_<trajectory>_<feedback>/`` with ``bag/`` (metadata.yaml + bag_0.mcap), summary.json,
+summary.md, errors.png, tip_path.png; plus summary.json / summary.md of all trials and
+(with --bringup) logs/<node>.log. docs/trials.md has the details.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import rclpy
+import yaml
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import Float64MultiArray, String
+
+from rrr_bringup import analysis
+from rrr_bringup.bringup import Graph, GraphError, add_graph_arguments, ensure_env, repo_root
+from rrr_bringup.recorder import (BagWriter, float64_array_values, k_of_float64_array,
+                                  k_of_joint_state)
+from rrr_common import topics as T
+from rrr_common.node import spin
+
+FEEDBACK_IDS = {"pd": 0, "hinf": 1}
+OWNER_HOMING, OWNER_CONTROLLER = 1, 2
+try:
+    from rrr_control.homing import PHASE_INDEX
+except ImportError:  # pragma: no cover
+    PHASE_INDEX = {"done": 7, "failed": 8}
+DONE, FAILED = PHASE_INDEX["done"], PHASE_INDEX["failed"]
+
+STREAMS = (T.JOINT_STATES, T.TAU, T.P_R, T.Q_R, T.E, T.CONTROLLER_STATE, T.HOMING_SENSORS,
+           T.JOINT_STATES_TRUE, T.TIP_TRUE)
+EVENTS = (T.TRIAL, T.SCHEDULE, T.HOMING_STATE, T.PLANT_STATUS, T.TRIAL_STATUS)
+_STREAM_NAMES = frozenset(t.name for t in STREAMS)
+OPTIONAL = {T.TIP_TRUE.name, T.JOINT_STATES_TRUE.name}  # only if the plant publishes them
+READER_DEPTH = 10000
+EXIT_OK, EXIT_ABORTED, EXIT_REFUSED = 0, 1, 2
+
+
+class TrialError(RuntimeError):
+    """A trial could not run; ``code`` is the exit code (2 refused, 1 otherwise)."""
+
+    def __init__(self, message: str, code: int = EXIT_ABORTED):
+        self.code = code
+        super().__init__(message)
+
+
+@dataclass
+class TrialSpec:
+    trajectory: str = "writing"
+    feedback: str = "pd"
+    n: int | None = None          # None: from the trajectory config (0 if unknown)
+    name: str = ""                # folder name (default NN_<trajectory>_<feedback>)
+    trial_id: int | None = None
+
+
+@dataclass
+class TrialResult:
+    spec: TrialSpec
+    status: str                   # finished | aborted | refused
+    reason: str = ""
+    trial_id: int = 0
+    k0: int = -1
+    n: int = 0
+    folder: Path | None = None
+    bag: Path | None = None
+    meta: dict = field(default_factory=dict)
+    summary: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "finished"
+
+
+class _Recording:
+    """The trial being recorded: window [k0, k_end) and a queue the callbacks fill."""
+
+    def __init__(self, k0: int, n: int | None):
+        self.k0 = k0
+        self.k_end = k0 + n if n else 1 << 62
+        self.q: collections.deque = collections.deque()
+        self.t_first = self.t_last = None   # wall time the first / last /e of the window came
+        self.k_first = self.k_last = None
+
+
+def _json(data: bytes) -> dict:
+    try:
+        s = deserialize_message(data, String).data
+        v = json.loads(s)
+        return v if isinstance(v, dict) else {"value": v}
+    except Exception:  # malformed status: keep the text
+        return {"raw": repr(data[:80])}
+
+
+def _status_kind(st: dict) -> str:
+    for key in ("status", "state", "event", "result"):
+        v = st.get(key)
+        if isinstance(v, str):
+            return v.lower()
+    if st.get("accepted") is True:
+        return "accepted"
+    if st.get("accepted") is False or st.get("refused"):
+        return "refused"
+    return ""
+
+
+def _status_id(st: dict):
+    for key in ("trial_id", "trial", "id"):
+        v = st.get(key)
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            return int(v)
+        if isinstance(v, dict) and isinstance(v.get("id"), (int, float)):
+            return int(v["id"])
+    return None
+
+
+class TrialRunner:
+    """The runner node (its own rclpy context, spun in a thread) and the trial protocol.
+
+    ``graph``: the Graph whose processes are watched for faults (None: attach mode,
+    faults by /e progress only). ``echo``: print progress lines.
+    """
+
+    def __init__(self, graph: Graph | None = None, namespace: str | None = None,
+                 lead: int = 500, margin: int = 500, fault_timeout: float = 5.0,
+                 homing_timeout: float = 180.0, accept_timeout: float = 30.0,
+                 progress: bool = True, name: str = "trial_runner", streams=None):
+        ensure_env()
+        self.graph = graph
+        ns = graph.namespace if (graph is not None and namespace is None) else (namespace or "")
+        self.namespace = ns
+        self.lead, self.margin = int(lead), int(margin)
+        self.fault_timeout, self.homing_timeout = float(fault_timeout), float(homing_timeout)
+        self.accept_timeout = float(accept_timeout)
+        self.progress = progress
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node(name, namespace=ns or "/", context=self.ctx,
+                         start_parameter_services=False)
+        self.node.exit_code = None
+        self.log = self.node.get_logger()
+        self._rec: _Recording | None = None
+        self.k_seen: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._seq = 0
+        self.homing_states: list[tuple[int, tuple, bytes]] = []   # (seq, values, raw)
+        self.trial_statuses: list[tuple[int, dict]] = []
+        self.plant_statuses: list[dict] = []
+        self.names: dict[str, str] = {}
+        subs = []
+        want = None if streams is None else {getattr(t, "name", t) for t in streams} | {
+            T.JOINT_STATES.name, T.E.name}
+        self.streams = [t for t in STREAMS if want is None or t.name in want]
+        for t in self.streams:
+            kf = k_of_joint_state if t.type.__name__ == "JointState" else k_of_float64_array
+            qos = QoSProfile(history=t.qos.history, depth=READER_DEPTH,
+                             reliability=t.qos.reliability, durability=t.qos.durability)
+            sub = self.node.create_subscription(t.type, t.ros_name, self._stream_cb(t.name, kf),
+                                                qos, raw=True)
+            self.k_seen[t.name] = -1
+            subs.append(sub)
+            self.names[t.name] = sub.topic_name
+        handlers = {T.TRIAL.name: self._on_trial, T.SCHEDULE.name: self._on_schedule,
+                    T.HOMING_STATE.name: self._on_homing_state,
+                    T.PLANT_STATUS.name: self._on_plant_status,
+                    T.TRIAL_STATUS.name: self._on_trial_status}
+        for t in EVENTS:
+            qos = QoSProfile(history=t.qos.history, depth=max(t.qos.depth, 16),
+                             reliability=t.qos.reliability, durability=t.qos.durability)
+            sub = self.node.create_subscription(t.type, t.ros_name, handlers[t.name], qos,
+                                                raw=True)
+            subs.append(sub)
+            self.names[t.name] = sub.topic_name
+        self.subs = subs
+        self.node.hot_subscriptions = subs
+        self.pub_trial = self.node.create_publisher(T.TRIAL.type, T.TRIAL.ros_name, T.TRIAL.qos)
+        self.pub_schedule = self.node.create_publisher(T.SCHEDULE.type, T.SCHEDULE.ros_name,
+                                                       T.SCHEDULE.qos)
+        self.pub_status = self.node.create_publisher(T.TRIAL_STATUS.type,
+                                                     T.TRIAL_STATUS.ros_name,
+                                                     T.TRIAL_STATUS.qos)
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._spin, name="trial-runner", daemon=True)
+        self._thread.start()
+        self.handback_k: int | None = None   # k_from of the last hand-back to homing
+        self.next_id = 1
+
+    # --- ROS side (spin thread) -----------------------------------------------------------
+    def _spin(self) -> None:
+        try:
+            spin(self.node)
+        except BaseException as ex:  # reported by the main thread
+            self.error = ex
+
+    def _stream_cb(self, name: str, kf):
+        k_seen = self.k_seen
+
+        def cb(data):
+            k = kf(data)
+            if k > k_seen[name]:
+                k_seen[name] = k
+            r = self._rec
+            if r is not None and r.k0 <= k < r.k_end:
+                r.q.append((name, k, data))
+        return cb
+
+    def _next_seq(self) -> int:
+        with self._lock:
+            self._seq += 1
+            return self._seq
+
+    def _record_event(self, name: str, k, data) -> None:
+        r = self._rec
+        if r is not None:
+            if k is None or not isinstance(k, (int, float)) or k != k:
+                k = max(self.k_now, 0)
+            r.q.append((name, int(max(k, 0)), data))
+
+    def _on_trial(self, data) -> None:
+        v = float64_array_values(data)
+        self._record_event(T.TRIAL.name, v[1] if len(v) > 1 else None, data)
+
+    def _on_schedule(self, data) -> None:
+        v = float64_array_values(data)
+        self._record_event(T.SCHEDULE.name, v[0] if v else None, data)
+
+    def _on_homing_state(self, data) -> None:
+        v = float64_array_values(data)
+        self.homing_states.append((self._next_seq(), v, data))
+        self._record_event(T.HOMING_STATE.name, v[0] if v else None, data)
+
+    def _on_plant_status(self, data) -> None:
+        st = _json(data)
+        self.plant_statuses.append(st)
+        if len(self.plant_statuses) > 2000:
+            del self.plant_statuses[:1000]
+        self._record_event(T.PLANT_STATUS.name, st.get("k"), data)
+
+    def _on_trial_status(self, data) -> None:
+        st = _json(data)
+        self.trial_statuses.append((self._next_seq(), st))
+        k = st.get("k", st.get("sample"))
+        self._record_event(T.TRIAL_STATUS.name, k if isinstance(k, (int, float)) else None, data)
+
+    @property
+    def k_now(self) -> int:
+        """The plant's latest sample seen on /joint_states (-1 before any)."""
+        return self.k_seen[T.JOINT_STATES.name]
+
+    # --- helpers (main thread) ----------------------------------------------------------
+    def _check(self, what: str) -> None:
+        """Raise TrialError if the runner's spin thread or a graph node has died."""
+        if self.error is not None:
+            raise TrialError(f"{what}: the runner's ROS thread failed: {self.error!r}")
+        if self.graph is not None:
+            dead = self.graph.dead_nodes()
+            if dead:
+                raise TrialError(f"{what}: {dead[0].describe(8)}")
+
+    def _publish_status(self, **kw) -> None:
+        kw.setdefault("by", "trial_runner")
+        kw.setdefault("k", self.k_now)
+        msg = String()
+        msg.data = json.dumps(kw)
+        self.pub_status.publish(msg)
+
+    def wait_for_graph(self, timeout: float = 30.0) -> None:
+        """Wait until the plant's /joint_states and the homing node's /homing/state are
+        matched (publishers seen)."""
+        end = time.monotonic() + timeout
+        want = {T.JOINT_STATES.name: self.subs[0]}
+        while time.monotonic() < end:
+            self._check("waiting for the graph")
+            if all(s.get_publisher_count() > 0 for s in want.values()):
+                return
+            time.sleep(0.05)
+        raise TrialError(f"no publisher of {self.names[T.JOINT_STATES.name]} after {timeout:g} s "
+                         "(is the graph running, in this ROS_DOMAIN_ID and namespace?)")
+
+    def wait_homed(self, after_k: int = -1, timeout: float | None = None) -> tuple[int, tuple, bytes]:
+        """The first /homing/state 'done' with k > after_k: (k_done, values, raw)."""
+        timeout = self.homing_timeout if timeout is None else timeout
+        end = time.monotonic() + timeout
+        t_print = 0.0
+        seen = 0
+        while True:
+            self._check("homing")
+            states = self.homing_states
+            for i in range(seen, len(states)):
+                _, v, raw = states[i]
+                if len(v) >= 2 and int(v[1]) == DONE and v[0] > after_k:
+                    return int(v[0]), v, raw
+                if len(v) >= 2 and int(v[1]) == FAILED and v[0] > after_k:
+                    raise TrialError(f"homing failed at sample {int(v[0])} (see the homing_node "
+                                     "log)")
+            seen = len(states)
+            now = time.monotonic()
+            if now > end:
+                last = states[-1][1] if states else None
+                phase = "no /homing/state at all" if last is None else \
+                    f"last /homing/state phase {int(last[1])} at sample {int(last[0])}"
+                raise TrialError(f"homing not done after {timeout:g} s ({phase}; plant at sample "
+                                 f"{self.k_now})")
+            if self.progress and now - t_print >= 2.0 and self.k_now >= 0:
+                t_print = now
+                ph = int(states[-1][1][1]) if states else -1
+                name = _phase_name(ph)
+                self._say(f"[trial] homing: {name} (plant at sample {self.k_now})")
+            time.sleep(0.01)
+
+    def _say(self, text: str, end: str = "\n") -> None:
+        if self.progress:
+            sys.stdout.write(text + end)
+            sys.stdout.flush()
+
+    def _wait_accept(self, trial_id: int, k0: int, seq0: int) -> tuple[str, dict]:
+        end = time.monotonic() + self.accept_timeout
+        seen = 0
+        while time.monotonic() < end:
+            self._check("waiting for /trial/status")
+            sts = self.trial_statuses
+            for i in range(seen, len(sts)):
+                seq, st = sts[i]
+                if seq <= seq0 or st.get("by") == "trial_runner":
+                    continue
+                sid = _status_id(st)
+                if sid is not None and sid != trial_id:
+                    continue
+                if "k0" in st and isinstance(st["k0"], (int, float)) and int(st["k0"]) != k0:
+                    continue
+                kind = _status_kind(st)
+                if kind in ("accepted", "refused", "rejected", "invalid"):
+                    return ("accepted" if kind == "accepted" else "refused"), st
+            seen = len(sts)
+            time.sleep(0.005)
+        raise TrialError(f"no accepted/refused /trial/status for trial {trial_id} within "
+                         f"{self.accept_timeout:g} s (is trajectory_node running?)")
+
+    def _plant_counters(self, k_lo: int, k_hi: int | None) -> dict | None:
+        """Differences of the plant's counters between the last status at or before k_lo
+        and the first at or after k_hi (None if there are not two such statuses)."""
+        sts = [s for s in list(self.plant_statuses) if isinstance(s.get("k"), int)]
+        before = [s for s in sts if s["k"] <= k_lo]
+        after = [s for s in sts if k_hi is not None and s["k"] >= k_hi]
+        if not before or not after:
+            return None
+        a, b = before[-1], after[0]
+        keys = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed")
+        out = {k: int(b.get(k, 0)) - int(a.get(k, 0)) for k in keys if k in b}
+        out["window"] = [a["k"], b["k"]]
+        out["mode"] = b.get("mode")
+        return out
+
+    def remote_params(self, node: str = "trajectory_node", timeout: float = 10.0) -> dict:
+        """The parameters of a running node (dotted name -> value) over its parameter
+        services; {} if it does not answer within ``timeout``."""
+        from rclpy.parameter import parameter_value_to_python
+        from rclpy.parameter_client import AsyncParameterClient
+
+        client = AsyncParameterClient(self.node, node)
+        try:
+            if not client.wait_for_services(timeout_sec=timeout):
+                return {}
+            fut = client.list_parameters()
+            end = time.monotonic() + timeout
+            while not fut.done() and time.monotonic() < end:
+                time.sleep(0.01)
+            if not fut.done() or fut.result() is None:
+                return {}
+            names = list(fut.result().result.names)
+            fut = client.get_parameters(names)
+            while not fut.done() and time.monotonic() < end:
+                time.sleep(0.01)
+            if not fut.done() or fut.result() is None:
+                return {}
+            return {n: parameter_value_to_python(v) for n, v in zip(names, fut.result().values)}
+        finally:
+            client.destroy() if hasattr(client, "destroy") else None
+
+    # --- one trial ------------------------------------------------------------------------
+    def run_trial(self, spec: TrialSpec, out: str | Path, analyse: bool = True) -> TrialResult:
+        """Home (wait), run, record and summarise one trial into ``out``/<name>/.
+
+        ``analyse=False``: only close the bag; :meth:`summarise` later (the analysis takes
+        seconds, during which the next homing's ``done`` would pass unseen: a trial
+        following at once keeps k0 = k_done + lead only if the runner is waiting)."""
+        trial_id = spec.trial_id if spec.trial_id is not None else self.next_id
+        self.next_id = trial_id + 1
+        name = spec.name or f"{trial_id:02d}_{spec.trajectory}_{spec.feedback}"
+        folder = Path(out) / name
+        folder.mkdir(parents=True, exist_ok=True)
+        res = TrialResult(spec, "aborted", trial_id=trial_id, folder=folder)
+        fb = FEEDBACK_IDS[spec.feedback]
+        n_req = int(spec.n or 0)
+
+        bag_path = folder / "bag"
+        if bag_path.exists():
+            raise TrialError(f"{bag_path} exists already: choose another --out", EXIT_REFUSED)
+        bag = BagWriter(bag_path)  # ready before homing ends: /trial goes out at once
+        for t in (*self.streams, *EVENTS):
+            bag.add_topic(self.names[t.name], t.type, t.qos)
+        msg = Float64MultiArray()
+        try:
+            self.wait_for_graph()
+            after = self.handback_k if self.handback_k is not None else -1
+            k_done, hstate, hraw = self.wait_homed(after)
+        except BaseException:
+            bag.close()
+            raise
+        k0 = k_done + self.lead
+        late_note = ""
+        if self.k_now > k0 - self.lead // 2:
+            # attached long after homing finished: start from the current sample instead
+            k0 = self.k_now + 2 * self.lead
+            late_note = (f"homing was done at sample {k_done}, the plant is at {self.k_now}: "
+                         f"k0 = {k0} from the current sample (not reproducible)")
+        rec = _Recording(k0, n_req or None)
+        self._rec = rec  # from here every message of the window goes to the bag
+        seq0 = self._seq
+        msg.data = [float(trial_id), float(k0), float(n_req), float(fb)]
+        self.pub_trial.publish(msg)
+        if late_note:
+            self.log.warning(late_note)
+        res.k0 = k0
+        offset = [float(x) for x in hstate[2:5]] if len(hstate) >= 5 else None
+        self._say(f"[trial] {name}: homed at sample {k_done}; trial {trial_id} from k0 = {k0}"
+                  f" ({spec.trajectory}, {spec.feedback}, n = {n_req or 'plan'})")
+        bag.write(self.names[T.HOMING_STATE.name], k_done, hraw)
+        t_wall0 = time.monotonic()
+        meta = {"name": name, "trial_id": trial_id, "trajectory": spec.trajectory,
+                "feedback": spec.feedback, "k0": k0, "k_done": k_done, "offset": offset,
+                "lead": self.lead, "margin": self.margin, "namespace": self.namespace}
+        if self.graph is not None:
+            meta.update(mode=self.graph.mode, seed=self.graph.seed)
+        if late_note:
+            meta["note"] = late_note
+        reason = ""
+        status = "aborted"
+        n = n_req
+        try:
+            kind, st = self._wait_accept(trial_id, k0, seq0)
+            if kind == "refused":
+                status = "refused"
+                sample = st.get("sample", st.get("k_bad", st.get("at")))
+                why = st.get("reason", st.get("message", json.dumps(st)))
+                reason = f"trajectory_node refused trial {trial_id}" + \
+                    (f" at sample {sample}" if sample is not None else "") + f": {why}"
+                raise TrialError(reason, EXIT_REFUSED)
+            n_acc = st.get("n")
+            if isinstance(n_acc, (int, float)) and n_acc > 0:
+                if n_req and int(n_acc) != n_req:
+                    raise TrialError(f"trajectory_node accepted n = {int(n_acc)}, the runner "
+                                     f"asked for {n_req}")
+                n = int(n_acc)
+            if not n:
+                raise TrialError(f"trial {trial_id} accepted without a sample count n: "
+                                 f"{json.dumps(st)}")
+            rec.k_end = k0 + n
+            res.n = n
+            meta["n"] = n
+            meta["duration_s"] = n * T.Ts
+            if isinstance(st.get("duration"), (int, float)):
+                meta["plan_duration_s"] = float(st["duration"])
+            guard = max(20, self.lead // 10)
+            if self.k_now >= k0 - guard:
+                raise TrialError(f"lead too short: trial {trial_id} accepted when the plant was "
+                                 f"at sample {self.k_now}, {k0 - self.k_now} samples before "
+                                 f"k0 = {k0}; not started (the arm stays with homing). Use a "
+                                 "larger --lead.")
+            sch = Float64MultiArray()
+            sch.data = [float(k0), float(OWNER_CONTROLLER)]
+            self.pub_schedule.publish(sch)
+            if self.k_now >= k0:
+                raise TrialError(f"schedule entry [k0 {k0}, controller] published late, at "
+                                 f"sample {self.k_now}")
+            status, reason = self._record(rec, bag, name, k0, n)
+        except TrialError as ex:
+            reason = reason or str(ex)
+            res.reason = reason
+            res.status = status
+            if status != "refused":
+                self._publish_status(trial_id=trial_id, status="aborted", k0=k0, n=n,
+                                     reason=reason)
+            self._close(rec, bag)
+            res.meta = self._finish_meta(rec, meta, status, reason, t_wall0, k0, n)
+            res.bag = bag_path
+            self.summarise(res)  # no next trial after a fault: at once
+            if status == "refused":
+                raise TrialError(reason, EXIT_REFUSED) from None
+            return res
+        self._close(rec, bag)
+        res.status, res.reason = status, reason
+        self._publish_status(trial_id=trial_id, status=status, k0=k0, n=n, reason=reason)
+        res.meta = self._finish_meta(rec, meta, status, reason, t_wall0, k0, n)
+        res.bag = bag_path
+        if analyse:
+            self.summarise(res)
+        return res
+
+    def _drain(self, rec: _Recording, bag: BagWriter) -> int:
+        q = rec.q
+        names = self.names
+        w = bag.write
+        k_end = rec.k_end
+        m = 0
+        while q:
+            base, k, data = q.popleft()
+            if k >= k_end and base in _STREAM_NAMES:
+                continue  # queued before n was known
+            w(names.get(base, base), k, data)
+            m += 1
+        return m
+
+    def _close(self, rec: _Recording, bag: BagWriter) -> None:
+        self._rec = None
+        self._drain(rec, bag)
+        bag.close()
+
+    def _record(self, rec: _Recording, bag: BagWriter, name: str, k0: int, n: int
+                ) -> tuple[str, str]:
+        """Record until every stream has sample k0+n−1 (or a fault); hand back to homing
+        ``margin`` samples before the end. Returns (status, reason)."""
+        k_last = k0 + n - 1
+        e_name = T.E.name
+        t_prog = time.monotonic()
+        t_print = 0.0
+        k_prog = self.k_seen[e_name]
+        handback = k0 + n + self.margin
+        handed = False
+        t_end_e = None
+        k_print, t_rate = max(k_prog, k0), time.monotonic()
+        while True:
+            self._drain(rec, bag)
+            now = time.monotonic()
+            try:
+                self._check(f"trial {name} at sample {self.k_now}")
+            except TrialError as ex:
+                return "aborted", str(ex)
+            ke = self.k_seen[e_name]
+            if ke > k_prog:
+                k_prog, t_prog = ke, now
+                if ke >= k0:
+                    if rec.t_first is None:
+                        rec.t_first, rec.k_first = now, ke
+                    rec.t_last, rec.k_last = now, min(ke, k_last)
+            elif now - t_prog > self.fault_timeout:
+                where = f"last /e sample {ke}" if ke >= k0 else "no /e sample of the trial"
+                return "aborted", (f"no /e progress for {self.fault_timeout:g} s ({where}, plant "
+                                   f"at sample {self.k_now}, trial {k0}..{k_last})")
+            if not handed and self.k_now >= k0 + n - self.margin:
+                sch = Float64MultiArray()
+                sch.data = [float(handback), float(OWNER_HOMING)]
+                self.pub_schedule.publish(sch)
+                self.handback_k = handback
+                handed = True
+                if self.k_now >= handback:
+                    return "aborted", (f"hand-back [k {handback}, homing] published late, at "
+                                       f"sample {self.k_now}")
+            if ke >= k_last:
+                if t_end_e is None:
+                    t_end_e = now
+                present = [t.name for t in self.streams
+                           if self.k_seen[t.name] >= k0 or t.name not in OPTIONAL]
+                if all(self.k_seen[p] >= k_last for p in present) or now - t_end_e > 1.0:
+                    self._drain(rec, bag)
+                    if self.progress:
+                        self._progress(name, n, n, now - t_rate, k_last - k_print, final=True)
+                    if not handed:
+                        sch = Float64MultiArray()
+                        sch.data = [float(handback), float(OWNER_HOMING)]
+                        self.pub_schedule.publish(sch)
+                        self.handback_k = handback
+                    return "finished", ""
+            if self.progress and now - t_print >= 0.5:
+                done = max(0, min(ke - k0 + 1, n))
+                self._progress(name, done, n, now - t_rate, max(ke, k0) - k_print)
+                t_print = now
+            time.sleep(0.01)
+
+    def _progress(self, name, done, n, dt, dk, final=False) -> None:
+        rate = dk / dt if dt > 0 else 0.0
+        line = (f"[trial] {name}: {done}/{n} samples ({100.0 * done / max(n, 1):5.1f} %), "
+                f"{rate:6.0f} samples/s")
+        if sys.stdout.isatty():
+            self._say("\r" + line, end="\n" if final else "")
+        else:
+            self._say(line)
+
+    def _finish_meta(self, rec: _Recording, meta: dict, status: str, reason: str,
+                     t_wall0: float, k0: int, n: int) -> dict:
+        wall = time.monotonic() - t_wall0
+        meta = {**meta, "status": status, "reason": reason, "wall_time_s": round(wall, 3)}
+        if rec.t_first is not None and rec.t_last is not None and rec.t_last > rec.t_first:
+            meta["rate_hz"] = round((rec.k_last - rec.k_first) / (rec.t_last - rec.t_first), 1)
+        else:
+            meta["rate_hz"] = 0.0
+        if n:
+            deadline = time.monotonic() + 1.0
+            pc = None
+            while time.monotonic() < deadline and status == "finished":
+                pc = self._plant_counters(k0, k0 + n - 1)
+                if pc is not None:
+                    break
+                time.sleep(0.02)
+            meta["plant"] = pc if pc is not None else self._plant_counters(k0, k0 + n - 1)
+        return meta
+
+    def summarise(self, res: TrialResult, plots: bool = True) -> dict:
+        """Analyse a recorded trial: summary.json, summary.md and plots in its folder."""
+        meta = res.meta
+        try:
+            if not res.n:
+                raise ValueError("no samples: the trial never started")
+            s = analysis.analyse_folder(res.folder, res.bag, meta, plots=plots)
+        except ValueError as ex:  # nothing (useful) recorded: a summary of what is known
+            s = {**meta, "samples": 0, "analysis": str(ex), "bag": str(res.bag)}
+            analysis.write_summary(res.folder, s)
+        res.summary = s
+        return s
+
+    def close(self) -> None:
+        if self._thread.is_alive():
+            self.node.exit_code = 0
+            self._thread.join(timeout=5.0)
+        try:
+            self.node.destroy_node()
+        except Exception:  # already gone with the context
+            pass
+        self.ctx.try_shutdown()
+
+    def __enter__(self) -> "TrialRunner":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _phase_name(i: int) -> str:
+    try:
+        from rrr_control.homing import PHASES
+        return PHASES[i] if 0 <= i < len(PHASES) else f"phase {i}"
+    except ImportError:  # pragma: no cover
+        return f"phase {i}"
+
+
+# --- the plan length the trajectory node will accept ----------------------------------------
+PLAN_KEYS = ("type", "startup", "ik", "margins", "limits", "circle", "writing")
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def trajectory_params(graph: Graph | None, node: str = "trajectory_node") -> dict:
+    """The trajectory node's parameters (dotted) from its params files and overrides."""
+    if graph is None:
+        return {}
+    spec = next((s for s in graph.cfg.nodes if s.name == node), None)
+    if spec is None:
+        return {}
+    params: dict = {}
+    for f in spec.params_files:
+        doc = yaml.safe_load(Path(f).read_text()) or {}
+        for key, body in doc.items():
+            if isinstance(body, dict) and "ros__parameters" in body and \
+                    (key.endswith(node) or key in ("/**", "**")):
+                params.update(_flatten(body["ros__parameters"] or {}))
+    params.update(spec.params)
+    return params
+
+
+def plan_n(params: dict) -> int:
+    """Sample count of the plan of these trajectory parameters (0 if it cannot be built)."""
+    try:
+        from rrr_trajectory.plan import make_plan
+        from rrr_trajectory.stream import plan_samples
+    except ImportError:
+        return 0
+    cfg = {k: v for k, v in params.items() if k.split(".", 1)[0] in PLAN_KEYS
+           and not (k == "startup.q_start" and not v)}
+    try:
+        return plan_samples(make_plan(cfg, validate=False))
+    except (ValueError, TypeError, KeyError):
+        return 0
+
+
+def run_trials(runner: TrialRunner, specs: list[TrialSpec], out: str | Path,
+               n: int | None = None) -> list[TrialResult]:
+    """Run ``specs`` one after the other (stops at the first abort); writes the overall
+    summary.json / summary.md into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    results: list[TrialResult] = []
+    try:
+        for s in specs:
+            if s.n is None and n:
+                s.n = n
+            r = runner.run_trial(s, out, analyse=False)
+            results.append(r)
+            if not r.ok:
+                break
+    finally:
+        for r in results:
+            if not r.summary and r.bag is not None:
+                runner.summarise(r)
+        rows = [r.summary for r in results if r.summary]
+        (out / "summary.json").write_text(json.dumps(rows, indent=2,
+                                                     default=analysis._json_default) + "\n")
+        (out / "summary.md").write_text("# Trials\n\n" + analysis.trial_table(rows))
+    return results
+
+
+# --- command line -----------------------------------------------------------------------------
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="rrr-trial", description=__doc__.splitlines()[0])
+    how = ap.add_mutually_exclusive_group()
+    how.add_argument("--attach", action="store_true",
+                     help="use a graph that is already running (default)")
+    how.add_argument("--bringup", action="store_true", help="start the graph (config/bringup.yaml)")
+    ap.add_argument("--trajectory", choices=("writing", "circle"), default="writing")
+    ap.add_argument("--feedback", default="pd",
+                    help="pd | hinf, or a comma list cycled over the trials (pd,hinf)")
+    ap.add_argument("--trials", type=int, default=1, help="number of trials (default 1)")
+    ap.add_argument("--n", type=int, default=None,
+                    help="samples per trial (default: the plan's length)")
+    ap.add_argument("--out", default=None, help="output folder (default out/trials/<traj>-<time>)")
+    ap.add_argument("--lead", type=int, default=None, help="k0 = k_done + lead [samples] (500)")
+    ap.add_argument("--margin", type=int, default=None,
+                    help="hand back to homing at k0 + n + margin [samples] (500)")
+    ap.add_argument("--fault-timeout", type=float, default=None,
+                    help="wall seconds without /e progress that abort a trial (5)")
+    ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_graph_arguments(ap)
+    args = ap.parse_args(argv)
+    fbs = [f.strip() for f in args.feedback.split(",") if f.strip()]
+    bad = [f for f in fbs if f not in FEEDBACK_IDS]
+    if bad or not fbs:
+        ap.error(f"--feedback: {bad or args.feedback!r} not pd or hinf")
+    if args.trials < 1:
+        ap.error("--trials must be >= 1")
+    out = Path(args.out or Path("out") / "trials" /
+               f"{args.trajectory}-{time.strftime('%Y%m%d-%H%M%S')}")
+    tcfg = _trial_defaults(args.config)
+    lead = args.lead if args.lead is not None else int(tcfg.get("lead", 500))
+    margin = args.margin if args.margin is not None else int(tcfg.get("margin", 500))
+    fault = args.fault_timeout if args.fault_timeout is not None else \
+        float(tcfg.get("fault_timeout", 5.0))
+    specs = [TrialSpec(args.trajectory, fbs[i % len(fbs)]) for i in range(args.trials)]
+    graph = None
+    try:
+        n = args.n or 0
+        if args.bringup:
+            overrides = list(args.overrides) + [f"trajectory_node.type={args.trajectory}"]
+            graph = Graph(args.config, mode=args.mode, seed=args.seed, overrides=overrides,
+                          namespace=args.namespace, log_dir=args.log_dir or out / "logs",
+                          echo="warn")
+            if graph.mode == "realtime" and args.lead is None:
+                lead = max(lead, 2000)
+            n = n or plan_n(trajectory_params(graph))
+        with TrialRunner(graph, namespace=args.namespace, lead=lead, margin=margin,
+                         fault_timeout=fault, progress=not args.quiet) as runner:
+            if graph is not None:  # the runner listens before homing can finish
+                print(f"[trial] starting the graph ({graph.mode}, seed {graph.seed}): "
+                      + ", ".join(graph.names), flush=True)
+                graph.start(wait=False)  # start-up deaths: seen while homing
+            else:
+                params = runner.remote_params("trajectory_node")
+                if params.get("type") and params["type"] != args.trajectory:
+                    raise TrialError(f"--attach: the running trajectory_node has type "
+                                     f"{params['type']!r}, not {args.trajectory!r} (restart it "
+                                     f"with -p type:={args.trajectory})", EXIT_REFUSED)
+                n = n or plan_n(params) if params else n
+            results = run_trials(runner, specs, out, n=n or None)
+    except TrialError as ex:
+        print(f"rrr-trial: {ex}", file=sys.stderr)
+        return ex.code
+    except GraphError as ex:
+        print(f"rrr-trial: {ex}", file=sys.stderr)
+        return EXIT_REFUSED if ex.returncode == 2 else EXIT_ABORTED
+    except KeyboardInterrupt:
+        print("rrr-trial: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        if graph is not None:
+            graph.stop()
+    rows = [r.summary for r in results]
+    print(analysis.trial_table(rows))
+    print(f"[trial] outputs in {out}/ (summary.md, <trial>/bag, <trial>/*.png)")
+    bad = [r for r in results if not r.ok]
+    if bad:
+        print(f"rrr-trial: trial {bad[0].spec.name or bad[0].trial_id} {bad[0].status}: "
+              f"{bad[0].reason}", file=sys.stderr)
+        return EXIT_ABORTED
+    return EXIT_OK
+
+
+def _trial_defaults(config) -> dict:
+    path = Path(config) if config else repo_root() / "config" / "bringup.yaml"
+    try:
+        doc = yaml.safe_load(path.read_text()) or {}
+        return dict(doc.get("trial") or {})
+    except (OSError, yaml.YAMLError):
+        return {}
+
+
+if __name__ == "__main__":
+    sys.exit(main())
