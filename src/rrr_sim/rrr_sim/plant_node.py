@@ -36,6 +36,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import String
 
+from rrr_common import qos
 from rrr_common import topics as T
 from rrr_common.msgs import (ArrayPacker, JointStatePacker, MessageError, k_to_stamp,
                              unpack_command)
@@ -127,7 +128,9 @@ class PlantNode(Node):
         self.pub_true = publisher(self, T.JOINT_STATES_TRUE) if p.publish_true_state else None
         self.pub_tip = publisher(self, T.TIP_TRUE) if p.publish_true_state else None
         self.pub_status = publisher(self, T.PLANT_STATUS)
-        self.sub_tau = subscription(self, T.TAU, self._on_tau)
+        # a deep reader queue: in real time under load, commands pile up while the plant is
+        # stalled; each is taken, checked and counted (stale/rejected) instead of dropped
+        self.sub_tau = subscription(self, T.TAU, self._on_tau, qos.with_depth(T.TAU.qos, 100))
         self.hot_subscriptions = [self.sub_tau]  # rrr_common.node fast path
         self.tau_name = self.sub_tau.topic_name   # resolved (namespaced) name, for messages
 
