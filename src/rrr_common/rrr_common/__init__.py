@@ -1,1 +1,9 @@
-"""Shared ROS 2 plumbing of the RRR stack: topic names, QoS, message packing, parameter validation."""
+"""Shared ROS 2 plumbing of the RRR stack (docs/interfaces.md): every node builds on it.
+
+- ``topics``: topic names, message types, field layouts (the one place), ``Ts``.
+- ``qos``: the QoS profiles, and why.
+- ``msgs``: numpy <-> message packers/unpackers with validation (``MessageError``).
+- ``params``: parameter specs, declaration with descriptions, validation (``ParameterError``).
+- ``node``: ``run(node_factory, args)`` (the main() of every node) and the fast spin path.
+- ``testing``: a PD test node and an in-process recorder for tests and benchmarks.
+"""
