@@ -1,0 +1,183 @@
+"""rrr-hinf-design: re-derive the three H∞ joint controllers (SPEC §4.2) and report them.
+
+    rrr-hinf-design [--config PATH] [--out PATH | --write-config] [--check]
+
+Reads the design settings (model, weights) per joint from ``--config`` (default: the
+packaged config/hinf.yaml; joints or keys it lacks take the defaults of
+:func:`rrr_control.hinf.default_settings`), synthesises, prints per joint the order, γ
+and the margins of the discrete loop with the two-sample delay (and the source's PD on
+the same loops for comparison), and writes the YAML to ``--out`` (default
+out/hinf.yaml) or, with ``--write-config``, over the packaged file. ``--check`` writes
+nothing and compares the re-derived controllers with the ones stored in the config.
+
+A MIMO check on rrr_sim's linearised arm (all couplings and the torsion mode, 576
+postures) follows the table; the three controllers must keep every posture stable.
+
+Exit codes: 0 ok; 1 synthesis failed or a loop is unstable (message names the joint and
+the reason, or the MIMO check); 2 bad arguments or unreadable/invalid config; 3 ``--check`` found a stored
+controller that differs from the re-derived one.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+#: relative frequency-response difference above which --check reports a mismatch
+CHECK_TOL = 1e-3
+
+
+def _fmt(v, spec):
+    width = int(spec.split(".")[0] or 0)
+    if isinstance(v, float) and math.isinf(v):
+        return "inf".rjust(width)
+    if isinstance(v, float) and math.isnan(v):
+        return "-".rjust(width)
+    return format(v, spec)
+
+
+def format_table(designs, pd_rows=None) -> str:
+    """The per-joint result table (nominal loop; joint 1 also worst case over its family)."""
+    head = (f"{'joint':>5} {'order':>7} {'gamma':>7} {'fc[Hz]':>7} {'bw[Hz]':>7} {'GM[dB]':>7} "
+            f"{'GMlow':>6} {'PM[deg]':>7} {'mod.m.':>7} {'|S|pk[dB]':>9}  loop")
+    lines = [head, "-" * len(head)]
+    for d in designs:
+        m = d.metrics
+        lines.append(f"{d.joint:>5} {f'{d.order_full}->{d.order}':>7} {d.gamma:7.3f} "
+                     f"{_fmt(m['fc_hz'], '7.2f')} {_fmt(m['bw_hz'], '7.2f')} {_fmt(m['gm_db'], '7.1f')} "
+                     f"{_fmt(m['gm_low_db'], '6.1f')} {_fmt(m['pm_deg'], '7.1f')} {m['modulus_margin']:7.3f} "
+                     f"{m['s_peak_db']:9.2f}  nominal")
+        if d.robust is not None:
+            r = d.robust
+            lines.append(f"{'':>5} {'':>7} {'':>7} {'':>7} {'':>7} {_fmt(r['gm_db'], '7.1f')} "
+                         f"{'':>6} {_fmt(r['pm_deg'], '7.1f')} {r['modulus_margin']:7.3f} "
+                         f"{r['s_peak_db']:9.2f}  worst of {r['n']} postures")
+    if pd_rows:
+        lines.append("")
+        lines.append("source PD (Kp = 1000, Kd = 2 sqrt(1000), derivative by backward difference), "
+                     "same discrete loops:")
+        for joint, m, r in pd_rows:
+            lines.append(f"{joint:>5} {'1':>7} {'-':>7} {_fmt(m['fc_hz'], '7.2f')} {_fmt(m['bw_hz'], '7.2f')} "
+                         f"{_fmt(m['gm_db'], '7.1f')} {_fmt(m['gm_low_db'], '6.1f')} {_fmt(m['pm_deg'], '7.1f')} "
+                         f"{m['modulus_margin']:7.3f} {m['s_peak_db']:9.2f}  nominal")
+            if r is not None:
+                lines.append(f"{'':>5} {'':>7} {'':>7} {'':>7} {'':>7} {_fmt(r['gm_db'], '7.1f')} "
+                             f"{'':>6} {_fmt(r['pm_deg'], '7.1f')} {r['modulus_margin']:7.3f} "
+                             f"{r['s_peak_db']:9.2f}  worst of {r['n']} postures")
+    return "\n".join(lines)
+
+
+#: perturbations of the MIMO plant check: (label, kwargs of hinf.plant_check)
+PLANT_CASES = (("nominal", {}), ("gain x2", {"gain": 2.0}), ("gain x0.5", {"gain": 0.5}),
+               ("+1 sample", {"extra_delay": 1}), ("+2 samples", {"extra_delay": 2}))
+
+
+def plant_check_report(controllers) -> tuple[str, int | None]:
+    """(text, unstable postures of the nominal case or None if skipped): the MIMO loop on
+    rrr_sim's linearised arm, H∞ vs the source PD."""
+    from rrr_control import hinf
+
+    pd = hinf.pd_controller()
+    pd_ctl = (pd.A, pd.B.ravel(), pd.C.ravel(), float(pd.D.item()))
+    try:
+        rows, nominal_bad = [], None
+        for label, kw in PLANT_CASES:
+            h = hinf.plant_check(controllers, **kw)
+            p = hinf.plant_check([pd_ctl] * 3, **kw)
+            if not kw:
+                nominal_bad = h["unstable"]
+            rows.append(f"  {label:<11} H-inf {h['unstable']:>3}/{h['n']} unstable (worst radius "
+                        f"{h['rho']:.4f} at {h['posture_deg']})   PD {p['unstable']:>3}/{p['n']} "
+                        f"(worst {p['rho']:.4f} at {p['posture_deg']})")
+    except hinf.HinfError as exc:
+        return f"MIMO plant check skipped: {exc}", None
+    return ("MIMO check on rrr_sim's linearised arm (torsion mode, couplings; tau = Dbar w; "
+            "postures (0, q2, q3) [deg], 15 deg grid):\n" + "\n".join(rows)), nominal_bad
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="rrr-hinf-design", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--config", type=Path, default=None,
+                    help="hinf.yaml to take the design settings (and, for --check, the stored "
+                         "controllers) from; default: the packaged config/hinf.yaml")
+    dest = ap.add_mutually_exclusive_group()
+    dest.add_argument("--out", type=Path, default=None,
+                      help="where to write the re-derived hinf.yaml (default out/hinf.yaml)")
+    dest.add_argument("--write-config", action="store_true",
+                      help="overwrite the packaged config/hinf.yaml")
+    ap.add_argument("--check", action="store_true",
+                    help="write nothing; compare the re-derived controllers with the stored ones")
+    args = ap.parse_args(argv)
+
+    from rrr_control import hinf
+
+    prog = "rrr-hinf-design"
+    try:
+        settings = hinf.load_settings(args.config)
+    except hinf.HinfError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 2
+
+    designs = []
+    t0 = time.perf_counter()
+    for j in hinf.JOINTS:
+        model, weights = settings[j]
+        try:
+            d = hinf.synthesize(j, weights, model)
+        except hinf.HinfError as exc:
+            print(f"{prog}: synthesis failed: {exc}", file=sys.stderr)
+            return 1
+        bad = hinf.check_design(d)
+        if bad:
+            print(f"{prog}: synthesis failed: " + "; ".join(bad), file=sys.stderr)
+            return 1
+        designs.append(d)
+    elapsed = time.perf_counter() - t0
+
+    pd_rows = []
+    for j in hinf.JOINTS:
+        nominal, robust = hinf.analyse(j, hinf.pd_controller(), settings[j][0])
+        pd_rows.append((j, nominal, robust))
+    print("H-infinity joint controllers, discrete loop L = ZOH(P) z^-2 K(z), Ts = 1 ms "
+          f"(synthesis {elapsed:.1f} s)")
+    print(format_table(designs, pd_rows))
+    report, plant_bad = plant_check_report([d.controller for d in designs])
+    print(report)
+    if plant_bad:
+        print(f"{prog}: synthesis failed: the controllers destabilise rrr_sim's linearised arm at "
+              f"{plant_bad} postures (see the MIMO check above)", file=sys.stderr)
+        return 1
+
+    if args.check:
+        try:
+            stored = hinf.load_controllers(args.config)
+        except hinf.HinfError as exc:
+            print(f"{prog}: {exc}", file=sys.stderr)
+            return 2
+        worst = 0.0
+        for d, ctl in zip(designs, stored):
+            mismatch = hinf.frf_mismatch(ctl, d.controller)
+            worst = max(worst, mismatch)
+            status = "ok" if mismatch < CHECK_TOL else "DIFFERS"
+            print(f"check joint {d.joint}: stored vs re-derived frequency response, max relative "
+                  f"difference {mismatch:.2e} ({status})")
+        if worst >= CHECK_TOL:
+            print(f"{prog}: stored controllers differ from the re-derived ones (tolerance "
+                  f"{CHECK_TOL:g}); re-run with --write-config", file=sys.stderr)
+            return 3
+        return 0
+
+    out = hinf.default_config_path() if args.write_config else (args.out or Path("out/hinf.yaml"))
+    try:
+        hinf.write_config(designs, out)
+    except OSError as exc:
+        print(f"{prog}: cannot write {out}: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
