@@ -5,98 +5,261 @@ angle from the base sensors and the encoder Z-pulses, then drives the arm to the
 pose. All in encoder coordinates (what the encoders report), torque-level control
 without a model, as in the source:
 
-1. ``search_sensor``: every joint whose sensor has not fired moves in the negative
-   direction at a constant speed under PD; a joint stops (its reference freezes at the
-   angle where its sensor fired) on detection. Sensors 2 and 3 can only see their link
-   while link 1 is at its sensor, so they may need up to a turn after link 1 arrives.
-   ``hold_sensor``: PID holds the detection angles until ‖e‖ < tol.
+1. ``search_sensor``: link 1 moves in the negative direction at ``search_speed`` under PD
+   until its sensor fires and stops there (its reference freezes at the detection angle).
+   Sensors 2 and 3 only see their link while link 1 is at its sensor, so links 2 and 3
+   start their negative search once link 1 has settled there (``sequential``; they may
+   need up to a turn). ``hold_sensor``: PID holds the detection angles until ‖e‖ <
+   ``tol_search`` at rest.
 2. ``search_z``: negative again until each joint's next Z-pulse; the encoder angle
-   latched at the pulse becomes the reference. ``hold_z``: PID until ‖e‖ < tol.
-3. ``move_home``: cosine joint profile over ``move_time`` to z + δθ (the home pose, by
-   construction of δθ); ``hold_home``: PID until ‖e‖ < tol; then ``done``.
+   latched at the pulse becomes the reference. ``hold_z``: PID until ‖e‖ < ``tol_z`` at
+   rest.
+3. ``move_home``: cosine joint profile over ``move_time`` from where the joints stand to
+   z + δ (the home pose, by construction of δ); ``hold_home``: precision hold until
+   ‖e‖ < ``tol`` for ``settle_samples``; then ``done``, which keeps holding (same law).
 
 At ``done`` the encoder offset is known: q_abs = q_enc + offset with
-offset = home − (z_latch + δθ), where ``home`` is the absolute home pose.
+offset = home − (z_latch + δ), ``home`` the absolute home pose (mod 2π: the joints turn
+without limit). The encoder reading and the Z-pulse latch are quantised on the same count
+grid, so zero counts of error leaves |q_motor − home| < 1 count on every joint; joint 1's
+link angle also carries the column twist (the ~28 Hz mode rings for a few tenths of a
+second after the last micro-step; the motor-side encoder cannot see it).
+
+Why the final hold is not a plain PID (measured on rrr_sim's plant; bench/bench_homing.py)
+----------------------------------------------------------------------------------------
+The joints have Coulomb + Stribeck static friction with exact sticking (f_s ≈ 1.9 / 1.0 /
+0.46 N·m, f_c ≈ 1.35 / 0.72 / 0.34 N·m) and, at the hanging home pose, almost no gravity
+load. A stuck joint a few counts (1 count = 1e-5 rad) from its target sees kp·e ≈ 0.01 N·m
+per count, so only the integral can move it, and a PID fails in two ways:
+
+- with the source's gains the integral rate ki·e is ~1e-3 N·m/s at a few counts: minutes
+  to cross the stiction band (and after an overshoot the whole 2 f_s band back);
+- once the joint breaks away the torque is f_s while friction drops towards f_c: the
+  surplus accelerates it until the PD reacts, three samples later at best (the two-sample
+  delay). Stiffer gains shrink the jump to ~1–8 counts but it never lands reliably on
+  one count: the arm hunts.
+
+So the precision phases use stiff gains (``kp_hold``, ``kd_hold``, ``ki_hold``) and, in
+``hold_home`` and ``done``, an integral that handles stick-slip explicitly, per joint:
+
+- at rest: the count has not changed for ``stick_samples`` samples. At rest with e ≠ 0 the
+  integral ramps toward the target at no less than ``i_rate_min`` — slow enough that the
+  breakaway moves the joint less than about a count before the release below acts (past
+  f_s a torque ramp r moves it ∝ r t³; 1–2 N·m/s gives 0.4–1.3 counts) — or at
+  ``i_rate_fast`` while the breakaway torque in that direction is still unknown.
+- breakaway release: the total torque at each breakaway is remembered per direction.
+  Once the joint has covered ``release_ratio`` of its error (for 1–2 counts: at the first
+  count; always on arriving at the target count) the integral drops to the brake level —
+  the centre of the learned band (the load torque) once both breakaways are known, else
+  ``brake_drop`` below the breakaway torque — so friction stops it at once instead of the
+  surplus driving it on. A sliding joint's integral is frozen while it approaches.
+- preload: when the joint comes to rest short of the target, the integral jumps to the
+  remembered breakaway torque minus ``preload_margin``: the next micro-step comes after
+  margin / i_rate_min instead of a ramp across the band; after an overshoot the same rule
+  jumps across the band once that side's breakaway is known (mirroring).
+- approach from one side: the cosine move ends with the joints lagging (friction opposes
+  the motion) and the integral loaded on that side; micro-steps of about a count in the
+  same direction cannot jump over the target count.
+- settle with hysteresis: ‖e‖ < ``tol`` = half a count (SPEC's 1e-5 rad on 1e-5-rad counts
+  means zero counts; half a count keeps a one-count error out under float rounding) for
+  ``settle_samples`` consecutive samples.
+
+The searches keep the source's K_p and K_i; its K_d (ζ ≈ 0.16 on joint 1) rang for about
+a second at every stop at the faster search speeds the source recommends, so K_d is
+raised to about critical damping. Their holds need no precision (relaxed ``tol_search``,
+``tol_z``, as the source recommends): only the latched Z-pulse angle and the final hold
+matter. Gravity is not used to pick the directions of links 2 and 3: their hint (the
+holding torque's sign) is ambiguous inside the friction band and near the top, link 3's
+needs link 2 at its sensor first (serialising the two searches), and at 2 rad/s a whole
+turn takes 3 s; see config/homing.yaml.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 PHASES = ("idle", "search_sensor", "hold_sensor", "search_z", "hold_z", "move_home",
           "hold_home", "done", "failed")
+PHASE_INDEX = {name: i for i, name in enumerate(PHASES)}
+
+_SEARCH_GAINS = ("search_sensor", "hold_sensor", "search_z", "hold_z")
+_STICK = ("hold_home", "done")  # stick-slip aware integral
 
 
 class HomingError(ValueError):
-    """A bad homing parameter; the message names it and the joint."""
+    """A bad homing parameter; the message names it (``name``) and the joint."""
+
+    def __init__(self, name: str, problem: str):
+        self.name = name
+        self.problem = problem
+        super().__init__(f"{name} {problem}")
 
 
-def _vec3(name: str, v, positive: bool = False, nonneg: bool = False) -> np.ndarray:
-    try:
-        a = np.broadcast_to(np.asarray(v, dtype=float), (3,)).copy()
-    except (TypeError, ValueError):
-        raise HomingError(f"{name} must be a number or a list of 3 numbers, got {v!r}") from None
-    for j in range(3):
-        if not np.isfinite(a[j]):
-            raise HomingError(f"{name} of joint {j + 1} must be finite, got {a[j]}")
-        if positive and not a[j] > 0:
-            raise HomingError(f"{name} of joint {j + 1} must be > 0, got {a[j]}")
-        if nonneg and a[j] < 0:
-            raise HomingError(f"{name} of joint {j + 1} must be >= 0, got {a[j]}")
-    return a
+def _v3(*x: float):
+    return field(default_factory=lambda: np.array(x, dtype=float))
+
+
+# what each HomingConfig field means (ROS parameter descriptions of homing_node)
+DESCRIPTIONS = {
+    "kp": "search phases: proportional gain per joint [N·m/rad] (source: 130, 130, 50)",
+    "kd": "search phases: derivative gain per joint [N·m·s/rad] (about critical damping)",
+    "ki": "search phases: integral gain per joint [N·m/(rad·s)] (source: 175, 275, 175)",
+    "search_speed": "speed of the negative searches per joint [rad/s]",
+    "search_accel": "acceleration to the search speed per joint [rad/s²]",
+    "sequential": "links 2, 3 start searching once link 1 is at its sensor",
+    "gate_tol": "|e1| [rad] (and |qd1| < 10·gate_tol rad/s) at which link 1 counts as at its "
+                "sensor",
+    "i_rate_search": "least integral rate in search_sensor (stopped joints) and hold_sensor "
+                     "[N·m/s]",
+    "tol_search": "‖e‖ [rad] that ends hold_sensor (< 0.022: stay above the homing Z-pulse)",
+    "tol_z": "‖e‖ [rad] that ends hold_z (move_home starts where the joints stand)",
+    "v_rest": "‖qd‖ [rad/s] below which hold_sensor and hold_z count as at rest",
+    "settle_search": "samples that hold_sensor, hold_z criteria must hold in a row",
+    "search_timeout": "a search phase longer than this fails homing [s]",
+    "delta": "δθ: home − homing Z-pulse angle per joint [rad] (robot calibration)",
+    "home": "absolute home pose [rad] (SPEC §4.3: 0, −π/2, 0)",
+    "resolution": "encoder count per joint [rad]",
+    "kp_hold": "precision phases (move_home, hold_home, done): proportional gain [N·m/rad]",
+    "kd_hold": "precision phases: derivative gain [N·m·s/rad]",
+    "ki_hold": "precision phases: integral gain [N·m/(rad·s)]",
+    "move_time": "duration of the cosine move to home [s]",
+    "tol": "‖e‖ [rad] that ends hold_home (half a count: zero counts, SPEC ‖e‖ < 1e-5)",
+    "settle_samples": "samples that ‖e‖ < tol must hold in a row to reach done",
+    "hold_timeout": "a hold phase longer than this fails homing [s]",
+    "i_rate_min": "least integral rate at rest toward a known breakaway [N·m/s] (sub-count "
+                  "micro-steps)",
+    "i_rate_fast": "integral rate at rest while the breakaway torque in that direction is "
+                   "unknown [N·m/s]",
+    "stick_samples": "samples without a count change after which a joint is at rest",
+    "preload_margin": "preload: the integral jumps to the breakaway torque minus this [N·m]",
+    "release_ratio": "release the breakaway torque after this fraction of the error",
+    "brake_drop": "release level below the breakaway torque until the stiction band is "
+                  "learned [N·m] (about the Coulomb friction)",
+    "release": "breakaway release on (off: plain ramp, for comparison)",
+    "preload": "preload on (off: ramp from the hold torque, for comparison)",
+    "tau_max": "torque limit per joint [N·m]",
+    "i_limit": "limit of the integral term per joint [N·m]",
+}
 
 
 @dataclass
 class HomingConfig:
-    """Gains in torque units (N·m/rad, N·m·s/rad, N·m/(rad·s)), speeds rad/s, angles rad."""
+    """Homing parameters; defaults are config/homing.yaml's (a unit test keeps them equal,
+    the comments there say why each value). Gains in torque units."""
 
-    kp: np.ndarray = field(default_factory=lambda: np.array([130.0, 130.0, 50.0]))
-    kd: np.ndarray = field(default_factory=lambda: np.array([2.0, 2.0, 0.7]))
-    ki: np.ndarray = field(default_factory=lambda: np.array([175.0, 275.0, 175.0]))
-    search_speed: np.ndarray = field(default_factory=lambda: np.array([0.3, 0.5, 0.5]))
-    delta: np.ndarray = field(default_factory=lambda: np.zeros(3))  # δθ: home − Z-pulse angle
-    home: np.ndarray = field(default_factory=lambda: np.array([0.0, -math.pi / 2, 0.0]))
-    tol: float = 1e-5          # ‖e‖ [rad] that ends the final hold (at home)
-    tol_search: float = 1e-3   # ‖e‖ [rad] that ends the holds at the sensor and the Z-pulse
-    # (relaxed, as the source recommends: their precision does not matter, only the latched
-    # Z-pulse angle and the final hold do)
-    sequential: bool = True    # links 2, 3 start searching once link 1 is at its sensor
-    # (their sensors cannot see them before; saves up to a turn of links 2 and 3)
-    settle_samples: int = 20   # ‖e‖ < tol must hold this many consecutive samples
-    move_time: float = 1.0     # cosine profile to home [s]
-    hold_timeout: float = 10.0  # a hold phase longer than this fails homing [s]
-    search_timeout: float = 60.0  # a search phase longer than this fails homing [s]
-    tau_max: np.ndarray = field(default_factory=lambda: np.array([60.0, 30.0, 15.0]))
-    # Least rate [N·m/s] at which the integral moves while e != 0 in the holds: Ki·e alone
-    # is far too slow to cross a static-friction band when e is a few encoder counts.
-    i_rate_min: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0]))
-    i_limit: np.ndarray = field(default_factory=lambda: np.array([20.0, 25.0, 10.0]))  # |Ki ∫e| cap [N·m]
+    # --- search phases ---
+    kp: np.ndarray = _v3(130.0, 130.0, 50.0)
+    kd: np.ndarray = _v3(12.0, 14.0, 3.5)
+    ki: np.ndarray = _v3(175.0, 275.0, 175.0)
+    search_speed: np.ndarray = _v3(2.0, 2.0, 2.0)
+    search_accel: np.ndarray = _v3(10.0, 10.0, 10.0)
+    sequential: bool = True
+    gate_tol: float = 0.01
+    i_rate_search: np.ndarray = _v3(5.0, 5.0, 2.0)
+    tol_search: float = 0.01
+    tol_z: float = 0.03
+    v_rest: float = 0.05
+    settle_search: int = 20
+    search_timeout: float = 20.0
+    # --- geometry ---
+    delta: np.ndarray = _v3(0.0437, 0.0281, 0.0619)
+    home: np.ndarray = _v3(0.0, -math.pi / 2, 0.0)
+    resolution: np.ndarray = _v3(1e-5, 1e-5, 1e-5)
+    # --- precision phases ---
+    kp_hold: np.ndarray = _v3(1000.0, 1000.0, 400.0)
+    kd_hold: np.ndarray = _v3(20.0, 15.0, 4.0)
+    ki_hold: np.ndarray = _v3(10000.0, 10000.0, 4000.0)
+    move_time: float = 0.5
+    tol: float = 5e-6
+    settle_samples: int = 100
+    hold_timeout: float = 10.0
+    i_rate_min: np.ndarray = _v3(2.0, 2.0, 1.0)
+    i_rate_fast: np.ndarray = _v3(10.0, 10.0, 5.0)
+    stick_samples: int = 10
+    preload_margin: np.ndarray = _v3(0.08, 0.05, 0.03)
+    release_ratio: float = 0.5
+    brake_drop: np.ndarray = _v3(1.2, 0.8, 0.3)
+    release: bool = True
+    preload: bool = True
+    # --- limits ---
+    tau_max: np.ndarray = _v3(60.0, 30.0, 15.0)
+    i_limit: np.ndarray = _v3(20.0, 25.0, 10.0)
 
     @classmethod
     def from_dict(cls, d: dict) -> "HomingConfig":
-        known = set(cls.__dataclass_fields__)
-        bad = set(d) - known
+        known = {f.name for f in fields(cls)}
+        bad = sorted(set(d) - known)
         if bad:
-            raise HomingError(f"unknown homing parameter(s) {sorted(bad)}; known: {sorted(known)}")
-        c = cls(**{k: v for k, v in d.items()})
+            raise HomingError(bad[0], f"is not a homing parameter (known: {sorted(known)})")
+        c = cls(**d)
         c.validate()
         return c
 
+    def to_dict(self) -> dict:
+        """Plain values (lists for vectors), as in config/homing.yaml."""
+        out = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = v.tolist() if isinstance(v, np.ndarray) else v
+        return out
+
     def validate(self) -> None:
-        for name in ("kp", "ki", "search_speed", "tau_max"):
-            setattr(self, name, _vec3(name, getattr(self, name), positive=True))
-        for name in ("kd", "i_limit", "i_rate_min"):
-            setattr(self, name, _vec3(name, getattr(self, name), nonneg=True))
-        for name in ("delta", "home"):
-            setattr(self, name, _vec3(name, getattr(self, name)))
-        for name in ("tol", "tol_search", "move_time", "hold_timeout", "search_timeout"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise HomingError(f"{name} must be a finite number > 0, got {v!r}")
-        if int(self.settle_samples) != self.settle_samples or self.settle_samples < 1:
-            raise HomingError(f"settle_samples must be a whole number >= 1, got {self.settle_samples!r}")
+        """Normalise and check every field; HomingError names the field and joint."""
+        for f in fields(self):
+            name, v = f.name, getattr(self, f.name)
+            kind = _KINDS[name]
+            if kind in ("pos3", "nonneg3", "any3"):
+                setattr(self, name, _vec3(name, v, kind))
+            elif kind in ("pos", "ratio"):
+                if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) \
+                        or not math.isfinite(v) or not v > 0 or (kind == "ratio" and v > 1):
+                    rule = "in (0, 1]" if kind == "ratio" else "> 0"
+                    raise HomingError(name, f"must be a finite number {rule}, got {v!r}")
+                setattr(self, name, float(v))
+            elif kind == "count":
+                if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                        or not math.isfinite(v) or int(v) != v or v < 1:
+                    raise HomingError(name, f"must be a whole number >= 1, got {v!r}")
+                setattr(self, name, int(v))
+            elif kind == "bool":
+                if not isinstance(v, (bool, np.bool_)):
+                    raise HomingError(name, f"must be true or false, got {v!r}")
+                setattr(self, name, bool(v))
+        if self.tol >= self.resolution.min():
+            raise HomingError("tol", f"must be below one encoder count ({self.resolution.min():g} "
+                              f"rad): the final hold ends at zero counts, got {self.tol!r}")
+
+
+_KINDS = {
+    "kp": "pos3", "kd": "nonneg3", "ki": "pos3", "search_speed": "pos3",
+    "search_accel": "pos3", "sequential": "bool", "gate_tol": "pos",
+    "i_rate_search": "nonneg3", "tol_search": "pos", "tol_z": "pos", "v_rest": "pos",
+    "settle_search": "count", "search_timeout": "pos", "delta": "any3", "home": "any3",
+    "resolution": "pos3", "kp_hold": "pos3", "kd_hold": "nonneg3", "ki_hold": "pos3",
+    "move_time": "pos", "tol": "pos", "settle_samples": "count", "hold_timeout": "pos",
+    "i_rate_min": "pos3", "i_rate_fast": "pos3", "stick_samples": "count",
+    "preload_margin": "nonneg3", "release_ratio": "ratio", "brake_drop": "nonneg3",
+    "release": "bool", "preload": "bool", "tau_max": "pos3", "i_limit": "nonneg3",
+}
+
+
+def _vec3(name: str, v, kind: str) -> np.ndarray:
+    if isinstance(v, (bool, np.bool_, str)):
+        raise HomingError(name, f"must be a number or a list of 3 numbers, got {v!r}")
+    try:
+        a = np.broadcast_to(np.asarray(v, dtype=float), (3,)).copy()
+    except (TypeError, ValueError):
+        raise HomingError(name, f"must be a number or a list of 3 numbers, got {v!r}") from None
+    for j in range(3):
+        if not np.isfinite(a[j]):
+            raise HomingError(name, f"of joint {j + 1} must be finite, got {a[j]}")
+        if kind == "pos3" and not a[j] > 0:
+            raise HomingError(name, f"of joint {j + 1} must be > 0, got {a[j]}")
+        if kind == "nonneg3" and a[j] < 0:
+            raise HomingError(name, f"of joint {j + 1} must be >= 0, got {a[j]}")
+    return a
 
 
 class Homing:
@@ -104,29 +267,40 @@ class Homing:
 
     q: encoder angles (3,), qd: estimated speeds (3,), sensor/z_pulse: (3,) bools,
     z_latch: (3,) encoder angle at the latest Z-pulse. ``phase`` names the current
-    phase; ``offset`` is set at ``done``; ``reason`` says why at ``failed``.
+    phase (``phase_index`` its index in PHASES); ``offset`` is set at ``done``;
+    ``reason`` says why at ``failed``. ``start()`` (re)starts from wherever the arm is.
     """
 
     def __init__(self, config: HomingConfig | None = None, Ts: float = 1e-3):
-        self.cfg = config or HomingConfig()
+        self.cfg = config if config is not None else HomingConfig()
         self.cfg.validate()
         self.Ts = float(Ts)
         self.reset()
 
     def reset(self) -> None:
+        """Back to ``idle`` (no torque), everything learned forgotten."""
         self.phase = "idle"
         self.offset = None
         self.reason = ""
+        self.k_phase = 0           # sample at which the current phase began
         self.q_r = np.zeros(3)
         self.qd_r = np.zeros(3)
-        self._integ = np.zeros(3)
+        self.integ = np.zeros(3)   # integral term [N·m]
         self._moving = np.zeros(3, dtype=bool)
-        self._phase_k = 0
         self._settled = 0
-        self._z_seen = np.zeros(3, dtype=bool)
         self._z_target = np.zeros(3)
+        self._z_prev = np.full(3, math.nan)  # latched angles of the previous step
         self._move_from = np.zeros(3)
-        self._k = 0
+        self._link1_ready = False
+        # stick-slip state per joint (Python floats: cheaper than numpy for 3 values)
+        self._q_prev = [math.nan] * 3
+        self._e_prev = [0.0, 0.0, 0.0]
+        self._still = [0, 0, 0]      # samples since the count last changed
+        self._last_dir = [0, 0, 0]   # direction of the last count change (+1 / -1)
+        self._brk = [[math.nan, math.nan] for _ in range(3)]  # breakaway torque [−, +]
+        self._release_at = [-1.0, -1.0, -1.0]  # |e| at which to release (-1: not armed)
+        self.n_breakaways = [0, 0, 0]
+        self._res = [float(r) for r in self.cfg.resolution]
 
     def start(self) -> None:
         """(Re)start homing from wherever the arm is; takes effect at the next step."""
@@ -138,95 +312,223 @@ class Homing:
         """True while homing drives the arm (it keeps holding home at ``done``)."""
         return self.phase not in ("idle", "failed")
 
+    @property
+    def phase_index(self) -> int:
+        """Index of the phase in PHASES ("start" reports as search_sensor)."""
+        return PHASE_INDEX.get(self.phase, PHASE_INDEX["search_sensor"])
+
     def _enter(self, phase: str, k: int) -> None:
         self.phase = phase
-        self._phase_k = k
+        self.k_phase = k
         self._settled = 0
 
     def _elapsed(self, k: int) -> float:
-        return (k - self._phase_k) * self.Ts
+        return (k - self.k_phase) * self.Ts
 
+    # ------------------------------------------------------------------------------ step
     def step(self, k: int, q, qd, sensor, z_pulse, z_latch) -> np.ndarray:
+        """Torque (3,) [N·m] for sample k from this sample's measurements."""
         c = self.cfg
-        q = np.asarray(q, dtype=float)
         if self.phase in ("idle", "failed"):
             return np.zeros(3)
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
         if self.phase == "start":
             self.q_r = q.copy()
             self.qd_r = np.zeros(3)
-            self._integ[:] = 0.0
+            self.integ[:] = 0.0
             self._moving[:] = True
+            self._link1_ready = not c.sequential
             self._enter("search_sensor", k)
         ph = self.phase
         if ph == "search_sensor":
             hit = self._moving & np.asarray(sensor, dtype=bool)
-            self.q_r[hit] = q[hit]  # stop where the sensor fired
-            self._moving &= ~hit
-            if not self._moving.any():
-                self._integ[:] = 0.0
-                self._enter("hold_sensor", k)
-            elif self._elapsed(k) > c.search_timeout:
+            if hit.any():
+                self.q_r[hit] = q[hit]  # stop where the sensor fired
+                self._moving &= ~hit
+                if not self._moving.any():
+                    self._enter("hold_sensor", k)
+            if ph == self.phase and self._elapsed(k) > c.search_timeout:
+                waiting = c.sequential and self._moving[0]
                 return self._fail(k, "no sensor detection for joint(s) "
-                                  + ", ".join(str(j + 1) for j in np.flatnonzero(self._moving))
-                                  + f" within {c.search_timeout} s")
+                                  + ("1 (links 2, 3 wait for link 1 at its sensor)" if waiting
+                                     else _joints(self._moving))
+                                  + f" within search_timeout = {c.search_timeout:g} s")
         elif ph == "search_z":
-            hit = self._moving & np.asarray(z_pulse, dtype=bool)
+            # a pulse: its flag, or a new latched angle (a flag lost with a rejected sample)
             zl = np.asarray(z_latch, dtype=float)
-            self.q_r[hit] = zl[hit]  # the exact (latched) pulse angle
-            self._z_target[hit] = zl[hit]
-            self._moving &= ~hit
-            if not self._moving.any():
-                self._integ[:] = 0.0
-                self._enter("hold_z", k)
-            elif self._elapsed(k) > c.search_timeout:
-                return self._fail(k, "no Z-pulse for joint(s) "
-                                  + ", ".join(str(j + 1) for j in np.flatnonzero(self._moving))
-                                  + f" within {c.search_timeout} s")
+            hit = self._moving & (np.asarray(z_pulse, dtype=bool)
+                                  | ((zl != self._z_prev) & (zl == zl)))
+            if hit.any():
+                self.q_r[hit] = zl[hit]  # the exact (latched) pulse angle
+                self._z_target[hit] = zl[hit]
+                self._moving &= ~hit
+                if not self._moving.any():
+                    self._enter("hold_z", k)
+            if ph == self.phase and self._elapsed(k) > c.search_timeout:
+                return self._fail(k, "no Z-pulse for joint(s) " + _joints(self._moving)
+                                  + f" within search_timeout = {c.search_timeout:g} s")
         elif ph == "move_home":
             s = min(self._elapsed(k) / c.move_time, 1.0)
             goal = self._z_target + c.delta
             span = goal - self._move_from
             # cosine (cycloidal) profile: zero speed and acceleration at both ends
             self.q_r = self._move_from + span * (s - math.sin(2 * math.pi * s) / (2 * math.pi))
-            self.qd_r = span * (1 - math.cos(2 * math.pi * s)) / c.move_time
+            self.qd_r = span * ((1 - math.cos(2 * math.pi * s)) / c.move_time)
             if s >= 1.0:
+                self.q_r = goal
                 self.qd_r = np.zeros(3)
-                self._integ[:] = 0.0
                 self._enter("hold_home", k)
-        # moving joints follow a negative ramp
-        if ph in ("search_sensor", "search_z"):
+        if ph in ("search_sensor", "search_z"):  # moving joints follow a negative ramp
             going = self._moving.copy()
-            if ph == "search_sensor" and c.sequential and self._moving[0]:
-                going[1:] = False  # links 2, 3 wait for link 1 at its sensor
-            self.qd_r = np.where(going, -c.search_speed, 0.0)
+            if ph == "search_sensor" and c.sequential and not self._link1_ready:
+                # links 2, 3 start once link 1 is at its sensor (their sensors are gated by
+                # link 1): detected, near its detection angle and close to rest
+                self._link1_ready = (not self._moving[0]
+                                     and abs(self.q_r[0] - q[0]) < c.gate_tol
+                                     and abs(qd[0]) < 10 * c.gate_tol)
+                if not self._link1_ready:
+                    going[1:] = False
+            # speed ramped up at search_accel; stopped joints hold their detection angle
+            self.qd_r = np.where(going, np.maximum(self.qd_r - c.search_accel * self.Ts,
+                                                   -c.search_speed), 0.0)
             self.q_r = self.q_r + self.qd_r * self.Ts
+        self._z_prev[:] = z_latch
         e = self.q_r - q
-        ed = self.qd_r - np.asarray(qd, dtype=float)
-        pid = ph in ("hold_sensor", "hold_z", "hold_home", "move_home", "done")  # done: keep holding
-        if pid:
-            rate = c.ki * e
-            rate = np.where(np.abs(rate) < c.i_rate_min, c.i_rate_min * np.sign(e), rate)
-            self._integ = np.clip(self._integ + rate * self.Ts, -c.i_limit, c.i_limit)
-        tau = c.kp * e + c.kd * ed + (self._integ if pid else 0.0)
+        if ph in _SEARCH_GAINS:
+            kp, kd = c.kp, c.kd
+            if ph != "search_z":  # search_z: PD only (every joint moves or just stopped)
+                rate = c.ki * e
+                if ph != "hold_z":  # least rate: cross the stiction band of the soft gains
+                    rate = np.where(np.abs(rate) < c.i_rate_search,
+                                    c.i_rate_search * np.sign(e), rate)
+                if ph == "search_sensor":  # integral for the joints stopped at their sensor
+                    rate[self._moving] = 0.0
+                self.integ = np.clip(self.integ + rate * self.Ts, -c.i_limit, c.i_limit)
+            self._track_rest(q, e)
+        else:
+            kp, kd = c.kp_hold, c.kd_hold
+            if ph in _STICK:
+                self._stick_slip(q, e)
+            else:  # move_home
+                self.integ = np.clip(self.integ + c.ki_hold * e * self.Ts, -c.i_limit, c.i_limit)
+                self._track_rest(q, e)
+        tau = kp * e + kd * (self.qd_r - qd) + self.integ
         if ph in ("hold_sensor", "hold_z", "hold_home"):
-            tol = c.tol if ph == "hold_home" else c.tol_search
-            self._settled = self._settled + 1 if np.linalg.norm(e) < tol else 0
-            if self._settled >= c.settle_samples:
+            en = math.sqrt(float(e @ e))
+            if ph == "hold_home":
+                tol, n = c.tol, c.settle_samples
+                ok = en < tol
+            else:  # the search holds: close enough and at rest
+                tol, n = (c.tol_search if ph == "hold_sensor" else c.tol_z), c.settle_search
+                ok = en < tol and math.sqrt(float(qd @ qd)) < c.v_rest
+            self._settled = self._settled + 1 if ok else 0
+            if self._settled >= n:
                 if ph == "hold_sensor":
                     self._moving[:] = True
                     self._enter("search_z", k)
                 elif ph == "hold_z":
-                    self._move_from = self.q_r.copy()
+                    # start the move where the joints stand: no torque step at the switch
+                    # to the stiff gains
+                    self._move_from = q.copy()
                     self._enter("move_home", k)
                 else:
                     self.offset = c.home - (self._z_target + c.delta)
                     self._enter("done", k)
             elif self._elapsed(k) > c.hold_timeout:
-                return self._fail(k, f"{ph}: ‖e‖ = {np.linalg.norm(e):.3g} rad did not settle below "
-                                  f"{tol} rad within {c.hold_timeout} s")
+                return self._fail(k, f"{ph}: ‖e‖ = {en:.3g} rad did not settle below {tol:g} "
+                                  f"rad within hold_timeout = {c.hold_timeout:g} s")
         return np.clip(tau, -c.tau_max, c.tau_max)
 
     def _fail(self, k: int, reason: str) -> np.ndarray:
         self.reason = reason
         self._enter("failed", k)
         return np.zeros(3)
+
+    # ------------------------------------------------------------------ stick-slip logic
+    def _track_rest(self, q, e) -> None:
+        """Keep the at-rest counters current outside the stick-slip phases."""
+        for j in range(3):
+            qj = float(q[j])
+            qp = self._q_prev[j]
+            if qj == qp:
+                self._still[j] += 1
+            else:
+                if qp == qp:
+                    self._last_dir[j] = 1 if qj > qp else -1
+                self._still[j] = 0
+            self._q_prev[j] = qj
+            self._e_prev[j] = float(e[j])
+
+    def _stick_slip(self, q, e) -> None:
+        """Integral of hold_home and done: ramp while at rest, release after breakaway and
+        on arrival, preload when at rest again (see the module docstring)."""
+        c = self.cfg
+        Ts = self.Ts
+        integ = self.integ
+        for j in range(3):
+            qj = float(q[j])
+            ej = float(e[j])
+            ij = float(integ[j])
+            half = 0.5 * self._res[j]
+            brk = self._brk[j]
+            ep = self._e_prev[j]
+            qp = self._q_prev[j]
+            if qj != qp:  # the count changed
+                d = 1 if qj > qp else 0  # direction of the motion (index into brk)
+                toward = abs(ep) >= half and (ep > 0.0) == (d == 1)
+                if self._still[j] >= c.stick_samples:  # breakaway from rest
+                    brk[d] = float(c.kp_hold[j]) * ep + ij  # total torque that broke it loose
+                    self.n_breakaways[j] += 1
+                    # release once it has covered release_ratio of its error (an error of
+                    # one or two counts: at the first count)
+                    n = math.floor((1.0 - c.release_ratio) * abs(ep) / self._res[j] + 0.5)
+                    self._release_at[j] = n * self._res[j] if toward else -1.0
+                if c.release and toward and (abs(ej) < half
+                                             or abs(ej) <= self._release_at[j] + half):
+                    ij = self._brake_level(j, d, ij)  # friction stops it
+                    self._release_at[j] = -1.0
+                self._still[j] = 0
+                self._last_dir[j] = 1 if d else -1
+            else:
+                self._still[j] += 1
+                if self._still[j] == c.stick_samples and c.preload and abs(ej) >= half:
+                    # just came to rest short of the target: jump to just below the
+                    # remembered breakaway torque of this direction
+                    d = 1 if ej > 0.0 else 0
+                    b = brk[d]
+                    if b == b:
+                        m = float(c.preload_margin[j])
+                        kpe = float(c.kp_hold[j]) * ej
+                        ij = max(ij, b - m - kpe) if d else min(ij, b + m - kpe)
+            self._q_prev[j] = qj
+            self._e_prev[j] = ej
+            if abs(ej) >= half:
+                rate = float(c.ki_hold[j]) * ej
+                if self._still[j] >= c.stick_samples:  # at rest: ramp toward breakaway
+                    known = brk[1 if ej > 0.0 else 0] == brk[1 if ej > 0.0 else 0]
+                    least = float(c.i_rate_min[j] if known else c.i_rate_fast[j])
+                    if abs(rate) < least:
+                        rate = least if ej > 0.0 else -least
+                elif self._last_dir[j] == (1 if ej > 0.0 else -1):
+                    rate = 0.0  # sliding toward the target: no wind-up, the PD brakes
+                lim = float(c.i_limit[j])
+                ij = min(max(ij + rate * Ts, -lim), lim)
+            integ[j] = ij
+
+    def _brake_level(self, j: int, d: int, ij: float) -> float:
+        """Integral that stops joint j sliding in direction d (1: +): the centre of the
+        learned stiction band (the load torque) once both breakaway torques are known,
+        else ``brake_drop`` below this direction's breakaway torque (or the integral)."""
+        lo, hi = self._brk[j]
+        if lo == lo and hi == hi and lo < hi:
+            return 0.5 * (lo + hi)
+        b = hi if d else lo
+        if b != b:  # it crept here without a breakaway from rest
+            b = ij
+        drop = float(self.cfg.brake_drop[j])
+        return b - drop if d else b + drop
+
+
+def _joints(mask) -> str:
+    return ", ".join(str(j + 1) for j in np.flatnonzero(mask))
