@@ -78,7 +78,10 @@ class ComputedTorque:
             raise ModelError(f"model parameters must have {regressor.m} values, got {self.p.shape}")
         self.feedback = feedback
         self.est = estimator
-        self.tau_max = np.asarray(tau_max, dtype=float)
+        self.tau_max = np.broadcast_to(np.asarray(tau_max, dtype=float), (3,)).copy()
+        if not np.all(self.tau_max > 0):
+            raise ModelError(f"tau_max must be > 0 per joint, got {self.tau_max}")
+        self._tmax = self.tau_max.tolist()
         self.e = np.zeros(3)
         self.v = np.zeros(3)
         self.q_hat = np.zeros(3)
@@ -90,15 +93,25 @@ class ComputedTorque:
         self.feedback.reset()
 
     def step(self, y, ref, u_ilc=None) -> np.ndarray:
+        # per-sample critical path (controller_node): the saturation is done on Python
+        # floats (np.clip + np.any cost ~6 µs for 3 values, this ~1 µs)
         q, qd = self.est.update(y)
         q_r, qd_r, qdd_r = ref[0:3], ref[3:6], ref[6:9]
         e_hat = q_r - q
         w = self.feedback.step(e_hat, qd_r - qd)
-        v = qdd_r + w if u_ilc is None else qdd_r + w + u_ilc
+        v = qdd_r + w
+        if u_ilc is not None:
+            v += u_ilc
         self.est.push(v)
         tau = self.reg.R(q, qd, v) @ self.p
-        clipped = np.clip(tau, -self.tau_max, self.tau_max)
-        self.saturated = bool(np.any(clipped != tau))
+        t0, t1, t2 = tau.tolist()
+        m0, m1, m2 = self._tmax
+        if -m0 <= t0 <= m0 and -m1 <= t1 <= m1 and -m2 <= t2 <= m2:
+            self.saturated = False
+            clipped = tau
+        else:
+            self.saturated = True
+            clipped = np.clip(tau, -self.tau_max, self.tau_max)
         self.e = q_r - np.asarray(y, dtype=float)
         self.v = v
         self.q_hat, self.qd_hat = q, qd

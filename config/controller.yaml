@@ -1,0 +1,18 @@
+# ROS parameters of rrr_control/controller_node (docs/architecture.md; behaviour in
+# rrr_control/controller_core.py). Every parameter is declared with a description; a bad
+# value stops the node with one line naming it (exit code 2).
+# The key /**/controller_node applies the file to a controller_node in any namespace.
+/**/controller_node:
+  ros__parameters:
+    feedback: pd                  # pd | hinf: when no /trial says otherwise (trial field: 0 PD, 1 H-inf)
+    kp: [1000.0, 1000.0, 1000.0]  # PD [1/s^2] (SPEC §4.1)
+    kd: [63.245553203367585, 63.245553203367585, 63.245553203367585]  # 2 sqrt(1000) [1/s]
+    hinf_config: ""               # H-inf controllers YAML ("" = packaged rrr_control/config/hinf.yaml)
+    model_params: ""              # base-parameter YAML ("" = robot.yaml's physical values)
+    load: ""                      # load case of the default model: "" (robot.yaml's) | no_rod | rod | rod_payload
+    accel_std: [10.0, 10.0, 10.0]           # Kalman: unknown joint acceleration std [rad/s^2]
+    encoder_resolution: [1.0e-5, 1.0e-5, 1.0e-5]  # [rad] per count
+    delay_samples: 2              # command -> measurement delay of the loop [samples]
+    tau_max: []                   # [N·m] per joint ([] = robot.yaml's 60, 30, 15)
+    reference_timeout: 0.3        # [s] wall waiting for q_r[k]; keep below the plant's command_timeout (0.5)
+    status_period: 1.0            # [s] wall between /controller/status messages

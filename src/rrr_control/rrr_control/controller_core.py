@@ -1,0 +1,583 @@
+"""Controller-node logic without ROS (docs/architecture.md, "A trial, sample by sample").
+
+The node (controller_node.py) only validates messages and publishes; everything that
+decides what happens in sample k is here, unit-tested without DDS:
+
+- :class:`RefBuffer`: the joint references q_r[k] (9 values) by sample index, in a
+  preallocated ring (references arrive ahead of the plant; no per-sample allocation).
+- :class:`Schedule`: torque ownership, "the entry with the largest k_from <= k names the
+  owner of sample k" (ties: the one received last).
+- :func:`parse_u_ilc`: a whole-trial ILC feedforward (N, 3) with its first sample k0.
+- :class:`ControllerCore`: per /joint_states sample, decide (not owner / refuse / wait
+  for the reference / answer) and compute tau with :class:`ComputedTorque`.
+
+Decisions (documented here once, the node's docstring points here):
+
+- Ownership. Sample k is driven only if the schedule names the controller (owner 2) for
+  k. Gaining ownership (or reaching the k0 of a new trial while owning) starts a
+  *segment*: the encoder offset of the latest /homing/state (phase ``done``, finite) is
+  latched for the segment (q = encoder + offset), the Kalman filter restarts at the
+  measured angle, the feedback state is zeroed, the feedback law (trial's field, else the
+  node default) and u_ilc are chosen. Without a valid offset the sample is refused:
+  nothing is published, the error names the sample and the homing state; the next owned
+  sample tries again. A /homing/state that changes during a segment does not change the
+  latched offset (logged): the encoders keep their calibration.
+- Reference. q_r[k] from the buffer. Not there yet: wait (the sample is *pending*;
+  lock-step: the plant waits too) until it arrives, or until it is known lost, or for
+  ``reference_timeout`` wall seconds. Known lost = its /q_r message was rejected (NaN,
+  ...) or a reference ``REORDER_MARGIN`` or more samples later has arrived (references
+  are published in order): then the previous reference (all 9 values) stands in for this
+  one sample, and the loop goes on. Timeout: the last reference position is held at rest
+  (qd = qdd = 0) for the rest of the segment ("held"), an error names the sample.
+  After the trial's last sample (k0 + n - 1) the final reference position is held at
+  rest; before its k0 (ownership given early) the angle where ownership began is held.
+- u_ilc[k - k0] is applied (an acceleration, added to q̈_r + w, SPEC §4.1) only inside
+  the trial and only if the /u_ilc message's k0 and length match the trial; otherwise
+  zero, logged once per trial.
+- A bad /joint_states sample (NaN, wrong size) whose k is readable, in an owned segment:
+  the previous torque of the segment (zero at its start) is published for it so that
+  lock-step does not stall, the Kalman filter predicts without a measurement; /e and
+  /controller/state are not published for that sample (a gap in /e marks it).
+- Duplicates (the plant republishes sample 0 until a first command arrives) are answered
+  with the same command; older samples are ignored (``stale``); if the plant moves on
+  while a sample is pending (its command timed out), the pending sample is abandoned.
+"""
+from __future__ import annotations
+
+import math
+import re
+from bisect import bisect_right
+from dataclasses import dataclass
+
+import numpy as np
+
+from .computed_torque import ComputedTorque
+from .homing import PHASES, PHASE_INDEX
+
+NONE, HOMING, CONTROLLER = 0, 1, 2
+OWNER_NAMES = {NONE: "none", HOMING: "homing", CONTROLLER: "controller"}
+FEEDBACK_NAMES = {0: "pd", 1: "hinf"}
+FEEDBACK_IDS = {v: k for k, v in FEEDBACK_NAMES.items()}
+DONE = PHASE_INDEX["done"]
+
+REORDER_MARGIN = 20
+"""A missing q_r[k] counts as lost once a reference this many samples later has arrived."""
+
+# results of ControllerCore.measurement / reference_arrived / ... (what the node publishes)
+NOT_OWNER = 0   # nothing
+ANSWER = 1      # /tau, /e, /controller/state of this sample (core.tau, core.e, ...)
+WAIT = 2        # nothing yet: the reference is pending
+REFUSED = 3     # nothing: owned, but no valid homing offset
+REPEAT = 4      # the same messages as for the last sample again (duplicate k)
+STALE = 5       # nothing: older than the last sample
+HOLD_TORQUE = 6  # /tau only: core.tau (the previous torque) for this (bad) sample
+NOTHING = 7     # nothing to publish (a reference arrived that nobody waited for)
+
+COUNTERS = ("samples", "refs", "saturated", "waits", "ref_missing", "ref_timeouts", "refused",
+            "stale", "abandoned", "gaps", "bad_samples", "late_schedule", "segments")
+
+
+class ControllerError(ValueError):
+    """Bad input to the controller core; the message names what and where."""
+
+
+# --------------------------------------------------------------------------- references
+class RefBuffer:
+    """References by sample index in a ring of ``capacity`` rows (width values each).
+
+    Row of sample k lives in slot k % capacity, tagged with k. A slot may be reused once
+    its sample is older than ``k_floor`` (the current plant sample, :meth:`advance`); a
+    reference that would overwrite a still-unused one is refused (more than capacity
+    samples ahead). ``k_max`` is the largest sample index received.
+    """
+
+    def __init__(self, capacity: int = 1 << 15, width: int = 9):
+        if capacity < 2:
+            raise ControllerError(f"RefBuffer capacity must be >= 2, got {capacity}")
+        self.capacity = int(capacity)
+        self.rows = np.zeros((self.capacity, width))
+        self._tag = [-1] * self.capacity
+        self.k_max = -1
+        self.k_floor = 0
+
+    def put(self, k: int, values) -> bool:
+        """Store q_r[k]; False if k is older than k_floor (useless, ignored)."""
+        if k < self.k_floor:
+            return False
+        s = k % self.capacity
+        t = self._tag[s]
+        if t != k and t >= self.k_floor:
+            raise ControllerError(f"reference for sample {k} is {self.capacity} or more samples "
+                                  f"ahead of the unused reference of sample {t}; refused")
+        self.rows[s] = values
+        self._tag[s] = k
+        if k > self.k_max:
+            self.k_max = k
+        return True
+
+    def get(self, k: int):
+        """The row (a view) of q_r[k], or None."""
+        s = k % self.capacity
+        return self.rows[s] if self._tag[s] == k else None
+
+    def advance(self, k: int) -> None:
+        """Samples before k are past: their slots may be reused."""
+        if k > self.k_floor:
+            self.k_floor = k
+
+    def clear(self) -> None:
+        self._tag = [-1] * self.capacity
+        self.k_max = -1
+
+
+# ----------------------------------------------------------------------------- schedule
+class Schedule:
+    """Owner of sample k: the entry with the largest k_from <= k (ties: latest received)."""
+
+    def __init__(self):
+        self.k_from: list[int] = []
+        self.owners: list[int] = []
+
+    def add(self, k_from: int, owner: int) -> None:
+        if owner not in OWNER_NAMES:
+            raise ControllerError(f"schedule owner {owner} is not one of {sorted(OWNER_NAMES)}")
+        i = bisect_right(self.k_from, k_from)
+        self.k_from.insert(i, int(k_from))
+        self.owners.insert(i, int(owner))
+
+    def owner(self, k: int) -> int:
+        i = bisect_right(self.k_from, k) - 1
+        return self.owners[i] if i >= 0 else NONE
+
+    def prune(self, k: int) -> None:
+        """Forget entries that no sample >= k can select (keeps the one in force at k)."""
+        i = bisect_right(self.k_from, k) - 1
+        if i > 0:
+            del self.k_from[:i]
+            del self.owners[:i]
+
+
+# --------------------------------------------------------------------------- trial, ILC
+@dataclass(frozen=True)
+class Trial:
+    trial_id: int
+    k0: int
+    n: int
+    feedback: int  # 0 PD, 1 H-inf
+
+    @property
+    def last(self) -> int:
+        return self.k0 + self.n - 1
+
+    def __str__(self) -> str:
+        return (f"trial {self.trial_id} (samples {self.k0}..{self.last}, "
+                f"{FEEDBACK_NAMES[self.feedback]})")
+
+
+def _index(v: float, what: str, lo: int = 0) -> int:
+    if not (isinstance(v, (int, float)) and math.isfinite(v) and v == int(v) and v >= lo):
+        raise ControllerError(f"{what} = {v!r} is not an integer >= {lo}")
+    return int(v)
+
+
+def make_trial(trial_id, k0, n, feedback) -> Trial:
+    """A validated Trial from the four /trial values (floats from the message)."""
+    fb = _index(feedback, "data[3] (feedback)")
+    if fb not in FEEDBACK_NAMES:
+        raise ControllerError(f"data[3] (feedback) = {feedback!r} is not 0 (PD) or 1 (H-inf)")
+    return Trial(_index(trial_id, "data[0] (trial_id)"), _index(k0, "data[1] (k0)"),
+                 _index(n, "data[2] (n)", lo=1), fb)
+
+
+@dataclass(frozen=True)
+class UIlc:
+    k0: int
+    u: np.ndarray  # (N, 3)
+
+    @property
+    def n(self) -> int:
+        return self.u.shape[0]
+
+
+_K0_LABEL = re.compile(r"^\s*k0\s*=\s*(\d+)\s*$")
+
+
+def parse_u_ilc(data, dims) -> UIlc:
+    """The u_ilc of a /u_ilc message: ``data`` (3N values, row-major (N, 3)), ``dims`` a
+    list of (label, size, stride) of ``layout.dim``: dim[0] label 'k0=<first sample>',
+    size N; dim[1] size 3 (rrr_common.topics.U_ILC)."""
+    if len(dims) != 2:
+        raise ControllerError(f"layout.dim has {len(dims)} entries, expected 2 "
+                              "(dim[0] 'k0=<first sample>' size N, dim[1] 'joint' size 3)")
+    label, n, _ = dims[0]
+    m = _K0_LABEL.match(label or "")
+    if not m:
+        raise ControllerError(f"layout.dim[0].label = {label!r}, expected 'k0=<first sample>'")
+    if dims[1][1] != 3:
+        raise ControllerError(f"layout.dim[1].size = {dims[1][1]}, expected 3 (joints)")
+    if n < 1:
+        raise ControllerError(f"layout.dim[0].size = {n}, expected N >= 1 samples")
+    if len(data) != 3 * n:
+        raise ControllerError(f"data has {len(data)} values, expected 3·N = {3 * n} "
+                              f"(layout.dim[0].size N = {n})")
+    u = np.array(data, dtype=np.float64).reshape(n, 3)
+    bad = np.flatnonzero(~np.isfinite(u.ravel()))
+    if bad.size:
+        i = int(bad[0])
+        raise ControllerError(f"data[{i}] (sample k0+{i // 3}, joint {i % 3 + 1}) is "
+                              f"{'NaN' if u.ravel()[i] != u.ravel()[i] else 'infinite'}")
+    return UIlc(int(m.group(1)), u)
+
+
+# ---------------------------------------------------------------------------- the core
+class ControllerCore:
+    """Per-sample decisions of the controller node (module docstring) around a
+    ComputedTorque ``ct``. ``feedbacks`` maps 0 (PD) and 1 (H-inf) to feedback objects;
+    ``default_feedback`` is used when no trial says otherwise.
+
+    After ANSWER: ``tau`` (3,), ``e`` (3,), ``q_hat``, ``qd_hat``, ``v``, ``u`` (3,) describe
+    the sample ``k_last``. ``events`` collects (level, key, text) for the node to log
+    (level "info" | "warn" | "error"; key groups messages for throttling); ``n`` counts.
+    """
+
+    def __init__(self, ct: ComputedTorque, feedbacks: dict, default_feedback: int = 0,
+                 reference_timeout: float = 0.3, capacity: int = 1 << 15):
+        if default_feedback not in feedbacks:
+            raise ControllerError(f"default feedback {default_feedback} has no controller")
+        if not reference_timeout > 0:
+            raise ControllerError(f"reference_timeout must be > 0, got {reference_timeout}")
+        self.ct = ct
+        self.feedbacks = dict(feedbacks)
+        self.default_feedback = int(default_feedback)
+        self.reference_timeout = float(reference_timeout)
+        self.refs = RefBuffer(capacity)
+        self.schedule = Schedule()
+        self.trial: Trial | None = None
+        self.u_ilc: UIlc | None = None
+        self.events: list[tuple[str, str, str]] = []
+        self.n = {c: 0 for c in COUNTERS}
+        # homing calibration
+        self.homing_offset = np.full(3, np.nan)
+        self.offset_valid = False
+        self.homing_desc = "no /homing/state received"
+        # per-sample state
+        self.k_last = -1
+        self._answered = False
+        self.owning = False
+        self.seg_k0 = -1
+        self.seg_trial: Trial | None = None
+        self.seg_feedback = self.default_feedback
+        self.u_active: UIlc | None = None
+        self.offset = np.zeros(3)
+        self.held = False          # reference timeout: holding for the rest of the segment
+        self._after_end = False
+        self._before_logged = False
+        self.pending_k = -1
+        self.pending_y = np.zeros(3)
+        self.pending_t = 0.0
+        self._lost: set[int] = set()
+        self.hold_row = np.zeros(9)   # [q_hold, 0, 0]: held at rest
+        self.last_ref = np.zeros(9)   # the reference of the previous answered sample
+        self._q = np.zeros(3)
+        self.tau = np.zeros(3)
+        self.e = np.zeros(3)
+        self.q_hat = np.zeros(3)
+        self.qd_hat = np.zeros(3)
+        self.v = np.zeros(3)
+        self.u = np.zeros(3)
+        self._zero3 = np.zeros(3)
+        self._zero3.flags.writeable = False
+        self.ref_used = None          # the 9-vector used for the last answer
+
+    # ---------------------------------------------------------------- slow inputs
+    def _event(self, level: str, key: str, text: str) -> None:
+        self.events.append((level, key, text))
+
+    def set_homing(self, k: int, phase: int, offsets) -> None:
+        """A /homing/state [k, phase, offset1..3]."""
+        if phase not in range(len(PHASES)):
+            raise ControllerError(f"data[1] (phase) = {phase!r} is not an index of "
+                                  f"rrr_control.homing.PHASES (0..{len(PHASES) - 1})")
+        phase = int(phase)
+        off = np.asarray(offsets, dtype=float)
+        valid = phase == DONE and bool(np.all(np.isfinite(off)))
+        self.homing_desc = (f"phase {PHASES[phase]} since sample {k}, offset "
+                            f"{np.array2string(off, precision=6)}")
+        if self.owning and (not valid or not np.array_equal(off, self.offset)):
+            self._event("warn", "homing", f"/homing/state changed while the controller owns "
+                        f"the arm ({self.homing_desc}); keeping the offset latched at sample "
+                        f"{self.seg_k0} for this ownership")
+        self.offset_valid = valid
+        if valid:
+            self.homing_offset = off.copy()
+
+    def add_schedule(self, k_from: int, owner: int) -> None:
+        self.schedule.add(k_from, owner)
+        if k_from <= self.k_last:
+            self.n["late_schedule"] += 1
+            self._event("error", "schedule", f"schedule entry [k_from {k_from}, owner "
+                        f"{OWNER_NAMES[owner]}] arrived late, at sample {self.k_last} (a fault: "
+                        "the trial must be aborted); applied from the next sample")
+        if self.k_last >= 0:
+            self.schedule.prune(min(self.k_last, k_from))
+
+    def set_trial(self, trial: Trial) -> None:
+        if trial == self.trial:
+            return
+        self.trial = trial
+        self._event("info", "trial", f"{trial} received")
+        if self.owning and self.seg_trial is not None and trial.k0 <= self.k_last <= trial.last:
+            self._event("warn", "trial", f"{trial} replaces {self.seg_trial} during its samples; "
+                        "it takes effect at the next sample")
+
+    def set_u_ilc(self, u: UIlc) -> None:
+        self.u_ilc = u
+        self._event("info", "u_ilc", f"u_ilc received: {u.n} samples from k0 = {u.k0}")
+        if self.owning and self.seg_trial is not None:
+            self._select_u_ilc(self.seg_trial, late=True)
+
+    def _select_u_ilc(self, trial: Trial, late: bool = False) -> None:
+        u = self.u_ilc
+        self.u_active = None
+        if u is None:
+            self._event("info", "u_ilc", f"{trial}: no u_ilc, applying zero")
+        elif u.k0 != trial.k0 or u.n != trial.n:
+            self._event("error", "u_ilc", f"{trial}: u_ilc (k0 = {u.k0}, {u.n} samples) does not "
+                        f"match the trial (k0 = {trial.k0}, n = {trial.n}); applying zero")
+        else:
+            self.u_active = u
+            when = f" from sample {self.k_last + 1} (it arrived during the trial)" if late else ""
+            self._event("warn" if late else "info", "u_ilc",
+                        f"{trial}: applying u_ilc (max |u| {np.abs(u.u).max():.4g} rad/s²){when}")
+
+    # ----------------------------------------------------------------- references
+    def put_reference(self, k: int, row, now: float = 0.0) -> int:
+        """A valid /q_r [k, q, qd, qdd]; answers a pending sample if it resolves it."""
+        self.refs.put(k, row)
+        self.n["refs"] += 1
+        pk = self.pending_k
+        if pk >= 0 and (k == pk or k >= pk + REORDER_MARGIN):
+            return self._resolve_pending()
+        return NOTHING
+
+    def reference_rejected(self, k: int | None) -> int:
+        """A /q_r message for sample k was rejected (its reference is lost)."""
+        if k is None or k < self.k_last:
+            return NOTHING
+        self._lost.add(k)
+        if k == self.pending_k:
+            return self._resolve_pending()
+        return NOTHING
+
+    def _resolve_pending(self) -> int:
+        k = self.pending_k
+        ref = self._reference(k)
+        if ref is None:  # not resolved (cannot happen from the callers; keep waiting)
+            return NOTHING
+        self.pending_k = -1
+        self._compute(k, self.pending_y, ref)
+        return ANSWER
+
+    def check_timeout(self, now: float) -> int:
+        """Called periodically: a pending sample older than reference_timeout is answered
+        with the last reference position held at rest (for the rest of the segment)."""
+        k = self.pending_k
+        if k < 0 or now - self.pending_t < self.reference_timeout:
+            return NOTHING
+        self.n["ref_timeouts"] += 1
+        self._hold(self.last_ref[:3])
+        self.held = True
+        self._event("error", "ref_timeout", f"no q_r for sample {k} within reference_timeout "
+                    f"{self.reference_timeout:g} s: holding the last reference position "
+                    f"{np.array2string(self.hold_row[:3], precision=5)} at rest for the rest of "
+                    "this ownership")
+        self.pending_k = -1
+        self._compute(k, self.pending_y, self.hold_row)
+        return ANSWER
+
+    def _hold(self, q) -> None:
+        self.hold_row[:3] = q
+        self.hold_row[3:] = 0.0
+
+    def _reference(self, k: int):
+        """The 9-vector for owned sample k, or None (wait)."""
+        if self.held:
+            return self.hold_row
+        st = self.seg_trial
+        if st is not None and k > st.last:
+            if not self._after_end:
+                self._after_end = True
+                final = self.refs.get(st.last)
+                self._hold(final[:3] if final is not None else self.last_ref[:3])
+                self._event("info", "trial_end", f"{st} ended: holding its final reference "
+                            f"{np.array2string(self.hold_row[:3], precision=5)} at rest from "
+                            f"sample {k}")
+            return self.hold_row
+        r = self.refs.get(k)
+        if r is not None:
+            return r
+        if st is None and self.trial is not None and k < self.trial.k0:
+            if not self._before_logged:
+                self._before_logged = True
+                self._event("warn", "before_trial", f"owning sample {k} before {self.trial} "
+                            "starts: holding the angle where ownership began")
+            return self.hold_row
+        if k in self._lost or self.refs.k_max >= k + REORDER_MARGIN:
+            self.n["ref_missing"] += 1
+            why = "was rejected" if k in self._lost else (
+                f"did not arrive (references up to sample {self.refs.k_max} did)")
+            self._event("error", "ref_missing", f"q_r for sample {k} {why}: using the previous "
+                        "reference for this sample")
+            self._lost.discard(k)
+            return self.last_ref
+        return None
+
+    # -------------------------------------------------------------------- samples
+    def owner(self, k: int) -> int:
+        return self.schedule.owner(k)
+
+    def measurement(self, k: int, y, now: float = 0.0) -> int:
+        """A valid /joint_states sample k with encoder angles y (3,)."""
+        if k <= self.k_last:
+            if k < self.k_last:
+                self.n["stale"] += 1
+                return STALE
+            if self._answered:
+                return REPEAT
+            if self.pending_k == k:
+                return WAIT
+        elif self.pending_k >= 0:
+            self.n["abandoned"] += 1
+            self._event("error", "abandoned", f"sample {self.pending_k} abandoned: the plant "
+                        f"moved on to sample {k} before q_r[{self.pending_k}] arrived")
+            self.pending_k = -1
+        if self.owning and k > self.k_last + 1:
+            self.n["gaps"] += 1
+            self._event("warn", "gap", f"samples {self.k_last + 1}..{k - 1} were not received")
+        self.k_last = k
+        self._answered = False
+        self.refs.advance(k)
+        if self._lost:
+            self._lost = {j for j in self._lost if j >= k}
+        if self.schedule.owner(k) != CONTROLLER:
+            if self.owning:
+                self.owning = False
+                self._event("info", "ownership", f"ownership ended at sample {k} (owner now "
+                            f"{OWNER_NAMES[self.schedule.owner(k)]})")
+            return NOT_OWNER
+        if not self.owning:
+            if not self._start_segment(k, y):
+                return REFUSED
+        else:
+            tr = self.trial
+            if tr is not None and tr is not self.seg_trial and tr.k0 <= k <= tr.last:
+                if k == tr.k0:  # the next trial starts while the controller owns: restart
+                    self._start_segment(k, y, keep_offset=True)
+                else:
+                    self._adopt_trial(tr, k)
+        ref = self._reference(k)
+        if ref is None:
+            self.pending_k = k
+            self.pending_y[:] = y
+            self.pending_t = now
+            self.n["waits"] += 1
+            return WAIT
+        self._compute(k, y, ref)
+        return ANSWER
+
+    def bad_measurement(self, k: int | None) -> int:
+        """A rejected /joint_states message whose sample index is k (None: unreadable)."""
+        self.n["bad_samples"] += 1
+        if k is None or k <= self.k_last or not self.owning \
+                or self.schedule.owner(k) != CONTROLLER:
+            return NOTHING
+        if self.pending_k >= 0:
+            self.n["abandoned"] += 1
+            self._event("error", "abandoned", f"sample {self.pending_k} abandoned: the plant "
+                        f"moved on to sample {k} before q_r[{self.pending_k}] arrived")
+            self.pending_k = -1
+        self.k_last = k
+        self.refs.advance(k)
+        est = self.ct.est
+        if est.q is not None:  # predict without a measurement (residual ~0), same input
+            est.update(est.q + est.Ts * est.qd)
+            est.push(self.v)
+        self._answered = True
+        return HOLD_TORQUE
+
+    def _adopt_trial(self, tr: Trial, k: int) -> None:
+        """A trial that began before sample k while the controller already drove the arm
+        (its /trial came late): follow it from k without a restart (no filter reset in
+        motion), keeping the feedback law in use."""
+        self.seg_trial = tr
+        self._after_end = False
+        if tr.feedback != self.seg_feedback:
+            self._event("warn", "feedback", f"{tr} adopted at sample {k}, after its k0: keeping "
+                        f"feedback {FEEDBACK_NAMES[self.seg_feedback]} (no switch in motion)")
+        else:
+            self._event("warn", "trial", f"{tr} adopted at sample {k}, after its k0")
+        self._select_u_ilc(tr, late=True)
+
+    def _start_segment(self, k: int, y, keep_offset: bool = False) -> bool:
+        """Begin driving at sample k (module docstring, "Ownership"); False: refused."""
+        if not keep_offset:
+            if not self.offset_valid:
+                self.n["refused"] += 1
+                self._event("error", "refused", f"refusing to drive sample {k}: no valid "
+                            f"encoder offset from /homing/state ({self.homing_desc}); "
+                            "publishing nothing")
+                return False
+            self.offset[:] = self.homing_offset
+        self.n["segments"] += 1
+        tr = self.trial
+        self.seg_trial = tr if (tr is not None and tr.k0 <= k <= tr.last) else None
+        fb = self.seg_trial.feedback if self.seg_trial is not None else self.default_feedback
+        if fb not in self.feedbacks:
+            self._event("error", "feedback", f"feedback {FEEDBACK_NAMES.get(fb, fb)} is not "
+                        f"available; using {FEEDBACK_NAMES[self.default_feedback]}")
+            fb = self.default_feedback
+        self.seg_feedback = fb
+        self.ct.feedback = self.feedbacks[fb]
+        self.ct.reset()  # Kalman restarts at the first (this) measurement; feedback state 0
+        np.add(y, self.offset, out=self._q)
+        self._hold(self._q)
+        self.last_ref[:] = self.hold_row
+        self.held = False
+        self._after_end = False
+        self._before_logged = False
+        self.tau[:] = 0.0
+        self.v[:] = 0.0
+        self.u_active = None
+        self.owning = True
+        self.seg_k0 = k
+        what = str(self.seg_trial) if self.seg_trial is not None else "no trial running"
+        self._event("info", "ownership", f"driving from sample {k}: {what}, feedback "
+                    f"{FEEDBACK_NAMES[fb]}, offset {np.array2string(self.offset, precision=6)}")
+        if self.seg_trial is not None:
+            self._select_u_ilc(self.seg_trial)
+        return True
+
+    def _compute(self, k: int, y, ref) -> None:
+        q = self._q
+        np.add(y, self.offset, out=q)
+        u = None
+        ua = self.u_active
+        if ua is not None:
+            i = k - ua.k0
+            if 0 <= i < ua.u.shape[0] and not self._after_end and not self.held:
+                u = ua.u[i]
+        ct = self.ct
+        tau = ct.step(q, ref, u)
+        self.tau = tau
+        self.e = ct.e
+        self.q_hat = ct.q_hat
+        self.qd_hat = ct.qd_hat
+        self.v = ct.v
+        self.u = self._zero3 if u is None else u
+        if ct.saturated:
+            self.n["saturated"] += 1
+        if ref is not self.last_ref and ref is not self.hold_row:
+            self.last_ref[:] = ref
+        self.ref_used = ref
+        self.n["samples"] += 1
+        self._answered = True

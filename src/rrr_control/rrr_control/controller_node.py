@@ -1,0 +1,387 @@
+"""controller_node: computed-torque control of the trial references (SPEC §4.1, §4.2).
+
+Thin node (docs/development.md): parameters, topics, QoS, timers. What happens in each
+sample (ownership, calibration, waiting for references, holding, u_ilc, bad samples) is
+decided by :class:`rrr_control.controller_core.ControllerCore` — its module docstring is
+the reference for the behaviour; the torque is :class:`ComputedTorque` with PD or the
+H∞ controllers of ``rrr_control.hinf`` (per trial: /trial ``feedback`` 0 PD, 1 H∞).
+
+Topics (rrr_common.topics; docs/interfaces.md, docs/architecture.md):
+  in   /joint_states (encoder q of sample k), /q_r (references by k, buffered ahead,
+       reader depth ``Q_R_DEPTH``), /schedule (owner 2 = controller), /trial,
+       /homing/state (encoder offset at ``done``), /u_ilc (whole-trial feedforward)
+  out  /tau [k, tau] (exactly one per owned sample, same k), /e [k, q_r - q],
+       /controller/state [k, q_hat, qd_hat, v, u_ilc], and /controller/status
+       (:data:`CONTROLLER_STATUS`, JSON counters and callback timing, every
+       ``status_period`` wall seconds and at exit; final one also logged as
+       ``finished at sample N: {...}``).
+
+Every subscription is served by rrr_common.node's fast path (``hot_subscriptions``).
+The per-sample callback does no logging: the core queues events, logged after the
+answer is published, throttled per kind (1 s). Malformed messages on any topic are
+rejected (counted per topic in ``rejected``, throttled error naming topic and field)
+and never reach a torque. Wall-clock timers (steady clock, so ``use_sim_time`` changes
+nothing: the node is sample-indexed) check the reference timeout and publish the status.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+
+from rrr_common import qos as Q
+from rrr_common import topics as T
+from rrr_common.msgs import (ArrayPacker, CommandPacker, MessageError, unpack_array,
+                             unpack_joint_state)
+from rrr_common.node import publisher, run, subscription
+from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
+
+from rrr_control.computed_torque import ComputedTorque, load_model_params
+from rrr_control.controller_core import (ANSWER, FEEDBACK_IDS, HOLD_TORQUE, REPEAT,
+                                         ControllerCore, ControllerError, make_trial,
+                                         parse_u_ilc)
+from rrr_control.estimator import JointKalman
+from rrr_control.feedback import PD, DiscreteSISO
+
+try:
+    from rrr_kinematics.description import LOAD_CASES
+except ImportError:  # pragma: no cover
+    LOAD_CASES = ("no_rod", "rod", "rod_payload")
+
+NAME = "controller_node"
+
+CONTROLLER_STATUS = T.Topic(
+    "/controller/status", String, Q.STATUS,
+    description="JSON: controller_node counters (samples, rejected per topic, saturated, "
+                "waits, ...), ownership, trial, callback timing; every status_period and "
+                "at exit")
+
+Q_R_DEPTH = 2000
+"""Reader history of /q_r: references come up to ``lead`` (default 500) samples ahead,
+in bursts at a trial's start; a shallower KEEP_LAST reader would drop some."""
+SCHEDULE_DEPTH = 16
+"""Reader history of /schedule (a late joiner gets as many entries as the writer keeps)."""
+LOG_THROTTLE = 1.0   # [s] wall between log lines of one kind
+TIMING_RING = 1 << 16  # callback durations kept for the percentiles in the status
+
+
+def _with_depth(profile, depth):
+    f = getattr(Q, "with_depth", None)
+    if f is not None:
+        return f(profile, depth)
+    from rclpy.qos import QoSProfile
+    return QoSProfile(history=profile.history, depth=int(depth),
+                      reliability=profile.reliability, durability=profile.durability)
+
+
+def _vec3(text: str, pred):
+    return (f"must be 3 numbers {text}",
+            lambda v: len(v) == 3 and all(isinstance(x, float) and pred(x) for x in v))
+
+
+PARAMS = (
+    Param("feedback", "pd", "feedback law when no /trial says otherwise (a trial's feedback "
+          "field overrides it per trial: 0 PD, 1 H-inf)", one_of("pd", "hinf")),
+    Param("kp", [1000.0] * 3, "PD proportional gains per joint [1/s²] (SPEC §4.1)",
+          _vec3(">= 0", lambda x: x >= 0)),
+    Param("kd", [2.0 * math.sqrt(1000.0)] * 3, "PD derivative gains per joint [1/s]",
+          _vec3(">= 0", lambda x: x >= 0)),
+    Param("hinf_config", "", "H-inf controllers YAML for rrr_control.hinf.load_controllers "
+          "('' = the packaged rrr_control/config/hinf.yaml)"),
+    Param("model_params", "", "base-parameter YAML (computed_torque.load_model_params; "
+          "'' = robot.yaml's physical values for `load`)"),
+    Param("load", "", "load case of the default model ('' = robot.yaml's)",
+          one_of("", *LOAD_CASES)),
+    Param("accel_std", [10.0] * 3, "Kalman filter: std of the unknown joint acceleration "
+          "[rad/s²] per joint", _vec3("> 0", lambda x: x > 0)),
+    Param("encoder_resolution", [1e-5] * 3, "encoder count per joint [rad] (Kalman "
+          "measurement noise resolution²/12)", _vec3("> 0", lambda x: x > 0)),
+    Param("delay_samples", 2, "command-to-measurement delay of the loop [samples] (Kalman "
+          "known input)", at_least(0)),
+    Param("tau_max", [], "torque limits per joint [N·m] ([] = robot.yaml's tau_max)",
+          ("must be [] or 3 numbers > 0",
+           lambda v: len(v) == 0 or (len(v) == 3 and all(x > 0 for x in v))),
+          type=Parameter.Type.DOUBLE_ARRAY),
+    Param("reference_timeout", 0.3, "wall seconds to wait for q_r[k] before holding the last "
+          "reference at rest (keep it below the plant's command_timeout)", greater_than(0.0)),
+    Param("status_period", 1.0, "wall seconds between /controller/status messages",
+          greater_than(0.0)),
+)
+
+
+def _load_hinf(path: str):
+    from rrr_control import hinf  # imported here: the design module pulls in python-control
+    try:
+        ctrls = hinf.load_controllers(path or None)
+        return DiscreteSISO(ctrls)
+    except (ValueError, OSError, KeyError, TypeError) as ex:
+        raise ParameterError("hinf_config", f"= {path!r}: {ex}") from None
+
+
+class ControllerNode(Node):
+    def __init__(self):
+        super().__init__(NAME)
+        p = self.p = declare(self, PARAMS)
+        self.log = self.get_logger()
+        from rrr_kinematics.description import load_description
+        from rrr_kinematics.regressor import BaseRegressor
+        desc = load_description(load=p.load or None)
+        reg = BaseRegressor(desc)
+        try:
+            params = load_model_params(reg, p.model_params or None, load=p.load or None)
+        except ValueError as ex:
+            raise ParameterError("model_params", f"= {p.model_params!r}: {ex}") from None
+        tau_max = np.array(p.tau_max) if p.tau_max else desc.tau_max
+        est = JointKalman(T.Ts, p.encoder_resolution, p.accel_std, delay=p.delay_samples)
+        feedbacks = {0: PD(p.kp, p.kd), 1: _load_hinf(p.hinf_config)}
+        self.ct = ComputedTorque(reg, params, feedbacks[FEEDBACK_IDS[p.feedback]], est, tau_max)
+        self.core = ControllerCore(self.ct, feedbacks, FEEDBACK_IDS[p.feedback],
+                                   p.reference_timeout)
+        self.rejected = {}
+        self._last_log: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+        self.exit_code = None
+
+        # prebuilt messages
+        self.tau_pk = CommandPacker()
+        self.e_pk = ArrayPacker(T.E)
+        self.state_pk = ArrayPacker(T.CONTROLLER_STATE)
+        self.status_msg = String()
+        self._names = list(T.JOINT_NAMES)
+        self._y = np.zeros(3)  # encoder angles of the sample (reused)
+        # timing of the answering callbacks (wall: entry -> /tau sent, entry -> all sent)
+        self.t_tau = np.zeros(TIMING_RING)
+        self.t_all = np.zeros(TIMING_RING)
+        self.t_cpu = np.zeros(TIMING_RING)   # CPU time of the same (no preemption)
+        self.n_timed = 0
+
+        self.pub_tau = publisher(self, T.TAU)
+        self.pub_e = publisher(self, T.E)
+        self.pub_state = publisher(self, T.CONTROLLER_STATE)
+        self.pub_status = publisher(self, CONTROLLER_STATUS)
+        subs = [
+            subscription(self, T.HOMING_STATE, self._on_homing),
+            subscription(self, T.SCHEDULE, self._on_schedule,
+                         _with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH)),
+            subscription(self, T.TRIAL, self._on_trial),
+            subscription(self, T.U_ILC, self._on_u_ilc),
+            subscription(self, T.Q_R, self._on_q_r, _with_depth(T.Q_R.qos, Q_R_DEPTH)),
+            subscription(self, T.JOINT_STATES, self._on_js),
+        ]
+        self.hot_subscriptions = subs  # rrr_common.node fast path, in this order
+        (self.n_homing, self.n_schedule, self.n_trial, self.n_u_ilc, self.n_q_r,
+         self.n_js) = (s.topic_name for s in subs)
+        for name in (self.n_homing, self.n_schedule, self.n_trial, self.n_u_ilc, self.n_q_r,
+                     self.n_js):
+            self.rejected[name] = 0
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(min(0.02, p.reference_timeout / 5), self._on_check, clock=steady)
+        self.create_timer(p.status_period, self._publish_status, clock=steady)
+        self.t_start = time.monotonic()
+        self.log.info(f"ready: feedback {p.feedback} (PD kp {p.kp}, kd {p.kd}; H-inf orders "
+                      f"{feedbacks[1].orders}), model "
+                      f"{p.model_params or 'robot.yaml ' + desc.load}, tau_max "
+                      f"{np.array2string(np.asarray(tau_max))}, delay {p.delay_samples}, "
+                      f"reference_timeout {p.reference_timeout:g} s; waiting for "
+                      f"{self.n_schedule} to name the controller")
+
+    # --- logging (never on the fast path before the answer is out) -----------------------
+    def _say(self, level: str, key: str, text: str) -> None:
+        now = time.monotonic()
+        last = self._last_log.get(key)
+        if last is not None and now - last < LOG_THROTTLE:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        self._last_log[key] = now
+        n = self._suppressed.pop(key, 0)
+        if n:
+            text += f" (+{n} similar suppressed)"
+        if level == "error":  # one call site per severity (rclpy requires it)
+            self.log.error(text)
+        elif level == "warn":
+            self.log.warning(text)
+        else:
+            self.log.info(text)
+
+    def _drain(self) -> None:
+        ev = self.core.events
+        self.core.events = []
+        for level, key, text in ev:
+            self._say(level, key, text)
+
+    def _reject(self, name: str, ex: Exception, what: str = "") -> None:
+        self.rejected[name] += 1
+        text = str(ex) if isinstance(ex, MessageError) else f"{name}: {ex}"
+        self._say("error", "reject:" + name, f"rejected {text}{what}")
+
+    # --- per-sample path ----------------------------------------------------------------
+    def _answer(self, t0: float, c0: float) -> None:
+        core = self.core
+        k = core.k_last
+        self.pub_tau.publish(self.tau_pk.pack(k, core.tau))
+        t1 = time.perf_counter()
+        self.pub_e.publish(self.e_pk.pack(k, core.e))
+        self.pub_state.publish(self.state_pk.pack(k, core.q_hat, core.qd_hat, core.v, core.u))
+        t2 = time.perf_counter()
+        i = self.n_timed & (TIMING_RING - 1)
+        self.t_tau[i] = t1 - t0
+        self.t_all[i] = t2 - t0
+        self.t_cpu[i] = time.thread_time() - c0
+        self.n_timed += 1
+
+    def _on_js(self, msg) -> None:
+        t0 = time.perf_counter()
+        c0 = time.thread_time()
+        core = self.core
+        try:
+            # fast check of what the controller uses (stamp -> k, names, 3 finite
+            # positions; ~1 µs); anything else goes through the full validation of
+            # rrr_common.msgs for the error message (velocity/effort are not used)
+            st = msg.header.stamp
+            pos = msg.position
+            if st.nanosec % 1_000_000 == 0 and len(pos) == 3 and msg.name == self._names:
+                p0, p1, p2 = pos
+                if p0 - p0 == 0.0 and p1 - p1 == 0.0 and p2 - p2 == 0.0:  # finite
+                    k = st.sec * 1000 + st.nanosec // 1_000_000
+                    y = self._y
+                    y[0], y[1], y[2] = p0, p1, p2
+                else:
+                    k, y, _, _ = unpack_joint_state(msg, self.n_js)
+            else:
+                k, y, _, _ = unpack_joint_state(msg, self.n_js)
+        except MessageError as ex:
+            if core.bad_measurement(ex.k) == HOLD_TORQUE:
+                self.pub_tau.publish(self.tau_pk.pack(ex.k, core.tau))
+                what = f"; sample {ex.k}: published the previous torque, no /e for it"
+            else:
+                what = ""
+            self._reject(self.n_js, ex, what)
+            if core.events:
+                self._drain()
+            return
+        r = core.measurement(k, y, time.monotonic())
+        if r == ANSWER:
+            self._answer(t0, c0)
+        elif r == REPEAT:
+            self.pub_tau.publish(self.tau_pk.msg)  # the same command again (duplicate k)
+        if core.events:
+            self._drain()
+
+    def _on_q_r(self, msg) -> None:
+        t0 = time.perf_counter()
+        c0 = time.thread_time()
+        core = self.core
+        try:
+            k, row = unpack_array(msg, T.Q_R, name=self.n_q_r)
+            r = core.put_reference(k, row)
+        except MessageError as ex:
+            r = core.reference_rejected(ex.k)
+            self._reject(self.n_q_r, ex)
+        except ControllerError as ex:
+            r = 0
+            self._reject(self.n_q_r, ex)
+        if r == ANSWER:
+            self._answer(t0, c0)
+        if core.events:
+            self._drain()
+
+    def _on_check(self) -> None:
+        if self.core.check_timeout(time.monotonic()) == ANSWER:
+            self._answer(time.perf_counter(), time.thread_time())
+        if self.core.events:
+            self._drain()
+
+    # --- slow inputs --------------------------------------------------------------------
+    def _on_homing(self, msg) -> None:
+        try:
+            k, v = unpack_array(msg, T.HOMING_STATE, nan_ok=("offset1", "offset2", "offset3"),
+                                name=self.n_homing)
+            self.core.set_homing(k, v[0], v[1:4])
+        except (MessageError, ControllerError) as ex:
+            self._reject(self.n_homing, ex)
+        if self.core.events:
+            self._drain()
+
+    def _on_schedule(self, msg) -> None:
+        try:
+            k_from, v = unpack_array(msg, T.SCHEDULE, name=self.n_schedule)
+            self.core.add_schedule(k_from, v[0])
+            self._say("info", "schedule_in", f"schedule: from sample {k_from} owner {int(v[0])}")
+        except (MessageError, ControllerError) as ex:
+            self._reject(self.n_schedule, ex)
+        if self.core.events:
+            self._drain()
+
+    def _on_trial(self, msg) -> None:
+        try:
+            tid, v = unpack_array(msg, T.TRIAL, name=self.n_trial)
+            self.core.set_trial(make_trial(tid, *v.tolist()))
+        except (MessageError, ControllerError) as ex:
+            self._reject(self.n_trial, ex)
+        if self.core.events:
+            self._drain()
+
+    def _on_u_ilc(self, msg) -> None:
+        try:
+            dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
+            self.core.set_u_ilc(parse_u_ilc(msg.data, dims))
+        except ControllerError as ex:
+            self._reject(self.n_u_ilc, ex, "; u_ilc unchanged")
+        if self.core.events:
+            self._drain()
+
+    # --- status -------------------------------------------------------------------------
+    def status(self) -> dict:
+        core = self.core
+        n = min(self.n_timed, TIMING_RING)
+        timing = {}
+        for key, arr in (("tau", self.t_tau), ("callback", self.t_all),
+                         ("callback_cpu", self.t_cpu)):
+            if n:
+                a = arr[:n] * 1e6
+                timing[key] = {"mean": round(float(a.mean()), 1),
+                               "p50": round(float(np.percentile(a, 50)), 1),
+                               "p99": round(float(np.percentile(a, 99)), 1),
+                               "max": round(float(a.max()), 1)}
+        tr = core.seg_trial if core.owning else core.trial
+        return {
+            "node": NAME, "k": int(core.k_last), "owning": core.owning,
+            "trial": None if tr is None else {"id": tr.trial_id, "k0": tr.k0, "n": tr.n,
+                                              "feedback": tr.feedback},
+            "feedback": int(core.seg_feedback), "held": core.held,
+            "offset_valid": core.offset_valid, "pending": int(core.pending_k),
+            "q_r_max": int(core.refs.k_max),
+            **core.n, "rejected": sum(self.rejected.values()),
+            "rejected_by_topic": dict(self.rejected),
+            "timing_us": timing, "timed_samples": int(self.n_timed),
+        }
+
+    def _publish_status(self) -> dict:
+        s = self.status()
+        self.status_msg.data = json.dumps(s)
+        self.pub_status.publish(self.status_msg)
+        return s
+
+    def on_exit(self) -> None:
+        from rclpy import ok
+        s = self._publish_status() if ok() else self.status()
+        line = f"finished at sample {s['k']}: {json.dumps(s)}"
+        if ok():
+            self.log.info(line)
+        else:
+            print(f"[{NAME}] {line}", file=sys.stderr, flush=True)
+
+
+def main(args=None) -> int:
+    return run(ControllerNode, args, name=NAME)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,292 @@
+"""controller_node over real DDS: lock-step plant_node + controller_node + a trial feeder.
+
+The feeder (in the test process, its own rclpy context) plays homing and the trial
+runner: it publishes /homing/state ``done``, /schedule [0, 2] and /trial, and the
+references /q_r paced by the plant (up to ``LEAD`` samples ahead of each /joint_states
+sample, like trajectory_node). The plant starts at home with encoders that read absolute
+angles (encoder.offset = home), so the homing offset is zero.
+
+Checked: the controller answers every sample for > 2 s of sim time (no plant timeouts),
+the error is small and equals, to round-off, the same loop computed offline with
+ControllerCore (the node adds nothing but transport); a NaN in /q_r is rejected and the
+loop goes on; a bad parameter exits 2 naming it; without a homing offset the controller
+refuses to drive (clear error, publishes nothing).
+"""
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from rclpy.context import Context
+from rclpy.node import Node
+
+from rrr_common import qos as Q
+from rrr_common import topics as T
+from rrr_common.msgs import ArrayPacker, stamp_to_k
+from rrr_common.node import spin
+from rrr_common.testing.recorder import Recorder
+from rrr_control import controller_core as cc
+from rrr_control.controller_node import CONTROLLER_STATUS
+from rrr_kinematics import load_description
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "controller.yaml"
+HOME = np.array(load_description().home)
+LEAD = 200
+N_TRAJ = 2000   # trial samples (a 1 s move between rests)
+N = 2500        # plant samples: the trial, then 0.5 s holding its end
+
+
+def trajectory(n: int = N_TRAJ) -> np.ndarray:
+    """(n, 9) rest at home 0.1 s, cycloidal joint move over 1 s, rest at the end."""
+    span = np.array([0.6, 0.5, 0.8])
+    m = 1000
+    s = np.arange(m + 1) / m
+    q = HOME + span * (s - np.sin(2 * np.pi * s) / (2 * np.pi))[:, None]
+    qd = span * (1 - np.cos(2 * np.pi * s))[:, None]
+    qdd = span * (2 * np.pi * np.sin(2 * np.pi * s))[:, None]
+    pre = np.tile(np.r_[HOME, np.zeros(6)], (100, 1))
+    move = np.hstack([q, qd, qdd])
+    post = np.tile(np.r_[q[-1], np.zeros(6)], (n - 100 - len(move), 1))
+    return np.vstack([pre, move, post])
+
+
+class Feeder:
+    """Homing state, schedule, trial (latched) and /q_r paced by /joint_states."""
+
+    def __init__(self, ns: str, refs: np.ndarray, lead: int = LEAD, nan_at: int = -1):
+        self.refs, self.lead, self.nan_at = refs, lead, nan_at
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node("trial_feeder", namespace=ns, context=self.ctx,
+                         start_parameter_services=False, enable_rosout=False)
+        self.node.exit_code = None
+        mk = self.node.create_publisher
+        self.pub_homing = mk(T.HOMING_STATE.type, T.HOMING_STATE.ros_name, T.HOMING_STATE.qos)
+        self.pub_schedule = mk(T.SCHEDULE.type, T.SCHEDULE.ros_name, T.SCHEDULE.qos)
+        self.pub_trial = mk(T.TRIAL.type, T.TRIAL.ros_name, T.TRIAL.qos)
+        # writer history >= the burst (a KEEP_LAST writer overwrites unacknowledged samples)
+        self.pub_q_r = mk(T.Q_R.type, T.Q_R.ros_name, Q.with_depth(T.Q_R.qos, 4 * lead))
+        self.q_r = ArrayPacker(T.Q_R)
+        self.sent = -1
+        self.armed = False
+        self.lock = threading.Lock()
+        self.sub = self.node.create_subscription(T.JOINT_STATES.type, T.JOINT_STATES.ros_name,
+                                                 self._on_js, T.JOINT_STATES.qos)
+        self.node.hot_subscriptions = [self.sub]
+        self.thread = threading.Thread(target=spin, args=(self.node,), daemon=True)
+        self.thread.start()
+
+    def _array(self, topic, values):
+        msg = topic.type()
+        msg.data = [float(v) for v in values]
+        return msg
+
+    def setup(self, homing=(cc.DONE, 0.0, 0.0, 0.0), schedule=(0, cc.CONTROLLER),
+              trial=(1, 0, N_TRAJ, 0)) -> None:
+        if homing is not None:
+            self.pub_homing.publish(self._array(T.HOMING_STATE, (0, *homing)))
+        self.pub_schedule.publish(self._array(T.SCHEDULE, schedule))
+        self.pub_trial.publish(self._array(T.TRIAL, trial))
+        self.armed = True
+
+    def wait_for_plant(self, timeout: float = 30.0) -> None:
+        end = time.monotonic() + timeout
+        while self.sub.get_publisher_count() == 0:
+            assert time.monotonic() < end, "the plant never published /joint_states"
+            time.sleep(0.02)
+
+    def wait_for_controller(self, timeout: float = 30.0) -> None:
+        end = time.monotonic() + timeout
+        while self.pub_q_r.get_subscription_count() == 0:
+            assert time.monotonic() < end, "controller_node never subscribed to /q_r"
+            time.sleep(0.02)
+
+    def publish_upto(self, j: int) -> None:
+        with self.lock:
+            j = min(j, len(self.refs) - 1)
+            for k in range(self.sent + 1, j + 1):
+                msg = self.q_r.pack(k, self.refs[k])
+                if k == self.nan_at:
+                    msg = self._array(T.Q_R, (k, *self.refs[k]))
+                    msg.data[2] = float("nan")  # q2
+                self.pub_q_r.publish(msg)
+            self.sent = max(self.sent, j)
+
+    def _on_js(self, msg) -> None:
+        if self.armed:  # not before the controller listens (/q_r is VOLATILE)
+            self.publish_upto(stamp_to_k(msg.header.stamp) + self.lead)
+
+    def close(self) -> None:
+        self.node.exit_code = 0
+        self.thread.join(timeout=5.0)
+        self.node.destroy_node()
+        self.ctx.try_shutdown()
+
+
+def plant_config(tmp: Path) -> Path:
+    path = tmp / "plant_home.yaml"
+    path.write_text(yaml.safe_dump({"initial": {"q": HOME.tolist()},
+                                    "encoder": {"offset": HOME.tolist()}}))
+    return path
+
+
+RECORDED = [T.E, T.TAU, T.CONTROLLER_STATE, CONTROLLER_STATUS]
+
+
+def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DONE, 0, 0, 0),
+              plant=None, timeout=120.0, plant_first=True):
+    """``plant_first``: the plant starts first (it republishes sample 0 until a command
+    comes, so the feeder can match its /joint_states before the loop runs: it paces /q_r
+    on them); else the controller and the feeder's setup first (a plant that starts on
+    its start_timeout without any command)."""
+    refs = trajectory()
+    feeder = Feeder(nodes.ns, refs, nan_at=nan_at)
+    plant_params = {"max_samples": n, "seed": 0, "plant_config": str(plant_config(nodes.dir)),
+                    **(plant or {})}
+    try:
+        with Recorder(RECORDED, namespace=nodes.ns) as rec:
+            if plant_first:
+                p = nodes.start("plant_node", plant_params)
+                feeder.wait_for_plant()
+            c = nodes.start("controller_node", controller or {}, config=str(CONFIG))
+            feeder.wait_for_controller()
+            assert rec.wait_for_publishers([T.E, T.TAU], timeout=30)
+            time.sleep(0.5)  # let the controller's side of discovery settle too
+            feeder.setup(homing=homing, trial=(1, 0, N_TRAJ, feedback))
+            feeder.publish_upto(LEAD)
+            if not plant_first:
+                p = nodes.start("plant_node", plant_params)
+            rc = p.wait(timeout=timeout)
+            assert rc == 0, p.log()[-3000:]
+            assert c.stop() == 0, c.log()[-3000:]
+            time.sleep(0.2)
+    finally:
+        feeder.close()
+    return {"plant": p, "controller": c, "refs": refs,
+            "e": {int(m.data[0]): np.array(m.data[1:]) for m in rec.messages(T.E)},
+            "tau": [np.array(m.data) for m in rec.messages(T.TAU)],
+            "state": {int(m.data[0]): np.array(m.data[1:]) for m in
+                      rec.messages(T.CONTROLLER_STATE)},
+            "status": [json.loads(m.data) for m in rec.messages(CONTROLLER_STATUS)]}
+
+
+def offline_errors(refs: np.ndarray, n: int, feedback: int = 0) -> np.ndarray:
+    """The same loop without ROS: Plant (same config, seed 0) + ControllerCore."""
+    from rrr_control.computed_torque import ComputedTorque
+    from rrr_control.estimator import JointKalman
+    from rrr_control.feedback import PD, DiscreteSISO
+    from rrr_control.hinf import load_controllers
+    from rrr_kinematics.regressor import BaseRegressor
+    from rrr_sim.plant import Plant, PlantConfig
+    desc = load_description()
+    reg = BaseRegressor(desc)
+    plant = Plant(PlantConfig.from_dict({"initial": {"q": HOME.tolist()},
+                                         "encoder": {"offset": HOME.tolist()}}), seed=0)
+    fbs = {0: PD(), 1: DiscreteSISO(load_controllers())}
+    ct = ComputedTorque(reg, reg.base_params(), fbs[feedback],
+                        JointKalman(1e-3, 1e-5, 10.0, delay=2), desc.tau_max)
+    core = cc.ControllerCore(ct, fbs, 0)
+    core.set_homing(0, cc.DONE, np.zeros(3))
+    core.add_schedule(0, cc.CONTROLLER)
+    core.set_trial(cc.Trial(1, 0, len(refs), feedback))
+    for k, r in enumerate(refs):
+        core.put_reference(k, r)
+    m = plant.measure()
+    E = np.zeros((n, 3))
+    for k in range(n):
+        assert core.measurement(k, m.q) == cc.ANSWER
+        E[k] = core.e
+        m = plant.step(core.tau)
+    return E
+
+
+def final_status(proc) -> dict:
+    s = proc.status()
+    assert s is not None, f"no final status in the log:\n{proc.log()[-3000:]}"
+    return s
+
+
+@pytest.mark.parametrize("feedback", [0, 1], ids=["pd", "hinf"])
+def test_controller_tracks_the_plant_in_lockstep(nodes, feedback):
+    r = run_trial(nodes, feedback=feedback)
+    ps = r["plant"].status()
+    assert ps["samples"] == N and ps["timeouts"] == 0 and ps["rejected"] == 0, ps
+    s = final_status(r["controller"])
+    assert s["samples"] == N + 1 and s["rejected"] == 0, s  # samples 0..N
+    assert s["ref_missing"] == 0 and s["ref_timeouts"] == 0 and s["segments"] == 1
+    # the plant publishes samples 0..N (N steps): every one is answered
+    assert sorted(r["e"]) == list(range(N + 1)), "an /e sample is missing"
+    assert sorted(r["state"]) == list(range(N + 1))
+    E = np.array([r["e"][k] for k in range(N + 1)])
+    rms = np.sqrt((E**2).mean(axis=0))
+    bound = {0: 3e-3, 1: 6e-3}[feedback]  # RMS in the unit closed loop: PD 1-2, H-inf 1-3.3 mrad
+    assert np.all(rms < bound), rms
+    # exactly the offline loop (Plant + ControllerCore, same seed): nothing added by ROS
+    np.testing.assert_allclose(E, offline_errors(r["refs"], N + 1, feedback), rtol=0, atol=1e-9)
+    # /controller/state carries the applied (zero) u_ilc and the feedback in the status
+    assert np.all(np.array([r["state"][k][9:12] for k in range(N + 1)]) == 0.0)
+    assert r["status"] and r["status"][-1]["feedback"] == feedback
+    log = r["controller"].log()
+    assert "driving from sample 0" in log and "Traceback" not in log
+    t = s["timing_us"]
+    assert t["callback_cpu"]["p50"] < 1000.0, t  # sanity only: the real budget is measured
+    print(f"\n{'pd' if feedback == 0 else 'hinf'}: RMS e {rms}; callback [us] cpu "
+          f"{t['callback_cpu']}, wall {t['callback']}, wall to /tau {t['tau']}")
+
+
+def test_nan_reference_is_rejected_and_the_loop_goes_on(nodes):
+    k_bad = 700
+    r = run_trial(nodes, n=1500, nan_at=k_bad)
+    ps = r["plant"].status()
+    assert ps["samples"] == 1500 and ps["timeouts"] == 0 and ps["rejected"] == 0, ps
+    s = final_status(r["controller"])
+    assert s["rejected_by_topic"][nodes.ns + "/q_r"] == 1 and s["rejected"] == 1
+    assert s["ref_missing"] == 1 and s["ref_timeouts"] == 0 and not s["held"]
+    log = r["controller"].log()
+    assert f"rejected {nodes.ns}/q_r: data[2] (q2) is NaN" in log
+    assert f"q_r for sample {k_bad} was rejected: using the previous reference" in log
+    assert sorted(r["e"]) == list(range(1501))
+    E = np.array([r["e"][k] for k in range(1501)])
+    assert np.all(np.sqrt((E**2).mean(axis=0)) < 3e-3)
+
+
+def test_without_homing_offset_the_controller_refuses_to_drive(nodes):
+    n = 10
+    r = run_trial(nodes, n=n, homing=(cc.PHASE_INDEX["search_z"], np.nan, np.nan, np.nan),
+                  plant={"command_timeout": 0.2, "start_timeout": 3.0}, plant_first=False)
+    ps = r["plant"].status()
+    assert ps["samples"] == n and ps["timeouts"] == n, ps  # nobody drove the arm
+    assert r["tau"] == [] and r["e"] == {}, "the controller published without an offset"
+    s = final_status(r["controller"])
+    assert s["samples"] == 0 and s["refused"] >= n and not s["offset_valid"]
+    log = r["controller"].log()
+    assert ("refusing to drive sample 0: no valid encoder offset from /homing/state "
+            "(phase search_z since sample 0") in log
+    assert "Traceback" not in log
+
+
+@pytest.mark.parametrize("params, message", [
+    ({"reference_timeout": -1.0}, "parameter 'reference_timeout' must be > 0, got -1.0"),
+    ({"feedback": "lqr"}, "parameter 'feedback' must be one of 'pd', 'hinf', got 'lqr'"),
+    ({"kp": [1000.0, 1000.0]}, "parameter 'kp' must be 3 numbers >= 0"),
+    ({"hinf_config": "/nonexistent/hinf.yaml"}, "parameter 'hinf_config' = "
+                                                "'/nonexistent/hinf.yaml'"),
+    ({"model_params": "/nonexistent/p.yaml"}, "parameter 'model_params' = "
+                                              "'/nonexistent/p.yaml'"),
+    ({"refrence_timeout": 1.0}, "parameter 'refrence_timeout' is unknown to this node"),
+])
+def test_bad_parameter_exits_2_naming_it(nodes, params, message):
+    c = nodes.start("controller_node", params, config=str(CONFIG))
+    rc = c.wait(timeout=60)
+    log = c.log()
+    assert rc == 2, log
+    assert message in log
+    assert "Traceback" not in log
+    assert log.strip().splitlines()[-1].startswith("controller_node: ")
