@@ -217,3 +217,49 @@ def test_bad_parameters_name_parameter_and_rule(make_node, overrides, message):
         declare(make_node(**overrides), SPECS)
     assert str(ei.value).startswith(message), str(ei.value)
     assert isinstance(ei.value, ValueError)
+
+
+# --- the fast spin path -------------------------------------------------------------------------
+def test_fast_spin_serves_hot_and_other_subscriptions_and_timers():
+    import threading
+
+    from rrr_common.node import publisher, spin, subscription
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        node = Node("spin_test", namespace="/spin_test", context=ctx,
+                    start_parameter_services=False)
+        got = {"hot": [], "other": [], "timer": 0}
+        hot = subscription(node, T.TAU, lambda m: got["hot"].append(int(m.data[0])))
+        subscription(node, T.E, lambda m: got["other"].append(int(m.data[0])))
+
+        def tick():
+            got["timer"] += 1
+        node.create_timer(0.01, tick)
+        node.hot_subscriptions = [hot]
+        node.exit_code = None
+        src = Node("spin_src", namespace="/spin_test", context=ctx,
+                   start_parameter_services=False)
+        pub_hot, pub_other = publisher(src, T.TAU), publisher(src, T.E)
+        thread = threading.Thread(target=spin, args=(node,), daemon=True)
+        thread.start()
+        end = time.monotonic() + 10
+        while (pub_hot.get_subscription_count() == 0 or pub_other.get_subscription_count() == 0
+               ) and time.monotonic() < end:
+            time.sleep(0.01)
+        cmd, err = CommandPacker(), ArrayPacker(T.E)
+        n = 300  # more than the executor could serve at one callback per 10 ms poll
+        for k in range(n):
+            pub_hot.publish(cmd.pack(k, np.zeros(3)))
+            pub_other.publish(err.pack(k, np.zeros(3)))
+            time.sleep(0.0002)
+        while (len(got["hot"]) < n or len(got["other"]) < n) and time.monotonic() < end:
+            time.sleep(0.01)
+        node.exit_code = 0
+        thread.join(timeout=5)
+        assert not thread.is_alive()
+        assert (len(got["hot"]), len(got["other"])) == (n, n)
+        assert got["hot"] == list(range(n)) and got["other"] == list(range(n))
+        assert got["timer"] > 0
+    finally:
+        ctx.try_shutdown()

@@ -12,8 +12,10 @@ helpers that take a :class:`rrr_common.topics.Topic`.
   ``max_samples``). SIGINT / SIGTERM: exit 0, no traceback.
 - Fast path: if the node lists ``hot_subscriptions`` (the per-sample critical path, e.g.
   the plant's /tau), :func:`spin` serves them from one reused wait set and calls their
-  callbacks directly, with the node's timers; everything else (parameter services, ...)
-  goes through a SingleThreadedExecutor polled every 10 ms. A SingleThreadedExecutor
+  callbacks directly, with the node's timers; everything else (parameter services,
+  other subscriptions, ...) goes through a SingleThreadedExecutor drained every 10 ms
+  (every ready callback, up to 100): put every 1 kHz subscription in
+  ``hot_subscriptions``, the others see up to 10 ms latency. A SingleThreadedExecutor
   alone costs about 100 µs per callback (it rebuilds its wait set from every entity each
   time); with the fast path a plant ↔ controller ping-pong runs at about 3000-4600 round
   trips/s instead of about 1500 on this machine. ``RRR_PLAIN_EXECUTOR=1`` disables it.
@@ -32,7 +34,8 @@ import traceback
 from typing import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import (ConditionReachedException, ExternalShutdownException,
+                             ShutdownException, SingleThreadedExecutor, TimeoutException)
 from rclpy.signals import SignalHandlerGuardCondition
 
 from rrr_common.topics import Topic
@@ -96,12 +99,41 @@ def _spin_fast(node, executor, hot, poll: float = 0.01) -> None:
                         t.handle.call_timer()
                         t.callback()
             now = time.monotonic()
-            if now - last_poll >= poll:  # services, events, anything else of the node
+            if now - last_poll >= poll:  # services, events, other subscriptions, new timers
                 last_poll = now
                 if ctx.ok() and not _stop_requested(node):
-                    executor.spin_once(timeout_sec=0)
+                    _drain(executor)
+                now_timers = list(node.timers)
+                if len(now_timers) != len(timers):  # a timer was created or destroyed
+                    timers = now_timers
+                    ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
+                    tmr_ptrs = [t.handle.pointer for t in timers]
     finally:
         sigint.destroy()
+
+
+def _drain(executor, max_callbacks: int = 100) -> None:
+    """Run every callback that is ready now (at most ``max_callbacks``), without waiting.
+
+    With timeout 0 rclpy's executor yields the work of one wait and then raises
+    TimeoutException even if more is ready, so wait again until a wait finds nothing."""
+    done = 0
+    while done < max_callbacks:
+        found = False
+        while done < max_callbacks:
+            try:
+                handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0)
+            except TimeoutException:
+                break
+            except (ShutdownException, ConditionReachedException):
+                return
+            handler()
+            if handler.exception() is not None:
+                raise handler.exception()
+            found = True
+            done += 1
+        if not found:
+            return
 
 
 def spin(node, executor=None) -> None:
