@@ -7,6 +7,7 @@ PACKAGE = "rrr_kinematics"
 
 # Console scripts: each is a node/tool, found by `ros2 run rrr_kinematics <name>` on a ROS install.
 CONSOLE_SCRIPTS = [
+    "ik_node = rrr_kinematics.ik_node:main",
 ]
 
 setup(

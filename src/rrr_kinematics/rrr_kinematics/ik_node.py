@@ -1,0 +1,380 @@
+"""ik_node: turns every /p_r sample with ik = 1 into /q_r (closed-form IK, SPEC §1.3).
+
+Thin node (docs/development.md); the core is ``rrr_kinematics.ik_stream.SeededIK`` over
+``IKSolver`` (about 3 µs per sample).
+
+Continuity: the ik = 1 samples of a trial follow its joint-space start-up samples, whose
+/q_r trajectory_node publishes itself. A *segment* is a run of ik = 1 samples with
+consecutive k (gaps of up to ``MAX_GAP`` samples, e.g. a rejected sample, keep the
+segment). The first sample k of a segment is seeded with the /q_r of sample k − 1 (the
+node subscribes /q_r and keeps the last ``RING`` samples by k): the IK branch comes from
+that seed (``ik.elbow``/``ik.waist`` "auto", the default), q1 is the 2π multiple nearest
+the seed's, and q2, q3 get the seed's whole turns. So the joint reference continues the
+joint segment exactly as ``rrr_trajectory.Plan.joint_reference`` does. If that /q_r has
+not arrived, the segment's samples wait for it (no /q_r is published meanwhile) up to
+``seed_timeout`` wall seconds; then the IK starts unseeded (q1, q2 in (-π, π]) with a
+warning. A first sample farther than ``max_jump`` from its seed is warned about (branch
+or config mismatch between the nodes).
+
+Bad input: a /p_r sample that has the wrong size, a k that is not an integer >= 0, an
+ik flag other than 0/1, non-finite values, or a tip position that is unreachable or
+singular (``margins``) is rejected: a throttled error (per reason, at most one a second)
+naming the topic, the sample k and the reason (the kinematics error's message), a
+counter, and NO /q_r for it — the controller waits for / holds its reference and reports.
+The node keeps running.
+
+Cost: both subscriptions are raw and on rrr_common's fast path; /p_r data is unpacked
+from the CDR bytes with one struct call (no Python message is built), /q_r likewise
+(k and q kept in a ring by k). Per-sample callback times are in the counters logged at
+exit (``finished: {...}``).
+"""
+from __future__ import annotations
+
+import json
+import math
+import struct
+import sys
+import time
+
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
+
+from rrr_common import topics as T
+from rrr_common.msgs import ArrayPacker
+from rrr_common.node import run
+from rrr_common.params import Param, at_least, greater_than, one_of, declare
+from rrr_kinematics.errors import KinematicsError
+from rrr_kinematics.ik_stream import SeededIK
+from rrr_kinematics.kinematics import Margins
+
+NAME = "ik_node"
+RING = 4096      # /q_r samples kept by k for seeding
+MAX_GAP = 50     # ik = 1 samples this close (in k) to the previous one continue the segment
+
+P_R_FIELDS = T.P_R.fields if T.P_R.fields[-1:] == ("ik",) else T.P_R.fields + ("ik",)
+P_R_SIZE = len(P_R_FIELDS)   # 11: [k, x, y, z, xd, yd, zd, xdd, ydd, zdd, ik]
+
+_M = Margins()
+PARAMS = (
+    Param("ik.elbow", "auto", "IK elbow branch: auto = the branch of the seed /q_r (the "
+          "joint reference before the segment), down (sin q3 > 0) | up",
+          one_of("auto", "down", "up")),
+    Param("ik.waist", "auto", "IK waist branch: auto = the branch of the seed /q_r, "
+          "front (rho > 0) | back", one_of("auto", "front", "back")),
+    Param("margins.min_sin_q3", _M.min_sin_q3, "reject samples with |sin q3| below this "
+          "(elbow singularity; keep it <= trajectory_node's, which validated the plan)",
+          ("must be in (0, 1)", lambda v: 0.0 < v < 1.0)),
+    Param("margins.min_rho", _M.min_rho, "[m] reject samples with |rho| below this "
+          "(joint-1 axis singularity)", greater_than(0.0)),
+    Param("margins.reach", _M.reach, "[m] reject samples closer than this to the reach "
+          "spheres", at_least(0.0)),
+    Param("seed_timeout", 0.5, "[s] wall: how long the first samples of a segment wait "
+          "for the /q_r of the sample before it; then the IK starts unseeded (warning)",
+          greater_than(0.0)),
+    Param("max_jump", 0.05, "[rad] warn if the first IK sample of a segment is farther "
+          "than this from its seed /q_r", greater_than(0.0)),
+    Param("queue_depth", 2000, "history depth of the /p_r and /q_r subscriptions and of "
+          "the /q_r publisher (>= trajectory_node's lead + margin)", at_least(1)),
+)
+
+
+def _deeper(qos: QoSProfile, depth: int) -> QoSProfile:
+    return QoSProfile(history=qos.history, depth=max(int(depth), qos.depth),
+                      reliability=qos.reliability, durability=qos.durability)
+
+
+def _f64_data_offset(raw: bytes) -> tuple[str, int, int]:
+    """(byte order, offset of data[0], len(data)) of a serialized Float64MultiArray (plain
+    CDR, either byte order). LookupError for another encoding (use deserialize_message),
+    ValueError if the bytes are inconsistent."""
+    if len(raw) < 12 or raw[0] != 0 or raw[1] not in (0, 1):
+        raise LookupError
+    e = "<" if raw[1] == 1 else ">"
+    u32 = struct.Struct(e + "I").unpack_from
+    end = len(raw)
+    pos = 4                                   # CDR alignment is relative to this origin
+    (ndim,) = u32(raw, pos)
+    pos += 4
+    if ndim > 64:
+        raise ValueError(f"{ndim} layout dimensions")
+    for _ in range(ndim):                     # MultiArrayDimension: label, size, stride
+        (n_label,) = u32(raw, pos)
+        pos += 4 + n_label
+        pos += -(pos - 4) % 4
+        pos += 8
+    pos += 4                                  # data_offset
+    if pos + 4 > end:
+        raise ValueError("truncated")
+    (count,) = u32(raw, pos)
+    pos += 4
+    pos += -(pos - 4) % 8
+    if pos + 8 * count > end:
+        raise ValueError(f"data of {count} values does not fit in {end} bytes")
+    return e, pos, count
+
+
+def f64_array_data(raw: bytes) -> tuple:
+    """``data`` of a serialized std_msgs/Float64MultiArray as a tuple of floats, read from
+    the CDR bytes without building the message (about 1 µs instead of about 18 µs for
+    deserialize_message). LookupError / ValueError: see ``_f64_data_offset``."""
+    e, pos, count = _f64_data_offset(raw)
+    return struct.unpack_from(f"{e}{count}d", raw, pos)
+
+
+class RawArrayPacker:
+    """The serialized form of ``rrr_common.msgs.ArrayPacker(topic).msg`` (same layout and
+    label), with the data written into the bytes: publishing bytes costs about 2 µs, a
+    Float64MultiArray with a labelled layout about 35 µs (rclpy converts the layout on
+    every publish). ``pack(k, values)`` -> bytes of one sample; ``rows(R)`` -> bytes of
+    every row of R (N, size), vectorised."""
+
+    def __init__(self, topic):
+        from rclpy.serialization import serialize_message
+        self.topic = topic
+        self.template = serialize_message(ArrayPacker(topic).msg)
+        e, self.offset, count = _f64_data_offset(self.template)
+        if count != topic.size or self.offset + 8 * count != len(self.template):
+            raise ValueError(f"{topic.name}: unexpected serialized layout")
+        self.dtype = np.dtype(e + "f8")
+        self._struct = struct.Struct(f"{e}{count}d")
+        self._buf = bytearray(self.template)
+
+    def pack(self, k, values) -> bytes:
+        self._struct.pack_into(self._buf, self.offset, k, *values)
+        return bytes(self._buf)
+
+    def rows(self, rows: np.ndarray) -> list[bytes]:
+        rows = np.asarray(rows, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] != self.topic.size:
+            raise ValueError(f"{self.topic.name}: rows must be (N, {self.topic.size})")
+        out = np.empty((rows.shape[0], len(self.template)), dtype=np.uint8)
+        out[:] = np.frombuffer(self.template, dtype=np.uint8)
+        out[:, self.offset:] = np.ascontiguousarray(rows, dtype=self.dtype).view(np.uint8)
+        return [r.tobytes() for r in out]
+
+
+def _data(raw: bytes, msg_type) -> tuple:
+    try:
+        return f64_array_data(raw)
+    except LookupError:
+        return tuple(deserialize_message(raw, msg_type).data)
+
+
+def _sample_index(v: float) -> int | None:
+    if v == v and 0.0 <= v < 9.0e15 and v == int(v):
+        return int(v)
+    return None
+
+
+class IKNode(Node):
+    def __init__(self):
+        super().__init__(NAME)
+        self.log = self.get_logger()
+        p = self.p = declare(self, PARAMS)
+        try:
+            margins = Margins(getattr(p, "margins.min_sin_q3"), getattr(p, "margins.min_rho"),
+                              getattr(p, "margins.reach"))
+            self.ik = SeededIK(getattr(p, "ik.elbow"), getattr(p, "ik.waist"), margins)
+        except KinematicsError as exc:
+            raise ValueError(f"bad IK parameters: {exc}") from None
+
+        self.n = {"received": 0, "published": 0, "joint_space": 0, "rejected": 0,
+                  "segments": 0, "seeded": 0, "unseeded": 0, "jumps": 0, "waited": 0}
+        self.t_cb = 0.0          # [s] summed /p_r callback time of ik = 1 samples
+        self.n_timed = 0         # callbacks in t_cb (samples solved on arrival)
+        self.t_cb_max = 0.0
+        self.t_solve = 0.0       # [s] summed IK time
+        self.ring: list = [None] * RING   # (k, raw /q_r bytes)
+        self.prev_k = None       # k of the previous ik = 1 sample (solved or rejected)
+        self.pending: list = []  # (k, data) of a segment waiting for its seed
+        self.pending_since = 0.0
+        self._last_log: dict = {}   # reason -> (wall time, suppressed count)
+
+        depth = p.queue_depth
+        self.pack = RawArrayPacker(T.Q_R)
+        self.pub = self.create_publisher(T.Q_R.type, T.Q_R.ros_name, _deeper(T.Q_R.qos, depth))
+        self.sub_p = self.create_subscription(T.P_R.type, T.P_R.ros_name, self._on_p_r,
+                                              _deeper(T.P_R.qos, depth), raw=True)
+        self.sub_q = self.create_subscription(T.Q_R.type, T.Q_R.ros_name, self._on_q_r,
+                                              _deeper(T.Q_R.qos, depth), raw=True)
+        self.p_name, self.q_name = self.sub_p.topic_name, self.sub_q.topic_name
+        self.cpu = [0.0, 0, 0.0, 0]   # process CPU time and received count: first, latest
+        self.hot_subscriptions = [self.sub_p, self.sub_q]  # rrr_common.node fast path
+        from rclpy.clock import Clock, ClockType
+        self.timer = self.create_timer(0.05, self._on_timer,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.log.info(f"ready: {self.p_name} -> {self.q_name}, branch "
+                      f"{getattr(p, 'ik.elbow')}/{getattr(p, 'ik.waist')}, {margins}")
+
+    # --- errors ------------------------------------------------------------------------
+    def _reject(self, key: str, k, reason: str) -> None:
+        self.n["rejected"] += 1
+        now = time.monotonic()
+        last, suppressed = self._last_log.get(key, (-math.inf, 0))
+        if now - last < 1.0:
+            self._last_log[key] = (last, suppressed + 1)
+            return
+        self._last_log[key] = (now, 0)
+        where = f"sample {k}" if k is not None else "a sample"
+        more = f"; {suppressed} more like it in the last second" if suppressed else ""
+        self.log.error(f"{self.p_name}: {where} rejected: {reason}; no {self.q_name} "
+                       f"published for it ({self.n['rejected']} rejected so far{more})")
+
+    # --- /q_r: seeds ---------------------------------------------------------------------
+    def _on_q_r(self, raw) -> None:
+        # k of the sample is the first double of data; read it without decoding the rest
+        try:
+            data = f64_array_data(raw)
+        except LookupError:
+            data = tuple(deserialize_message(raw, T.Q_R.type).data)
+        except (ValueError, struct.error):
+            return
+        if len(data) != T.Q_R.size:
+            return
+        k = _sample_index(data[0])
+        if k is None:
+            return
+        self.ring[k % RING] = (k, data)
+        if self.pending and k == self.pending[0][0] - 1:
+            self._flush(self._seed_from(data))
+
+    def _seed_from(self, data):
+        q = data[1:4]
+        return q if all(math.isfinite(v) for v in q) else None
+
+    def _seed_for(self, k: int):
+        e = self.ring[(k - 1) % RING]
+        if e is not None and e[0] == k - 1:
+            return self._seed_from(e[1])
+        return None
+
+    # --- /p_r ----------------------------------------------------------------------------
+    def _on_p_r(self, raw) -> None:
+        t0 = time.perf_counter()
+        self.n["received"] += 1
+        if not self.n["received"] & 63:   # CPU time of the process, every 64 samples
+            c = self.cpu
+            if not c[1]:
+                c[0], c[1] = time.process_time(), self.n["received"]
+            else:
+                c[2], c[3] = time.process_time(), self.n["received"]
+        try:
+            data = _data(raw, T.P_R.type)
+        except (ValueError, struct.error) as exc:
+            return self._reject("decode", None, f"cannot decode the message: {exc}")
+        if len(data) != P_R_SIZE:
+            k = _sample_index(data[0]) if data else None
+            return self._reject("size", k, f"data has {len(data)} values, expected "
+                                f"{P_R_SIZE} = [{', '.join(P_R_FIELDS)}]")
+        k = _sample_index(data[0])
+        if k is None:
+            return self._reject("k", None, f"data[0] (k) = {data[0]!r} is not a sample "
+                                "index (an integer >= 0)")
+        flag = data[10]
+        if flag == 0.0:                     # joint-space sample: trajectory_node's /q_r
+            self.n["joint_space"] += 1
+            self.prev_k = None
+            if self.pending:
+                self._start_unseeded("the segment ended before its seed arrived")
+            return
+        if flag != 1.0:
+            return self._reject("ik", k, f"data[10] (ik) = {flag!r} is not 0 or 1")
+        last = self.pending[-1][0] if self.pending else self.prev_k
+        if last is not None and k == last:
+            return self._reject("duplicate", k, "a second message for this sample (ignored)")
+        if self.pending:
+            if 0 < k - self.pending[-1][0] <= MAX_GAP:
+                self.pending.append((k, data))
+                return
+            self._start_unseeded("another segment began before the seed arrived")
+        prev = self.prev_k
+        if prev is None or not 0 < k - prev <= MAX_GAP or not self.ik.active:
+            seed = self._seed_for(k)
+            if seed is None:                # wait for the /q_r of k − 1
+                self.pending = [(k, data)]
+                self.pending_since = time.monotonic()
+                self.n["waited"] += 1
+                return
+            self._start(seed)
+        self._solve(k, data)
+        dt = time.perf_counter() - t0
+        self.n_timed += 1
+        self.t_cb += dt
+        if dt > self.t_cb_max:
+            self.t_cb_max = dt
+
+    def _start(self, seed) -> None:
+        self.ik.start(seed)
+        self.n["segments"] += 1
+        self.n["seeded" if seed is not None else "unseeded"] += 1
+
+    def _solve(self, k: int, data) -> None:
+        self.prev_k = k
+        t0 = time.perf_counter()
+        try:
+            v = self.ik.solve(data[1:10], k)
+        except KinematicsError as exc:
+            return self._reject(exc.condition or "ik", k, exc.detail)
+        self.t_solve += time.perf_counter() - t0
+        ik = self.ik
+        if ik.first and ik.jump is not None and ik.jump > self.p.max_jump:
+            self.n["jumps"] += 1
+            self.log.warning(f"{self.p_name}: sample {k}: the IK ({ik.branch[0]}/"
+                             f"{ik.branch[1]}) is {ik.jump:.3g} rad from the seed "
+                             f"{self.q_name} (max_jump {self.p.max_jump:g}); branch or "
+                             "configuration mismatch?", throttle_duration_sec=1.0)
+        self.pub.publish(self.pack.pack(k, v))
+        self.n["published"] += 1
+
+    def _flush(self, seed) -> None:
+        pending, self.pending = self.pending, []
+        self._start(seed)
+        for k, data in pending:
+            self._solve(k, data)
+
+    def _start_unseeded(self, why: str) -> None:
+        k = self.pending[0][0]
+        self.log.warning(f"{self.p_name}: no {self.q_name} for sample {k - 1} ({why}): the "
+                         f"IK from sample {k} starts without a seed (q1, q2 in (-pi, pi]); "
+                         "the joint reference may jump by whole turns")
+        self._flush(None)
+
+    def _on_timer(self) -> None:
+        if self.pending and time.monotonic() - self.pending_since > self.p.seed_timeout:
+            self._start_unseeded(f"not received within seed_timeout "
+                                 f"{self.p.seed_timeout:g} s")
+
+    # --- status and end ----------------------------------------------------------------
+    def status(self) -> dict:
+        n = dict(self.n)
+        solved = max(n["published"], 1)
+        c = self.cpu
+        cpu_us = (c[2] - c[0]) / (c[3] - c[1]) * 1e6 if c[3] > c[1] else 0.0
+        return {"node": NAME, **n,
+                "callback_us": round(self.t_cb / max(self.n_timed, 1) * 1e6, 2),
+                "callback_max_us": round(self.t_cb_max * 1e6, 1),
+                "ik_us": round(self.t_solve / solved * 1e6, 2),
+                "cpu_us_per_sample": round(cpu_us, 1)}
+
+    def on_exit(self) -> None:
+        line = f"finished: {json.dumps(self.status())}"
+        from rclpy import ok
+        if ok():
+            self.log.info(line)
+            try:
+                from rclpy.duration import Duration
+                self.pub.wait_for_all_acked(Duration(seconds=1.0))
+            except Exception:  # best effort only
+                pass
+        else:
+            print(f"[{NAME}] {line}", file=sys.stderr, flush=True)
+
+
+def main(args=None) -> int:
+    return run(IKNode, args, name=NAME)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
