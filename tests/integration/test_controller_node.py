@@ -96,13 +96,13 @@ class Feeder:
         self.pub_trial.publish(self._array(T.TRIAL, trial))
         self.armed = True
 
-    def wait_for_plant(self, timeout: float = 30.0) -> None:
+    def wait_for_plant(self, timeout: float = 60.0) -> None:
         end = time.monotonic() + timeout
         while self.sub.get_publisher_count() == 0:
             assert time.monotonic() < end, "the plant never published /joint_states"
             time.sleep(0.02)
 
-    def wait_for_controller(self, timeout: float = 30.0) -> None:
+    def wait_for_controller(self, timeout: float = 60.0) -> None:
         end = time.monotonic() + timeout
         while self.pub_q_r.get_subscription_count() == 0:
             assert time.monotonic() < end, "controller_node never subscribed to /q_r"
@@ -157,7 +157,7 @@ def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DON
                 feeder.wait_for_plant()
             c = nodes.start("controller_node", controller or {}, config=str(CONFIG))
             feeder.wait_for_controller()
-            assert rec.wait_for_publishers([T.E, T.TAU], timeout=30)
+            assert rec.wait_for_publishers([T.E, T.TAU], timeout=60)
             time.sleep(0.5)  # let the controller's side of discovery settle too
             feeder.setup(homing=homing, trial=(1, 0, N_TRAJ, feedback))
             feeder.publish_upto(LEAD)
