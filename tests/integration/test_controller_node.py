@@ -71,6 +71,7 @@ class Feeder:
         self.pub_homing = mk(T.HOMING_STATE.type, T.HOMING_STATE.ros_name, T.HOMING_STATE.qos)
         self.pub_schedule = mk(T.SCHEDULE.type, T.SCHEDULE.ros_name, T.SCHEDULE.qos)
         self.pub_trial = mk(T.TRIAL.type, T.TRIAL.ros_name, T.TRIAL.qos)
+        self.pub_status = mk(T.TRIAL_STATUS.type, T.TRIAL_STATUS.ros_name, T.TRIAL_STATUS.qos)
         # writer history >= the burst (a KEEP_LAST writer overwrites unacknowledged samples)
         self.pub_q_r = mk(T.Q_R.type, T.Q_R.ros_name, Q.with_depth(T.Q_R.qos, 4 * lead))
         self.q_r = ArrayPacker(T.Q_R)
@@ -89,11 +90,17 @@ class Feeder:
         return msg
 
     def setup(self, homing=(cc.DONE, 0.0, 0.0, 0.0), schedule=(0, cc.CONTROLLER),
-              trial=(1, 0, N_TRAJ, 0)) -> None:
+              trial=(1, 0, N_TRAJ, 0), accepted_n: int | None = None) -> None:
+        """Latched inputs; ``accepted_n``: also trajectory_node's /trial/status answer."""
         if homing is not None:
             self.pub_homing.publish(self._array(T.HOMING_STATE, (0, *homing)))
         self.pub_schedule.publish(self._array(T.SCHEDULE, schedule))
         self.pub_trial.publish(self._array(T.TRIAL, trial))
+        if accepted_n is not None:
+            msg = T.TRIAL_STATUS.type()
+            msg.data = json.dumps({"node": "trajectory_node", "trial_id": trial[0],
+                                   "state": "accepted", "k0": trial[1], "n": accepted_n})
+            self.pub_status.publish(msg)
         self.armed = True
 
     def wait_for_plant(self, timeout: float = 60.0) -> None:
@@ -141,7 +148,7 @@ RECORDED = [T.E, T.TAU, T.CONTROLLER_STATE, CONTROLLER_STATUS]
 
 
 def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DONE, 0, 0, 0),
-              plant=None, timeout=120.0, plant_first=True):
+              plant=None, timeout=120.0, plant_first=True, trial_n=N_TRAJ):
     """``plant_first``: the plant starts first (it republishes sample 0 until a command
     comes, so the feeder can match its /joint_states before the loop runs: it paces /q_r
     on them); else the controller and the feeder's setup first (a plant that starts on
@@ -159,7 +166,8 @@ def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DON
             feeder.wait_for_controller()
             assert rec.wait_for_publishers([T.E, T.TAU], timeout=60)
             time.sleep(0.5)  # let the controller's side of discovery settle too
-            feeder.setup(homing=homing, trial=(1, 0, N_TRAJ, feedback))
+            feeder.setup(homing=homing, trial=(1, 0, trial_n, feedback),
+                         accepted_n=N_TRAJ if trial_n == 0 else None)
             feeder.publish_upto(LEAD)
             if not plant_first:
                 p = nodes.start("plant_node", plant_params)
@@ -215,7 +223,9 @@ def final_status(proc) -> dict:
 
 @pytest.mark.parametrize("feedback", [0, 1], ids=["pd", "hinf"])
 def test_controller_tracks_the_plant_in_lockstep(nodes, feedback):
-    r = run_trial(nodes, feedback=feedback)
+    # H-inf: as the trial runner does it, /trial n = 0 ("the whole plan") and the length
+    # from trajectory_node's /trial/status
+    r = run_trial(nodes, feedback=feedback, trial_n=N_TRAJ if feedback == 0 else 0)
     ps = r["plant"].status()
     assert ps["samples"] == N and ps["timeouts"] == 0 and ps["rejected"] == 0, ps
     s = final_status(r["controller"])

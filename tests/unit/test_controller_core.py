@@ -76,8 +76,9 @@ def test_make_trial_validates():
     assert t == Trial(3, 500, 1000, 1) and t.last == 1499
     with pytest.raises(ControllerError, match=r"data\[3\] \(feedback\) = 2"):
         make_trial(3, 500, 1000, 2)
+    assert make_trial(3, 500, 0, 0).n == 0  # n = 0: the whole plan, length from /trial/status
     with pytest.raises(ControllerError, match=r"data\[2\] \(n\)"):
-        make_trial(3, 500, 0, 0)
+        make_trial(3, 500, -1, 0)
     with pytest.raises(ControllerError, match=r"data\[1\] \(k0\)"):
         make_trial(3, 500.5, 10, 0)
 
@@ -229,6 +230,35 @@ def test_after_the_trial_holds_the_final_reference_at_rest(reg):
     assert core.measurement(2000, y) == ANSWER and core.n["gaps"] == 1
     core.add_schedule(2001, cc.HOMING)
     assert core.measurement(2001, y) == NOT_OWNER and not core.owning
+
+
+def test_trial_with_n_0_takes_its_length_from_the_accepted_status(reg):
+    core = _owned(reg, k0=100, n=0)  # the runner's "whole plan"
+    assert str(core.trial) == "trial 1 (samples 100..?, pd)"
+    U = np.ones((3, 3))
+    core.set_u_ilc(parse_u_ilc(U.ravel(), _dims(100, 3)))
+    y = HOME - OFFSET
+    core.put_reference(100, _ref(HOME + 0.01))
+    assert core.measurement(100, y) == ANSWER
+    np.testing.assert_array_equal(core.u, 1.0)   # k0 matches; length not known yet
+    core.set_trial_length(2, 100, 3)             # another trial: ignored
+    core.set_trial_length(1, 100, 3)
+    assert core.trial.n == 3 and core.seg_trial is core.trial
+    for k in (101, 102):
+        core.put_reference(k, _ref(HOME + 0.02))
+        assert core.measurement(k, y) == ANSWER
+    assert core.measurement(103, y) == ANSWER    # after the end: held at rest, no u_ilc
+    np.testing.assert_array_equal(core.ref_used, _ref(HOME + 0.02))
+    np.testing.assert_array_equal(core.u, 0.0)
+    assert core.n["segments"] == 1 and core.n["waits"] == 0
+    # a u_ilc of another length than the accepted n: zero
+    core = _owned(reg, k0=100, n=0)
+    core.set_u_ilc(parse_u_ilc(np.ones(12), _dims(100, 4)))
+    core.put_reference(100, _ref(HOME))
+    core.measurement(100, y)
+    core.set_trial_length(1, 100, 3)
+    assert core.u_active is None
+    assert any("does not match" in t for _, _, t in _levels(core, "u_ilc"))
 
 
 def test_u_ilc_applied_by_sample_index_only_if_it_matches_the_trial(reg):

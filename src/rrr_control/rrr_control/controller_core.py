@@ -44,6 +44,7 @@ Decisions (documented here once, the node's docstring points here):
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from bisect import bisect_right
@@ -158,8 +159,15 @@ class Schedule:
 
 
 # --------------------------------------------------------------------------- trial, ILC
+UNKNOWN_END = 1 << 62  # Trial.last while n is not known yet
+
+
 @dataclass(frozen=True)
 class Trial:
+    """A /trial. ``n`` = 0: "the whole plan" (the runner lets trajectory_node decide);
+    the length then comes from trajectory_node's /trial/status ``accepted`` message
+    (:meth:`ControllerCore.set_trial_length`), until then the trial has no end."""
+
     trial_id: int
     k0: int
     n: int
@@ -167,10 +175,11 @@ class Trial:
 
     @property
     def last(self) -> int:
-        return self.k0 + self.n - 1
+        return self.k0 + self.n - 1 if self.n > 0 else UNKNOWN_END
 
     def __str__(self) -> str:
-        return (f"trial {self.trial_id} (samples {self.k0}..{self.last}, "
+        end = str(self.last) if self.n > 0 else "?"
+        return (f"trial {self.trial_id} (samples {self.k0}..{end}, "
                 f"{FEEDBACK_NAMES[self.feedback]})")
 
 
@@ -186,7 +195,7 @@ def make_trial(trial_id, k0, n, feedback) -> Trial:
     if fb not in FEEDBACK_NAMES:
         raise ControllerError(f"data[3] (feedback) = {feedback!r} is not 0 (PD) or 1 (H-inf)")
     return Trial(_index(trial_id, "data[0] (trial_id)"), _index(k0, "data[1] (k0)"),
-                 _index(n, "data[2] (n)", lo=1), fb)
+                 _index(n, "data[2] (n)"), fb)
 
 
 @dataclass(frozen=True)
@@ -330,6 +339,24 @@ class ControllerCore:
             self._event("warn", "trial", f"{trial} replaces {self.seg_trial} during its samples; "
                         "it takes effect at the next sample")
 
+    def set_trial_length(self, trial_id: int, k0: int, n: int) -> None:
+        """trajectory_node accepted trial ``trial_id`` at ``k0`` with ``n`` samples (its
+        /trial/status): fixes the length of a /trial that said n = 0."""
+        tr = self.trial
+        if tr is None or tr.trial_id != trial_id or tr.k0 != k0 or tr.n == n:
+            return
+        if tr.n != 0:
+            self._event("error", "trial", f"{tr}: trajectory_node accepted it with n = {n}; "
+                        "keeping the /trial's n")
+            return
+        new = dataclasses.replace(tr, n=int(n))
+        self.trial = new
+        self._event("info", "trial", f"{new}: length {n} from /trial/status")
+        if self.seg_trial is tr:
+            self.seg_trial = new
+            if self.u_active is not None and self.u_active.n != new.n:
+                self._select_u_ilc(new, late=True)
+
     def set_u_ilc(self, u: UIlc) -> None:
         self.u_ilc = u
         self._event("info", "u_ilc", f"u_ilc received: {u.n} samples from k0 = {u.k0}")
@@ -341,7 +368,7 @@ class ControllerCore:
         self.u_active = None
         if u is None:
             self._event("info", "u_ilc", f"{trial}: no u_ilc, applying zero")
-        elif u.k0 != trial.k0 or u.n != trial.n:
+        elif u.k0 != trial.k0 or (trial.n and u.n != trial.n):
             self._event("error", "u_ilc", f"{trial}: u_ilc (k0 = {u.k0}, {u.n} samples) does not "
                         f"match the trial (k0 = {trial.k0}, n = {trial.n}); applying zero")
         else:

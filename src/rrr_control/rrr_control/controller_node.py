@@ -9,6 +9,7 @@ H∞ controllers of ``rrr_control.hinf`` (per trial: /trial ``feedback`` 0 PD, 1
 Topics (rrr_common.topics; docs/interfaces.md, docs/architecture.md):
   in   /joint_states (encoder q of sample k), /q_r (references by k, buffered ahead,
        reader depth ``Q_R_DEPTH``), /schedule (owner 2 = controller), /trial,
+       /trial/status (trajectory_node's ``accepted`` n for a /trial with n = 0),
        /homing/state (encoder offset at ``done``), /u_ilc (whole-trial feedforward)
   out  /tau [k, tau] (exactly one per owned sample, same k), /e [k, q_r - q],
        /controller/state [k, q_hat, qd_hat, v, u_ilc], and /controller/status
@@ -172,15 +173,15 @@ class ControllerNode(Node):
                          _with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH)),
             subscription(self, T.TRIAL, self._on_trial),
             subscription(self, T.U_ILC, self._on_u_ilc),
+            subscription(self, T.TRIAL_STATUS, self._on_trial_status),
             subscription(self, T.Q_R, self._on_q_r, _with_depth(T.Q_R.qos, Q_R_DEPTH)),
             subscription(self, T.JOINT_STATES, self._on_js),
         ]
         self.hot_subscriptions = subs  # rrr_common.node fast path, in this order
-        (self.n_homing, self.n_schedule, self.n_trial, self.n_u_ilc, self.n_q_r,
-         self.n_js) = (s.topic_name for s in subs)
-        for name in (self.n_homing, self.n_schedule, self.n_trial, self.n_u_ilc, self.n_q_r,
-                     self.n_js):
-            self.rejected[name] = 0
+        (self.n_homing, self.n_schedule, self.n_trial, self.n_u_ilc, self.n_trial_status,
+         self.n_q_r, self.n_js) = (s.topic_name for s in subs)
+        for s in subs:
+            self.rejected[s.topic_name] = 0
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(0.02, p.reference_timeout / 5), self._on_check, clock=steady)
         self.create_timer(p.status_period, self._publish_status, clock=steady)
@@ -194,9 +195,10 @@ class ControllerNode(Node):
 
     # --- logging (never on the fast path before the answer is out) -----------------------
     def _say(self, level: str, key: str, text: str) -> None:
+        """Log; warnings and errors throttled per ``key`` (info lines are rare events)."""
         now = time.monotonic()
         last = self._last_log.get(key)
-        if last is not None and now - last < LOG_THROTTLE:
+        if level != "info" and last is not None and now - last < LOG_THROTTLE:
             self._suppressed[key] = self._suppressed.get(key, 0) + 1
             return
         self._last_log[key] = now
@@ -325,6 +327,24 @@ class ControllerNode(Node):
             self.core.set_trial(make_trial(tid, *v.tolist()))
         except (MessageError, ControllerError) as ex:
             self._reject(self.n_trial, ex)
+        if self.core.events:
+            self._drain()
+
+    def _on_trial_status(self, msg) -> None:
+        """trajectory_node's ``accepted`` answer gives the length of a /trial with n = 0."""
+        try:
+            st = json.loads(msg.data)
+        except ValueError as ex:
+            self._reject(self.n_trial_status, f"not JSON: {ex}")
+            return
+        if not isinstance(st, dict) or st.get("state") != "accepted":
+            return  # refused / aborted / finished: nothing for the controller
+        tid, k0, n = st.get("trial_id"), st.get("k0"), st.get("n")
+        if all(isinstance(v, int) and not isinstance(v, bool) for v in (tid, k0, n)) and n > 0:
+            self.core.set_trial_length(tid, k0, n)
+        else:
+            self._reject(self.n_trial_status, "an 'accepted' status needs integer trial_id, "
+                         f"k0 and n > 0, got {tid!r}, {k0!r}, {n!r}")
         if self.core.events:
             self._drain()
 
