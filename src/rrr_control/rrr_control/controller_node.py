@@ -67,6 +67,9 @@ CONTROLLER_STATUS = T.Topic(
 Q_R_DEPTH = 2000
 """Reader history of /q_r: references come up to ``lead`` (default 500) samples ahead,
 in bursts at a trial's start; a shallower KEEP_LAST reader would drop some."""
+WRITER_DEPTH = 2000
+"""Writer history of /tau, /e, /controller/state (topics.py: 10 and 100): a recorder may
+lag up to this many samples without losing any (lock-step runs at 2-3 kHz)."""
 SCHEDULE_DEPTH = 16
 """Reader history of /schedule (a late joiner gets as many entries as the writer keeps)."""
 LOG_THROTTLE = 1.0   # [s] wall between log lines of one kind
@@ -163,9 +166,13 @@ class ControllerNode(Node):
         self.t_cpu = np.zeros(TIMING_RING)   # CPU time of the same (no preemption)
         self.n_timed = 0
 
-        self.pub_tau = publisher(self, T.TAU)
-        self.pub_e = publisher(self, T.E)
-        self.pub_state = publisher(self, T.CONTROLLER_STATE)
+        # deep writer histories: a RELIABLE KEEP_LAST writer drops samples a lagging reader
+        # (the trial runner's recorder) has not acknowledged once the history is full
+        mk = self.create_publisher
+        self.pub_tau = mk(T.TAU.type, T.TAU.ros_name, _with_depth(T.TAU.qos, WRITER_DEPTH))
+        self.pub_e = mk(T.E.type, T.E.ros_name, _with_depth(T.E.qos, WRITER_DEPTH))
+        self.pub_state = mk(T.CONTROLLER_STATE.type, T.CONTROLLER_STATE.ros_name,
+                            _with_depth(T.CONTROLLER_STATE.qos, WRITER_DEPTH))
         self.pub_status = publisher(self, CONTROLLER_STATUS)
         subs = [
             subscription(self, T.HOMING_STATE, self._on_homing),
