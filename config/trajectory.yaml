@@ -14,4 +14,6 @@
   ros__parameters:
     lead: 200                 # [samples] publish /p_r, /q_r at most this far ahead of the plant
     pace: clock               # clock (lock-step: /clock) | joint_states (real time: header k)
+    p_r_subscribers: [ik_node]                    # hold a trial until these subscribe /p_r
+    q_r_subscribers: [ik_node, controller_node]   # ... and these /q_r ([] = nobody)
     invalid_plan: exit        # exit (code 2 at start-up) | refuse (refuse every /trial, with the reason)

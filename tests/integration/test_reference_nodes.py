@@ -10,7 +10,8 @@ arrived (counted), so the references run at most `lead` ahead of their consumer.
 - A trial's /q_r (trajectory_node for the joint-space samples, ik_node for the rest)
   arrives for every k exactly once and equals Plan.joint_reference to 1e-9; /p_r equals
   the plan's rows; nothing is published more than `lead` samples ahead; a wrong n and a
-  late k0 are refused, n = 0 is accepted with the plan's n.
+  late k0 are refused, n = 0 is accepted with the plan's n; samples wait for a late
+  ik_node instead of being lost.
 - An invalid plan is refused on /trial/status naming the sample (invalid_plan: refuse),
   or ends the node with exit code 2 naming it (default); bad parameters exit 2.
 - ik_node rejects bad /p_r samples (NaN, wrong size, unreachable, bad flag) naming the
@@ -156,8 +157,9 @@ def clock_remap(ns: str) -> list[str]:
 
 
 def start_traj(nodes, params: dict):
-    return nodes.start("trajectory_node", params, config=TRAJ_CFG,
-                       extra=clock_remap(nodes.ns))
+    """trajectory_node; no controller in these tests: only ik_node must subscribe."""
+    return nodes.start("trajectory_node", {"q_r_subscribers": ["ik_node"], **params},
+                       config=TRAJ_CFG, extra=clock_remap(nodes.ns))
 
 
 def subscribers(log: str, topic: str) -> int:
@@ -182,6 +184,34 @@ def start_pair(nodes, traj: dict, n_subscribers: int = 2):
         wait_for(lambda: subscribers(t.log(), nodes.ns + topic.name) >= n_subscribers, 30,
                  f"{n_subscribers} subscribers of {topic.name}", t.log)
     return t, i
+
+
+def run_closed_loop(driver, rec, ref, pace: str, k_start: int, *procs) -> None:
+    """Pace as a lock-step plant would: it can only pass sample k once the controller has
+    the /q_r of k (here: as many /q_r as samples of the trial so far)."""
+    n = ref.n
+    end = time.monotonic() + 60
+    while rec.count(T.Q_R) < n or rec.count(T.P_R) < n:
+        assert time.monotonic() < end, (
+            f"timed out: {rec.count(T.Q_R)} /q_r, {rec.count(T.P_R)} /p_r of {n}\n"
+            + "\n".join(p.log()[-2000:] for p in procs))
+        driver.pace(max(k_start, min(ref.k0 + rec.count(T.Q_R), ref.k_end)), pace)
+        time.sleep(0.001)
+
+
+def check_references(p_msgs, q_msgs, ref, Q) -> np.ndarray:
+    """Every k of the trial exactly once on /p_r (= the plan's rows) and /q_r (= Q, the
+    plan's joint reference, to 1e-9); returns the /q_r values (n, 9)."""
+    k0, n = ref.k0, ref.n
+    p = by_k(p_msgs, 11)
+    q = by_k(q_msgs, 10)
+    assert sorted(p) == list(range(k0, k0 + n))
+    assert sorted(q) == list(range(k0, k0 + n)), "missing or extra /q_r samples"
+    assert np.array_equal(np.array([p[k] for k in sorted(p)]), ref.p_rows)
+    QR = np.array([q[k][1:] for k in sorted(q)])
+    err = np.abs(QR - Q).max()
+    assert err <= 1e-9, f"/q_r differs from Plan.joint_reference by {err:.3g}"
+    return QR
 
 
 # ------------------------------------------------------------------------ whole trial
@@ -225,14 +255,7 @@ def test_trial_references_equal_the_plan(nodes, driver, pace, cfg):
         ks = [int(m.data[0]) for m in rec.messages(T.P_R)]
         assert ks == list(range(k0, k0 + 101)), "published beyond pace + lead"
 
-        # the plant runs on, as in lock-step: it can only pass sample k once the
-        # controller has the /q_r of k (here: as many /q_r as samples so far)
-        end = time.monotonic() + 60
-        while rec.count(T.Q_R) < n or rec.count(T.P_R) < n:
-            assert time.monotonic() < end, f"timed out: {rec.count(T.Q_R)} /q_r, " \
-                f"{rec.count(T.P_R)} /p_r of {n}\n{traj.log()[-2000:]}\n{ik.log()[-2000:]}"
-            driver.pace(max(k0 - LEAD + 100, min(k0 + rec.count(T.Q_R), ref.k_end)), pace)
-            time.sleep(0.001)
+        run_closed_loop(driver, rec, ref, pace, k0 - LEAD + 100, traj, ik)
 
         # a trial whose k0 has passed is refused
         driver.send_trial(3, 2000, 0)
@@ -243,15 +266,7 @@ def test_trial_references_equal_the_plan(nodes, driver, pace, cfg):
         assert traj.stop() == 0 and ik.stop() == 0
         p_msgs, q_msgs = rec.messages(T.P_R), rec.messages(T.Q_R)
 
-    p = by_k(p_msgs, 11)
-    q = by_k(q_msgs, 10)
-    assert sorted(p) == list(range(k0, k0 + n))
-    assert sorted(q) == list(range(k0, k0 + n)), "missing or extra /q_r samples"
-    P = np.array([p[k] for k in sorted(p)])
-    assert np.array_equal(P, ref.p_rows)
-    QR = np.array([q[k][1:] for k in sorted(q)])
-    err = np.abs(QR - Q).max()
-    assert err <= 1e-9, f"/q_r differs from Plan.joint_reference by {err:.3g}"
+    QR = check_references(p_msgs, q_msgs, ref, Q)
     if cfg is TURNS:  # the IK kept q_start's whole turns
         assert QR[-1, 0] > math.pi and QR[-1, 1] < -math.pi
 
@@ -261,6 +276,38 @@ def test_trial_references_equal_the_plan(nodes, driver, pace, cfg):
     assert ci["published"] == n - ref.n_joint and ci["rejected"] == 0
     assert ci["seeded"] == 1 and ci["unseeded"] == 0 and ci["jumps"] == 0
     print(f"\n{pace}: trajectory_node {ct}\nik_node {ci}")
+
+
+def test_samples_wait_for_a_late_ik_node(nodes, driver):
+    """A trial accepted before ik_node has subscribed: its samples are held (warning
+    naming ik_node) until it has, then run complete and exact."""
+    plan = make_plan(CIRCLE)
+    k0 = 1000
+    ref = reference_stream(plan, k0)
+    Q = plan.joint_reference(np.arange(ref.n) * Ts)
+    ns = nodes.ns
+    with Recorder([T.P_R, T.Q_R, TRIAL_STATUS], namespace=ns) as rec:
+        traj = start_traj(nodes, {**CIRCLE, "lead": LEAD})
+        wait_for(lambda: subscribers(traj.log(), ns + "/q_r") >= 1, 30, "the recorder",
+                 traj.log)
+        driver.wait_matched(T.CLOCK)
+        driver.wait_matched(T.TRIAL)
+        driver.pace(k0 - LEAD + 100)
+        driver.send_trial(4, k0, 0)
+        wait_for(lambda: status_of(rec, 4), 10, "trial 4 status", traj.log)
+        assert status_of(rec, 4)["state"] == "accepted"
+        wait_for(lambda: "holding its samples" in traj.log(), 10, "the hold warning",
+                 traj.log)
+        time.sleep(0.3)
+        assert rec.count(T.P_R) == 0 and rec.count(T.Q_R) == 0
+        assert (f"trial 4: holding its samples until these subscribe: ik_node on {ns}/p_r, "
+                f"ik_node on {ns}/q_r") in traj.log()
+        ik = nodes.start("ik_node", {}, config=IK_CFG)
+        run_closed_loop(driver, rec, ref, "clock", k0 - LEAD + 100, traj, ik)
+        time.sleep(0.2)
+        assert traj.stop() == 0 and ik.stop() == 0
+        check_references(rec.messages(T.P_R), rec.messages(T.Q_R), ref, Q)
+    assert counters(ik.log())["seeded"] == 1
 
 
 # ---------------------------------------------------------------------- invalid plans

@@ -32,6 +32,14 @@ node needs the plant's sample to check k0). A new accepted trial supersedes the 
 one (a warning if that one was not fully published). The same trial again (same id, k0,
 n) is ignored.
 
+Subscribers: a trial's first sample is held back until every node named in
+``p_r_subscribers`` (default ik_node) subscribes /p_r and every node in
+``q_r_subscribers`` (default ik_node, controller_node) subscribes /q_r, as seen in this
+node's graph: processes started together can take seconds to discover each other, and a
+late subscriber of these VOLATILE streams would miss the samples published before (a
+warning names who is missing every 2 s; in lock-step the plant waits meanwhile).
+The node logs "<topic>: N subscribers" on every change.
+
 Publishing: for k = k0 … k0+n−1, /p_r ``[k, p, pd, pdd, ik]`` (ik = 0 exactly for
 t < t_joint, the joint-space start-up samples) and, for those, /q_r ``[k, q, qd, qdd]``
 first. At most ``lead`` samples ahead of the plant's latest sample: pacing is by /clock
@@ -88,6 +96,12 @@ NODE_PARAMS = (
     Param("pace", "clock", "what gives the plant's sample: clock = /clock (lock-step), "
           "joint_states = the /joint_states header k (real time: no /clock)",
           one_of("clock", "joint_states")),
+    Param("p_r_subscribers", ["ik_node"], "nodes (in this namespace) that must subscribe "
+          "/p_r before a trial's samples are published: a node that has not discovered "
+          "this one yet would miss them ([] = none)", type=Parameter.Type.STRING_ARRAY),
+    Param("q_r_subscribers", ["ik_node", "controller_node"], "nodes that must subscribe "
+          "/q_r before a trial's samples are published ([] = none)",
+          type=Parameter.Type.STRING_ARRAY),
     Param("invalid_plan", "exit", "a plan that fails validation at start-up: exit = end "
           "the node (exit code 2), refuse = keep running and refuse every /trial with "
           "the reason on /trial/status", one_of("exit", "refuse")),
@@ -245,6 +259,9 @@ class TrajectoryNode(Node):
         self.k_next = 0                  # next sample of the active trial to publish
         self.k_published = -1            # last sample published (any trial)
         self.held = None                 # a /trial that came before the first pace message
+        self.subs_ready = False          # the active trial's subscribers are all there
+        self.t_subs_check = 0.0          # wall time of the last check
+        self.t_subs_warn = 0.0
         self.cpu_trial0 = 0.0            # process CPU time (all threads) at acceptance
         self.cpu_trials = 0.0            # [s] process CPU time during fully published trials
         self.cpu_samples = 0             # their samples
@@ -268,6 +285,9 @@ class TrajectoryNode(Node):
                                                  self._on_pace, pace_topic.qos, raw=True)
         self.pace_name = self.sub_pace.topic_name
         self.hot_subscriptions = [self.sub_pace]  # rrr_common.node fast path
+        from rclpy.clock import Clock, ClockType  # re-checks held samples without pacing
+        self.hold_timer = self.create_timer(0.05, self._on_hold_timer,
+                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
         if self.base is not None:
             self.log.info(
                 f"{p.type} plan ready: {self.base.n} samples ({self.base.n_joint} joint-space), "
@@ -361,6 +381,8 @@ class TrajectoryNode(Node):
         self.q_msgs = self.pack_q.rows(self.active.q_rows)
         self.active_key = (tid, k0, n_req)
         self.k_next = k0
+        self.subs_ready = False
+        self.t_subs_check = self.t_subs_warn = 0.0
         self.cpu_trial0 = time.process_time()
         self._status(tid, "accepted", n=n, **common)
         self._publish_upto(self.k_pace + self.p.lead)
@@ -411,11 +433,41 @@ class TrajectoryNode(Node):
             self._publish_upto(k + self.p.lead)
         self.t_pace += time.perf_counter() - t0
 
+    def _on_hold_timer(self) -> None:
+        if self.active is not None and not self.subs_ready and self.k_pace is not None:
+            self._publish_upto(self.k_pace + self.p.lead)
+
+    def _missing_subscribers(self) -> list[str]:
+        """The nodes of p_r_subscribers / q_r_subscribers this node has not yet seen
+        subscribe (graph cache: discovery makes both the cache entry and the match)."""
+        ns = self.get_namespace()
+        missing = []
+        for pub, names in ((self.pub_p, self.p.p_r_subscribers),
+                           (self.pub_q, self.p.q_r_subscribers)):
+            if names:
+                have = {i.node_name for i in self.get_subscriptions_info_by_topic(
+                    pub.topic_name) if i.node_namespace == ns}
+                missing += [f"{n} on {pub.topic_name}" for n in names if n not in have]
+        return missing
+
     def _publish_upto(self, k_limit: int) -> None:
         s = self.active
         hi = min(k_limit, s.k_end)
         if self.k_next > hi:
             return
+        if not self.subs_ready:  # hold the trial's samples until its subscribers are there
+            now = time.monotonic()
+            if now - self.t_subs_check < 0.02:
+                return
+            self.t_subs_check = now
+            missing = self._missing_subscribers()
+            if missing:
+                if now - self.t_subs_warn > 2.0:
+                    self.t_subs_warn = now
+                    self.log.warning(f"trial {self.active_key[0]}: holding its samples "
+                                     f"until these subscribe: {', '.join(missing)}")
+                return
+            self.subs_ready = True
         t0 = time.perf_counter()
         p_msgs, q_msgs, n_joint, k0 = self.p_msgs, self.q_msgs, s.n_joint, s.k0
         pub_p, pub_q = self.pub_p.publish, self.pub_q.publish
