@@ -25,8 +25,10 @@ The node keeps running.
 
 Cost: both subscriptions are raw and on rrr_common's fast path; /p_r data is unpacked
 from the CDR bytes with one struct call (no Python message is built), /q_r likewise
-(k and q kept in a ring by k). Per-sample callback times are in the counters logged at
-exit (``finished: {...}``).
+(k and q kept in a ring by k), and /q_r is published as serialized bytes
+(``RawArrayPacker``). Parse + IK + pack is about 5 µs; the DDS publish dominates. The
+counters logged at exit (``finished: {...}``) have the per-sample callback and IK times
+and the process CPU time per sample.
 """
 from __future__ import annotations
 
