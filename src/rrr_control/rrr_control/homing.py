@@ -404,14 +404,14 @@ class Homing:
                                     c.i_rate_search * np.sign(e), rate)
                 if ph == "search_sensor":  # integral for the joints stopped at their sensor
                     rate[self._moving] = 0.0
-                self.integ = np.clip(self.integ + rate * self.Ts, -c.i_limit, c.i_limit)
+                self._limit(self.integ + rate * self.Ts, c.i_limit, self.integ)
             self._track_rest(q, e)
         else:
             kp, kd = c.kp_hold, c.kd_hold
             if ph in _STICK:
                 self._stick_slip(q, e)
             else:  # move_home
-                self.integ = np.clip(self.integ + c.ki_hold * e * self.Ts, -c.i_limit, c.i_limit)
+                self._limit(self.integ + c.ki_hold * e * self.Ts, c.i_limit, self.integ)
                 self._track_rest(q, e)
         tau = kp * e + kd * (self.qd_r - qd) + self.integ
         if ph in ("hold_sensor", "hold_z", "hold_home"):
@@ -438,7 +438,13 @@ class Homing:
             elif self._elapsed(k) > c.hold_timeout:
                 return self._fail(k, f"{ph}: ‖e‖ = {en:.3g} rad did not settle below {tol:g} "
                                   f"rad within hold_timeout = {c.hold_timeout:g} s")
-        return np.clip(tau, -c.tau_max, c.tau_max)
+        return self._limit(tau, c.tau_max, tau)
+
+    @staticmethod
+    def _limit(x: np.ndarray, lim: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """x clipped to [-lim, lim] into out (np.clip's wrapper costs more than this)."""
+        np.minimum(x, lim, out=out)
+        return np.maximum(out, -lim, out=out)
 
     def _fail(self, k: int, reason: str) -> np.ndarray:
         self.reason = reason

@@ -1,0 +1,304 @@
+"""homing_node: the homing state machine (rrr_control.homing, SPEC §4.3) on the ROS graph.
+
+Thin node (docs/development.md): parameters, topics, QoS; the behaviour is the core's.
+
+Topics (rrr_common.topics; docs/interfaces.md, docs/architecture.md):
+  in   /joint_states (encoder q of sample k, from header.stamp), /homing_sensors
+       [k, sensor1..3, z_pulse1..3, z_latch1..3] (same k), /schedule [k_from, owner]
+  out  /tau [k, tau] for every sample the homing node owns, /homing/state
+       [k, phase, offset1..3] on each phase change (latched; phase = index in
+       rrr_control.homing.PHASES, offset NaN before done)
+
+Per sample k (once both /joint_states and /homing_sensors of k are in): the Kalman filter
+(rrr_control.estimator.JointKalman, no input: homing does not linearise the arm) updates
+qd from the encoder on every sample, owned or not; the owner of k is the latest schedule
+entry with k_from <= k (owner 1 = homing; an implicit [0, 1] if ``own_at_start``).
+Gaining ownership (re)starts homing from wherever the arm is; owning, the node answers
+/tau [k, tau] at once (lock-step: the plant waits for it). Losing ownership before
+``done`` stops homing (phase idle, published); at ``done`` the node keeps holding home for
+as long as it owns /tau, and losing ownership then changes nothing else: /homing/state
+stays ``done`` with the offset (the encoders keep counting, the calibration stays valid),
+so a controller taking over at k0 reads a valid offset whatever the message order.
+
+A malformed message (NaN/inf, wrong size, names) is rejected and counted, with an error
+naming topic and field (throttled per topic, 1 s); no torque is computed from it: for that
+sample the previous torque (zero before any) is published so lock-step goes on, and the
+state machine does not step. A Z-pulse whose flag was in a rejected message is still
+found from the change of the latched angle (see Homing.step). A schedule entry that
+arrives after its k_from is a fault (error logged; it applies from the next sample).
+A sample index seen again (the plant republishes sample 0 until it gets a command) is
+answered again with the same torque.
+"""
+from __future__ import annotations
+
+import bisect
+import json
+import math
+import sys
+import time
+
+import numpy as np
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from rrr_common import qos as Q
+from rrr_common import topics as T
+from rrr_common.msgs import (ArrayPacker, CommandPacker, MessageError, stamp_to_k,
+                             unpack_array, unpack_joint_state)
+from rrr_common.node import publisher, run, subscription
+from rrr_common.params import Param, ParameterError, declare, length
+
+from rrr_control.estimator import EstimatorError, JointKalman
+from rrr_control.homing import (DESCRIPTIONS, PHASES, Homing, HomingConfig, HomingError,
+                                PHASE_INDEX)
+
+NAME = "homing_node"
+OWNER_NONE, OWNER_HOMING, OWNER_CONTROLLER = 0, 1, 2
+OWNERS = (OWNER_NONE, OWNER_HOMING, OWNER_CONTROLLER)
+SCHEDULE_DEPTH = 16   # reader history of /schedule (a late joiner gets what the writer keeps)
+TAU_WRITER_DEPTH = 2000  # writer history of /tau (as controller_node's)
+THROTTLE = 1.0        # [s] between errors of one kind
+_Z_LATCH = ("z_latch1", "z_latch2", "z_latch3")
+
+
+def _params() -> tuple[Param, ...]:
+    """Node parameters: own_at_start, the Kalman filter, and every HomingConfig field."""
+    out = [
+        Param("own_at_start", True, "own /tau from sample 0 (the implicit schedule entry "
+              "[0, 1]): a fresh graph homes by itself"),
+        Param("accel_std", [10.0, 10.0, 10.0], "Kalman filter of qd: std of the unknown joint "
+              "acceleration [rad/s²] per joint", length(3)),
+    ]
+    for name, v in HomingConfig().to_dict().items():
+        if isinstance(v, list):
+            out.append(Param(name, [float(x) for x in v], DESCRIPTIONS[name], length(3)))
+        else:
+            out.append(Param(name, v, DESCRIPTIONS[name]))
+    return tuple(out)
+
+
+PARAMS = _params()
+
+
+class HomingNode(Node):
+    def __init__(self):
+        super().__init__(NAME)
+        p = self.p = declare(self, PARAMS)
+        values = {name: getattr(p, name) for name in HomingConfig().to_dict()}
+        try:
+            cfg = HomingConfig.from_dict(values)
+        except HomingError as ex:
+            raise ParameterError(ex.name, ex.problem) from None
+        try:
+            self.kf = JointKalman(T.Ts, cfg.resolution, p.accel_std, delay=2, use_input=False)
+        except EstimatorError as ex:
+            raise ParameterError("accel_std", str(ex)) from None
+        self.homing = Homing(cfg, Ts=T.Ts)
+        self.cfg = cfg
+        self.log = self.get_logger()
+
+        # schedule: sorted k_from with owners (ties: the later entry wins)
+        self.sched_k: list[int] = [0]
+        self.sched_owner: list[int] = [OWNER_HOMING if p.own_at_start else OWNER_NONE]
+        self.owning = False
+        self.k_last = -1                       # last sample processed
+        self.k_answered = -1                   # last sample /tau was published for
+        self.tau = np.zeros(3)                 # last torque published (repeat / fallback)
+        self.phase_published: str | None = None
+        # per-sample inputs, waiting for their partner (same k)
+        self.js_k, self.js_q, self.js_bad = -1, np.zeros(3), False
+        self._names = list(T.JOINT_NAMES)
+        self.hs_k, self.hs_v, self.hs_bad = -1, np.zeros(9), False
+        self.sensor = np.zeros(3, dtype=bool)
+        self.z_pulse = np.zeros(3, dtype=bool)
+        self.z_latch = np.full(3, math.nan)
+        self.n = {"samples": 0, "owned": 0, "rejected": 0, "repeated": 0, "late_schedule": 0,
+                  "restarts": 0}
+        self._t_err: dict[str, float] = {}
+        self.cb_time = 0.0                     # [s] total time in the per-sample path
+
+        self.cmd = CommandPacker()
+        self.state = ArrayPacker(T.HOMING_STATE)
+        # deep writer history: a RELIABLE KEEP_LAST writer overwrites samples a lagging
+        # recorder has not acknowledged yet (the plant itself waits for each one)
+        self.pub_tau = self.create_publisher(T.TAU.type, T.TAU.ros_name,
+                                             Q.with_depth(T.TAU.qos, TAU_WRITER_DEPTH))
+        self.pub_state = publisher(self, T.HOMING_STATE)
+        subs = [subscription(self, T.JOINT_STATES, self._on_joint_states),
+                subscription(self, T.HOMING_SENSORS, self._on_homing_sensors),
+                subscription(self, T.SCHEDULE, self._on_schedule,
+                             Q.with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH))]
+        self.n_js, self.n_hs, self.n_sched = (s.topic_name for s in subs)
+        self.hot_subscriptions = subs  # rrr_common.node fast path
+        self.log.info(f"ready: own_at_start {p.own_at_start}; search gains kp {cfg.kp.tolist()}"
+                      f" kd {cfg.kd.tolist()}, hold gains kp {cfg.kp_hold.tolist()} kd "
+                      f"{cfg.kd_hold.tolist()}; waiting for {self.n_js}")
+
+    # --- helpers -------------------------------------------------------------------------
+    def _error(self, key: str, text: str) -> None:
+        now = time.monotonic()
+        if now - self._t_err.get(key, -1e9) >= THROTTLE:
+            self._t_err[key] = now
+            self.log.error(text)
+
+    def owner(self, k: int) -> int:
+        i = bisect.bisect_right(self.sched_k, k) - 1
+        return self.sched_owner[i] if i >= 0 else OWNER_NONE
+
+    # --- subscriptions -------------------------------------------------------------------
+    def _on_joint_states(self, msg) -> None:
+        t0 = time.perf_counter()
+        try:
+            pos, vel, eff = msg.position, msg.velocity, msg.effort
+            if (len(pos) == 3 and len(vel) in (0, 3) and len(eff) in (0, 3)
+                    and msg.name == self._names):
+                # fast check (the common case): a NaN or inf anywhere makes s - s NaN
+                s = pos[0] + pos[1] + pos[2] + sum(vel) + sum(eff)
+                if s - s == 0.0:
+                    k = stamp_to_k(msg.header.stamp, self.n_js)
+                    q = self.js_q
+                    q[0], q[1], q[2] = pos[0], pos[1], pos[2]
+                    self.js_k, self.js_bad = k, False
+                    if self.hs_k == k:
+                        self._sample(k)
+                    self.cb_time += time.perf_counter() - t0
+                    return
+            unpack_joint_state(msg, self.n_js)  # names the bad field (raises)
+            raise MessageError(self.n_js, "message", "is malformed")  # pragma: no cover
+        except MessageError as ex:
+            self._reject(self.n_js, ex)
+            if ex.k is None:
+                return
+            self.js_k, self.js_bad = ex.k, True
+        if self.hs_k == self.js_k:
+            self._sample(self.js_k)
+        self.cb_time += time.perf_counter() - t0
+
+    def _on_homing_sensors(self, msg) -> None:
+        t0 = time.perf_counter()
+        try:
+            k, v = unpack_array(msg, T.HOMING_SENSORS, nan_ok=_Z_LATCH, name=self.n_hs)
+            for i in range(6, 9):  # z_latch: NaN before the first pulse, never infinite
+                if math.isinf(v[i]):
+                    raise MessageError(self.n_hs, f"data[{i + 1}] ({_Z_LATCH[i - 6]})",
+                                       "is infinite", k=k)
+            self.hs_k, self.hs_bad = k, False
+            self.hs_v = v
+        except MessageError as ex:
+            self._reject(self.n_hs, ex)
+            if ex.k is None:
+                return
+            self.hs_k, self.hs_bad = ex.k, True
+        if self.js_k == self.hs_k:
+            self._sample(self.hs_k)
+        self.cb_time += time.perf_counter() - t0
+
+    def _on_schedule(self, msg) -> None:
+        try:
+            k_from, v = unpack_array(msg, T.SCHEDULE, name=self.n_sched)
+            owner = v[0]
+            if owner not in OWNERS:
+                raise MessageError(self.n_sched, "data[1] (owner)", f"= {owner!r} is not one "
+                                   f"of {list(OWNERS)} (none, homing, controller)", k=k_from)
+        except MessageError as ex:
+            self._reject(self.n_sched, ex)
+            return
+        owner = int(owner)
+        i = bisect.bisect_right(self.sched_k, k_from)
+        self.sched_k.insert(i, k_from)
+        self.sched_owner.insert(i, owner)
+        self.log.info(f"schedule: from sample {k_from} owner {owner}")
+        k = self.k_last
+        if k_from < k or (k_from == k and self.k_answered == k):
+            self.n["late_schedule"] += 1
+            self._error("late_schedule", f"{self.n_sched}: entry [k_from {k_from}, owner "
+                        f"{owner}] arrived at sample {k}, after its k_from (a fault); it "
+                        "applies from the next sample")
+        elif k_from == k and k >= 0 and owner == OWNER_HOMING:
+            self._sample(k)  # the plant waits for this sample: answer it now
+        # forget entries that no future sample can select
+        j = bisect.bisect_right(self.sched_k, max(self.k_last, 0)) - 1
+        if j > 0:
+            del self.sched_k[:j], self.sched_owner[:j]
+
+    def _reject(self, name: str, ex: MessageError) -> None:
+        self.n["rejected"] += 1
+        at = f" (sample {ex.k})" if ex.k is not None else ""
+        self._error(name, f"rejected message{at}: {ex}; no torque is computed from it")
+
+    # --- the per-sample path -------------------------------------------------------------
+    def _sample(self, k: int) -> None:
+        """Both inputs of sample k are in: estimate, own?, step, answer, report."""
+        h = self.homing
+        if k < self.k_last:
+            return  # an old sample (out of order): long decided
+        new = k > self.k_last
+        if new:
+            self.k_last = k
+            self.n["samples"] += 1
+            if not self.js_bad:
+                self.kf.update(self.js_q)
+        owns = self.owner(k) == OWNER_HOMING
+        if not new:  # seen before: the plant republishes sample 0 until it is answered
+            if owns and self.k_answered == k:
+                self.n["repeated"] += 1
+                self.pub_tau.publish(self.cmd.pack(k, self.tau))
+            if not owns or self.k_answered == k:
+                return
+        if owns and not self.owning:  # (the Kalman filter has been tracking all along)
+            self.owning = True
+            self.n["restarts"] += 1
+            h.start()
+            self.log.info(f"owning /tau from sample {k}: homing (re)starts")
+        elif not owns and self.owning:
+            self.owning = False
+            self.log.info(f"ownership ended at sample {k} (owner {self.owner(k)}); homing "
+                          + ("stays done: the offset stays valid" if h.phase == "done"
+                             else f"stops in {h.phase}"))
+            if h.phase != "done":
+                h.reset()
+        if owns:
+            if not (self.js_bad or self.hs_bad):
+                v = self.hs_v
+                np.greater(v[0:3], 0.5, out=self.sensor)
+                np.greater(v[3:6], 0.5, out=self.z_pulse)
+                self.z_latch[:] = v[6:9]
+                self.tau = h.step(k, self.js_q, self.kf.qd, self.sensor, self.z_pulse,
+                                  self.z_latch)
+            self.n["owned"] += 1
+            self.k_answered = k
+            self.pub_tau.publish(self.cmd.pack(k, self.tau))
+        else:
+            self.tau[:] = 0.0
+        self._report(k)
+
+    def _report(self, k: int) -> None:
+        h = self.homing
+        phase = PHASES[h.phase_index]
+        if phase == self.phase_published:
+            return
+        self.phase_published = phase
+        off = h.offset if (phase == "done" and h.offset is not None) else (math.nan,) * 3
+        self.pub_state.publish(self.state.pack(k, float(PHASE_INDEX[phase]), off))
+        if phase == "failed":
+            self.log.error(f"homing failed at sample {k}: {h.reason}")
+        elif phase == "done":
+            self.log.info(f"phase done at sample {k}: offset {np.array2string(off, precision=6)}"
+                          f" rad (q = encoder + offset); holding home")
+        else:
+            self.log.info(f"phase {phase} at sample {k}")
+
+    def on_exit(self) -> None:
+        n = max(self.n["samples"], 1)
+        st = {"node": NAME, "k": self.k_last, "phase": self.phase_published,
+              "owning": self.owning, **self.n,
+              "mean_callback_us": round(self.cb_time / n * 1e6, 1)}
+        self.log.info(f"finished at sample {self.k_last}: {json.dumps(st)}")
+
+
+def main(args=None) -> int:
+    return run(HomingNode, args, name=NAME)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
