@@ -300,3 +300,70 @@ def test_bad_parameter_exits_2_naming_it(nodes, params, message):
     assert message in log
     assert "Traceback" not in log
     assert log.strip().splitlines()[-1].startswith("controller_node: ")
+
+
+# ------------------------------------------------------ the node's raw CDR fast path
+def test_raw_cdr_readers_and_writers_match_rclpy():
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rrr_common.msgs import ArrayPacker, JointStatePacker
+    from rrr_control.controller_node import RawArray, RawJointState
+    js = RawJointState()
+    pk = JointStatePacker()
+    q = [0.1, -1.5, 2.5]
+    raw = serialize_message(pk.pack(12345, q, [1.0] * 3, [2.0] * 3))
+    assert js.read(raw) == (12, 345_000_000, *q)
+    other = pk.pack(1, q)
+    other.header.frame_id = "base"
+    assert js.read(serialize_message(other)) is None  # another layout: deserialise it
+    short = pk.pack(1, q)
+    short.position = [0.1, 0.2]
+    assert js.read(serialize_message(short)) is None
+    for topic in (T.TAU, T.E, T.CONTROLLER_STATE, T.Q_R):
+        ra = RawArray(topic)
+        vals = [float(i) + 0.5 for i in range(topic.size - 1)]
+        b = ra.pack(77, *vals)
+        assert b == serialize_message(ArrayPacker(topic).pack(77, vals))
+        assert list(deserialize_message(b, topic.type).data) == [77.0, *vals]
+        assert ra.read(b) == (77.0, *vals)
+    bad = T.Q_R.type()
+    bad.data = [1.0] * 10  # no layout: not the template, read() -> None
+    assert RawArray(T.Q_R).read(serialize_message(bad)) is None
+
+
+def test_bad_joint_state_gets_the_previous_torque_in_process(ns):
+    """The node's handling of a bad /joint_states sample, its callback driven in-process
+    (the default rclpy context, this test's namespace)."""
+    from rclpy.serialization import serialize_message
+    from rrr_common.msgs import JointStatePacker
+    from rrr_control.controller_node import ControllerNode
+    rclpy.init(args=["controller_node", "--ros-args", "-r", f"__ns:={ns}",
+                     "--params-file", str(CONFIG)])
+    node = None
+    try:
+        node = ControllerNode()
+        core = node.core
+        core.set_homing(0, cc.DONE, np.zeros(3))
+        core.add_schedule(0, cc.CONTROLLER)
+        refs = trajectory()
+        for k in range(5):
+            core.put_reference(k, refs[k])
+        pk = JointStatePacker()
+        node._on_js(serialize_message(pk.pack(0, HOME + 1e-3)))
+        node._on_js(serialize_message(pk.pack(1, HOME + 1e-3)))
+        tau1 = np.array(node.tau_raw.read(node.tau_bytes))
+        assert tau1[0] == 1 and core.n["samples"] == 2
+        node._on_js(serialize_message(pk.pack(2, [np.nan, 0.0, 0.0])))
+        tau2 = np.array(node.tau_raw.read(node.tau_bytes))
+        assert tau2[0] == 2 and np.array_equal(tau2[1:], tau1[1:]), "not the previous torque"
+        assert node.rejected[node.n_js] == 1 and core.n["bad_samples"] == 1
+        node._on_js(serialize_message(pk.pack(3, HOME + 1e-3)))
+        assert core.n["samples"] == 3 and core.n["gaps"] == 0
+        # a stamp off the 1 ms grid: k unreadable, nothing published, counted
+        off = pk.pack(4, HOME)
+        off.header.stamp.nanosec += 1
+        node._on_js(serialize_message(off))
+        assert node.rejected[node.n_js] == 2 and core.k_last == 3
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

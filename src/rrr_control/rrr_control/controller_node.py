@@ -17,7 +17,10 @@ Topics (rrr_common.topics; docs/interfaces.md, docs/architecture.md):
        ``status_period`` wall seconds and at exit; final one also logged as
        ``finished at sample N: {...}``).
 
-Every subscription is served by rrr_common.node's fast path (``hot_subscriptions``).
+Every subscription is served by rrr_common.node's fast path (``hot_subscriptions``);
+/joint_states and /q_r are read from their CDR bytes and /tau, /e, /controller/state
+published as bytes (:class:`RawJointState`, :class:`RawArray`: the same messages, without
+rclpy's per-message conversion, which was most of the callback's cost).
 The per-sample callback does no logging: the core queues events, logged after the
 answer is published, throttled per kind (1 s). Malformed messages on any topic are
 rejected (counted per topic in ``rejected``, throttled error naming topic and field)
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import sys
 import time
 
@@ -35,11 +39,12 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from rrr_common import qos as Q
 from rrr_common import topics as T
-from rrr_common.msgs import (ArrayPacker, CommandPacker, MessageError, unpack_array,
+from rrr_common.msgs import (ArrayPacker, JointStatePacker, MessageError, unpack_array,
                              unpack_joint_state)
 from rrr_common.node import publisher, run, subscription
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
@@ -83,6 +88,77 @@ def _with_depth(profile, depth):
     from rclpy.qos import QoSProfile
     return QoSProfile(history=profile.history, depth=int(depth),
                       reliability=profile.reliability, durability=profile.durability)
+
+
+# --- raw CDR on the per-sample path -------------------------------------------------------
+# rclpy builds a Python message for every received sample and converts one back for every
+# publish: a JointState costs ~15-60 µs to deserialise, a Float64MultiArray with its
+# labelled layout ~10-35 µs to publish, against 1-3 µs for the bytes. The messages of one
+# topic all have the same layout (rrr_common.msgs packers), so the bytes are those of a
+# template with the numbers at a fixed offset: compare the fixed part, read/write the
+# numbers. Anything else (another layout, a bad value) goes through the normal
+# deserialisation and rrr_common.msgs validation, which also names the error.
+_SENTINEL = 1234567.0625  # exact in binary
+
+
+def _offset_of(raw: bytes, value: float, e: str) -> int:
+    i = raw.find(struct.pack(e + "d", value))
+    if i < 0 or raw.find(struct.pack(e + "d", value), i + 1) >= 0:
+        raise RuntimeError("cannot locate a value in the serialized template")
+    return i
+
+
+class RawArray:
+    """Bytes of ``rrr_common.msgs.ArrayPacker(topic).msg`` with [k, values...] written in
+    (publish them: ``publisher.publish(bytes)``); ``read(raw)`` -> the data tuple of a
+    received message of this layout, or None (another layout: deserialise it)."""
+
+    def __init__(self, topic: T.Topic):
+        from rclpy.serialization import serialize_message
+        pk = ArrayPacker(topic)
+        pk.view[0] = _SENTINEL
+        tpl = serialize_message(pk.msg)
+        self.e = "<" if tpl[1] == 1 else ">"
+        self.off = _offset_of(tpl, _SENTINEL, self.e)
+        if self.off + 8 * topic.size != len(tpl):
+            raise RuntimeError(f"{topic.name}: unexpected serialized layout")
+        self.head = tpl[:self.off]
+        self.n_bytes = len(tpl)
+        self._st = struct.Struct(f"{self.e}{topic.size}d")
+        self.buf = bytearray(tpl)
+
+    def pack(self, k: int, *values) -> bytes:
+        self._st.pack_into(self.buf, self.off, k, *values)
+        return bytes(self.buf)
+
+    def read(self, raw: bytes):
+        if len(raw) == self.n_bytes and raw.startswith(self.head):
+            return self._st.unpack_from(raw, self.off)
+        return None
+
+
+class RawJointState:
+    """The stamp and positions of a serialized JointState laid out like
+    ``rrr_common.msgs.JointStatePacker``'s (names joint1..3, frame_id '', 3 values in
+    position, velocity, effort); ``read(raw)`` -> (sec, nanosec, p1, p2, p3) or None."""
+
+    def __init__(self):
+        from rclpy.serialization import serialize_message
+        pk = JointStatePacker(T.JOINT_NAMES)
+        msg = pk.pack(0, q=[_SENTINEL, 2.0, 3.0], qd=[0.0] * 3, tau=[0.0] * 3)
+        tpl = serialize_message(msg)
+        self.e = "<" if tpl[1] == 1 else ">"
+        self.pos = _offset_of(tpl, _SENTINEL, self.e)
+        self.enc = tpl[:4]
+        self.mid = tpl[12:self.pos]  # frame_id, names, position count: after the stamp
+        self.n_bytes = len(tpl)
+        self._stamp = struct.Struct(self.e + "iI")
+        self._q = struct.Struct(self.e + "3d")
+
+    def read(self, raw: bytes):
+        if len(raw) == self.n_bytes and raw[:4] == self.enc and raw[12:self.pos] == self.mid:
+            return self._stamp.unpack_from(raw, 4) + self._q.unpack_from(raw, self.pos)
+        return None
 
 
 def _vec3(text: str, pred):
@@ -154,9 +230,12 @@ class ControllerNode(Node):
         self.exit_code = None
 
         # prebuilt messages
-        self.tau_pk = CommandPacker()
-        self.e_pk = ArrayPacker(T.E)
-        self.state_pk = ArrayPacker(T.CONTROLLER_STATE)
+        self.tau_raw = RawArray(T.TAU)
+        self.e_raw = RawArray(T.E)
+        self.state_raw = RawArray(T.CONTROLLER_STATE)
+        self.q_r_raw = RawArray(T.Q_R)
+        self.js_raw = RawJointState()
+        self.tau_bytes = self.tau_raw.pack(0, 0.0, 0.0, 0.0)  # the last command sent
         self.status_msg = String()
         self._names = list(T.JOINT_NAMES)
         self._y = np.zeros(3)  # encoder angles of the sample (reused)
@@ -181,8 +260,10 @@ class ControllerNode(Node):
             subscription(self, T.TRIAL, self._on_trial),
             subscription(self, T.U_ILC, self._on_u_ilc),
             subscription(self, T.TRIAL_STATUS, self._on_trial_status),
-            subscription(self, T.Q_R, self._on_q_r, _with_depth(T.Q_R.qos, Q_R_DEPTH)),
-            subscription(self, T.JOINT_STATES, self._on_js),
+            self.create_subscription(T.Q_R.type, T.Q_R.ros_name, self._on_q_r,
+                                     _with_depth(T.Q_R.qos, Q_R_DEPTH), raw=True),
+            self.create_subscription(T.JOINT_STATES.type, T.JOINT_STATES.ros_name,
+                                     self._on_js, T.JOINT_STATES.qos, raw=True),
         ]
         self.hot_subscriptions = subs  # rrr_common.node fast path, in this order
         (self.n_homing, self.n_schedule, self.n_trial, self.n_u_ilc, self.n_trial_status,
@@ -234,10 +315,12 @@ class ControllerNode(Node):
     def _answer(self, t0: float, c0: float) -> None:
         core = self.core
         k = core.k_last
-        self.pub_tau.publish(self.tau_pk.pack(k, core.tau))
+        tau = self.tau_bytes = self.tau_raw.pack(k, *core.tau.tolist())
+        self.pub_tau.publish(tau)
         t1 = time.perf_counter()
-        self.pub_e.publish(self.e_pk.pack(k, core.e))
-        self.pub_state.publish(self.state_pk.pack(k, core.q_hat, core.qd_hat, core.v, core.u))
+        self.pub_e.publish(self.e_raw.pack(k, *core.e.tolist()))
+        self.pub_state.publish(self.state_raw.pack(
+            k, *core.q_hat.tolist(), *core.qd_hat.tolist(), *core.v.tolist(), *core.u.tolist()))
         t2 = time.perf_counter()
         i = self.n_timed & (TIMING_RING - 1)
         self.t_tau[i] = t1 - t0
@@ -245,29 +328,25 @@ class ControllerNode(Node):
         self.t_cpu[i] = time.thread_time() - c0
         self.n_timed += 1
 
-    def _on_js(self, msg) -> None:
+    def _on_js(self, raw: bytes) -> None:
         t0 = time.perf_counter()
         c0 = time.thread_time()
         core = self.core
+        r = self.js_raw.read(raw)
+        y = self._y
         try:
-            # fast check of what the controller uses (stamp -> k, names, 3 finite
-            # positions; ~1 µs); anything else goes through the full validation of
-            # rrr_common.msgs for the error message (velocity/effort are not used)
-            st = msg.header.stamp
-            pos = msg.position
-            if st.nanosec % 1_000_000 == 0 and len(pos) == 3 and msg.name == self._names:
-                p0, p1, p2 = pos
-                if p0 - p0 == 0.0 and p1 - p1 == 0.0 and p2 - p2 == 0.0:  # finite
-                    k = st.sec * 1000 + st.nanosec // 1_000_000
-                    y = self._y
-                    y[0], y[1], y[2] = p0, p1, p2
-                else:
-                    k, y, _, _ = unpack_joint_state(msg, self.n_js)
-            else:
-                k, y, _, _ = unpack_joint_state(msg, self.n_js)
+            if r is not None and r[1] % 1_000_000 == 0 and r[0] >= 0 \
+                    and r[2] - r[2] == 0.0 and r[3] - r[3] == 0.0 and r[4] - r[4] == 0.0:
+                k = r[0] * 1000 + r[1] // 1_000_000  # on the grid, finite positions
+                y[0], y[1], y[2] = r[2], r[3], r[4]
+            else:  # another layout or a bad value: full validation (names the problem)
+                msg = deserialize_message(raw, T.JOINT_STATES.type)
+                k, q, _, _ = unpack_joint_state(msg, self.n_js)
+                y[:] = q
         except MessageError as ex:
             if core.bad_measurement(ex.k) == HOLD_TORQUE:
-                self.pub_tau.publish(self.tau_pk.pack(ex.k, core.tau))
+                self.tau_bytes = self.tau_raw.pack(ex.k, *core.tau.tolist())
+                self.pub_tau.publish(self.tau_bytes)
                 what = f"; sample {ex.k}: published the previous torque, no /e for it"
             else:
                 what = ""
@@ -279,17 +358,23 @@ class ControllerNode(Node):
         if r == ANSWER:
             self._answer(t0, c0)
         elif r == REPEAT:
-            self.pub_tau.publish(self.tau_pk.msg)  # the same command again (duplicate k)
+            self.pub_tau.publish(self.tau_bytes)  # the same command again (duplicate k)
         if core.events:
             self._drain()
 
-    def _on_q_r(self, msg) -> None:
+    def _on_q_r(self, raw: bytes) -> None:
         t0 = time.perf_counter()
         c0 = time.thread_time()
         core = self.core
+        d = self.q_r_raw.read(raw)
         try:
-            k, row = unpack_array(msg, T.Q_R, name=self.n_q_r)
-            r = core.put_reference(k, row)
+            if d is not None and all(v - v == 0.0 for v in d) and 0 <= d[0] < 9.0e15 \
+                    and d[0] == int(d[0]):
+                r = core.put_reference(int(d[0]), d[1:])
+            else:  # another layout or a bad value: full validation (names the problem)
+                msg = deserialize_message(raw, T.Q_R.type)
+                k, row = unpack_array(msg, T.Q_R, name=self.n_q_r)
+                r = core.put_reference(k, row)
         except MessageError as ex:
             r = core.reference_rejected(ex.k)
             self._reject(self.n_q_r, ex)
