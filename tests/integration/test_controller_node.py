@@ -248,7 +248,8 @@ def test_controller_tracks_the_plant_in_lockstep(nodes, feedback):
     t = s["timing_us"]
     assert t["callback_cpu"]["p50"] < 1000.0, t  # sanity only: the real budget is measured
     print(f"\n{'pd' if feedback == 0 else 'hinf'}: RMS e {rms}; callback [us] cpu "
-          f"{t['callback_cpu']}, wall {t['callback']}, wall to /tau {t['tau']}")
+          f"{t['callback_cpu']}, wall {t['callback']}, wall to /tau {t['tau']}, wall before "
+          f"publishing {t['compute']}")
 
 
 def test_nan_reference_is_rejected_and_the_loop_goes_on(nodes):

@@ -22,7 +22,7 @@ Every subscription is served by rrr_common.node's fast path (``hot_subscriptions
 published as bytes (:class:`RawJointState`, :class:`RawArray`: the same messages, without
 rclpy's per-message conversion, which was most of the callback's cost).
 The per-sample callback does no logging: the core queues events, logged after the
-answer is published, throttled per kind (1 s). Malformed messages on any topic are
+answer is published (warnings and errors throttled per kind, 1 s). Malformed messages on any topic are
 rejected (counted per topic in ``rejected``, throttled error naming topic and field)
 and never reach a torque. Wall-clock timers (steady clock, so ``use_sim_time`` changes
 nothing: the node is sample-indexed) check the reference timeout and publish the status.
@@ -237,12 +237,12 @@ class ControllerNode(Node):
         self.js_raw = RawJointState()
         self.tau_bytes = self.tau_raw.pack(0, 0.0, 0.0, 0.0)  # the last command sent
         self.status_msg = String()
-        self._names = list(T.JOINT_NAMES)
         self._y = np.zeros(3)  # encoder angles of the sample (reused)
         # timing of the answering callbacks (wall: entry -> /tau sent, entry -> all sent)
         self.t_tau = np.zeros(TIMING_RING)
         self.t_all = np.zeros(TIMING_RING)
         self.t_cpu = np.zeros(TIMING_RING)   # CPU time of the same (no preemption)
+        self.t_compute = np.zeros(TIMING_RING)  # wall: entry -> /tau packed (before publish)
         self.n_timed = 0
 
         # deep writer histories: a RELIABLE KEEP_LAST writer drops samples a lagging reader
@@ -316,6 +316,7 @@ class ControllerNode(Node):
         core = self.core
         k = core.k_last
         tau = self.tau_bytes = self.tau_raw.pack(k, *core.tau.tolist())
+        tp = time.perf_counter()
         self.pub_tau.publish(tau)
         t1 = time.perf_counter()
         self.pub_e.publish(self.e_raw.pack(k, *core.e.tolist()))
@@ -324,6 +325,7 @@ class ControllerNode(Node):
         t2 = time.perf_counter()
         i = self.n_timed & (TIMING_RING - 1)
         self.t_tau[i] = t1 - t0
+        self.t_compute[i] = tp - t0
         self.t_all[i] = t2 - t0
         self.t_cpu[i] = time.thread_time() - c0
         self.n_timed += 1
@@ -454,8 +456,8 @@ class ControllerNode(Node):
         core = self.core
         n = min(self.n_timed, TIMING_RING)
         timing = {}
-        for key, arr in (("tau", self.t_tau), ("callback", self.t_all),
-                         ("callback_cpu", self.t_cpu)):
+        for key, arr in (("compute", self.t_compute), ("tau", self.t_tau),
+                         ("callback", self.t_all), ("callback_cpu", self.t_cpu)):
             if n:
                 a = arr[:n] * 1e6
                 timing[key] = {"mean": round(float(a.mean()), 1),
