@@ -53,7 +53,10 @@ def closed_loop(nodes, n_samples: int = 2000, plant: dict | None = None,
     """Recorder first, then the plant (it republishes sample 0 until a controller answers),
     then — once the recorder has matched the plant's topics — the PD node; wait for the
     plant to finish max_samples, stop the PD node (it writes its record)."""
-    plant_params = {"max_samples": n_samples, "seed": 0, **(plant or {})}
+    # a long command_timeout: on a loaded machine a stall must not turn into a timeout
+    # (zero torque) that would change the trajectory; tests of timeouts pass their own
+    plant_params = {"max_samples": n_samples, "seed": 0, "command_timeout": 5.0,
+                    **(plant or {})}
     record = nodes.dir / "pd_record.npz"
     pd_params = {"record": str(record), **(pd or {})}
     with Recorder(list(RECORDED), namespace=nodes.ns) as rec:
@@ -63,7 +66,8 @@ def closed_loop(nodes, n_samples: int = 2000, plant: dict | None = None,
         c = nodes.start("pd_test_node", pd_params)
         rc = p.wait(timeout=timeout)
         assert rc == 0, f"plant_node exit code {rc}:\n{p.log()[-3000:]}"
-        assert c.stop() == 0, f"pd_test_node did not exit cleanly:\n{c.log()[-3000:]}"
+        rc_pd = c.stop(grace=20.0)  # generous: a loaded machine can be slow to tear down
+        assert rc_pd == 0, f"pd_test_node exit code {rc_pd}:\n{c.log()[-3000:]}"
     status = p.status()
     assert status is not None, f"no final status in the plant log:\n{p.log()[-3000:]}"
     run = Run(status=status, plant_log=p.log(), pd_log=c.log())

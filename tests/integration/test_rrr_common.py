@@ -223,15 +223,16 @@ def test_bad_parameters_name_parameter_and_rule(make_node, overrides, message):
 def test_fast_spin_serves_hot_and_other_subscriptions_and_timers():
     import threading
 
-    from rrr_common.node import publisher, spin, subscription
+    from rrr_common.node import spin, subscription
     ctx = Context()
     rclpy.init(context=ctx)
     try:
         node = Node("spin_test", namespace="/spin_test", context=ctx,
                     start_parameter_services=False)
         got = {"hot": [], "other": [], "timer": 0}
-        hot = subscription(node, T.TAU, lambda m: got["hot"].append(int(m.data[0])))
-        subscription(node, T.E, lambda m: got["other"].append(int(m.data[0])))
+        deep = qos.with_depth(qos.STREAM, 1000)  # no reader-side drops if this thread lags
+        hot = subscription(node, T.TAU, lambda m: got["hot"].append(int(m.data[0])), deep)
+        subscription(node, T.E, lambda m: got["other"].append(int(m.data[0])), deep)
 
         def tick():
             got["timer"] += 1
@@ -240,7 +241,8 @@ def test_fast_spin_serves_hot_and_other_subscriptions_and_timers():
         node.exit_code = None
         src = Node("spin_src", namespace="/spin_test", context=ctx,
                    start_parameter_services=False)
-        pub_hot, pub_other = publisher(src, T.TAU), publisher(src, T.E)
+        pub_hot = src.create_publisher(T.TAU.type, T.TAU.ros_name, deep)
+        pub_other = src.create_publisher(T.E.type, T.E.ros_name, deep)
         thread = threading.Thread(target=spin, args=(node,), daemon=True)
         thread.start()
         end = time.monotonic() + 10

@@ -69,47 +69,50 @@ def _spin_fast(node, executor, hot, poll: float = 0.01) -> None:
     same rclpy WaitSet calls rclpy.wait_for_message uses); poll ``executor`` for the rest."""
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     ctx = node.context
-    sigint = SignalHandlerGuardCondition(context=ctx)
+    # The guard condition rclpy's signal handler triggers. It must outlive this loop:
+    # destroying it while the handler thread triggers it (SIGINT raises KeyboardInterrupt
+    # here right away) crashed the process (SIGSEGV, 2 in 60 SIGINTs). So use the
+    # executor's own, which lives as long as the executor.
+    sigint = getattr(executor, "_sigint_gc", None)
+    if sigint is None:
+        sigint = executor._rrr_sigint_gc = SignalHandlerGuardCondition(context=ctx)
     timers = list(node.timers)
     ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
     sub_ptrs = [s.handle.pointer for s in hot]
     tmr_ptrs = [t.handle.pointer for t in timers]
     poll_ns = int(poll * 1e9)
     last_poll = time.monotonic()
-    try:
-        while ctx.ok() and not _stop_requested(node):
-            ws.clear_entities()
-            for s in hot:
-                ws.add_subscription(s.handle)
-            for t in timers:
-                ws.add_timer(t.handle)
-            ws.add_guard_condition(sigint.handle)
-            ws.wait(poll_ns)
-            subs_ready = ws.get_ready_entities("subscription")
-            if subs_ready:
-                for s, ptr in zip(hot, sub_ptrs):
-                    if ptr in subs_ready:
-                        taken = s.handle.take_message(s.msg_type, s.raw)
-                        if taken is not None:
-                            s.callback(taken[0])
-            timers_ready = ws.get_ready_entities("timer")
-            if timers_ready:
-                for t, ptr in zip(timers, tmr_ptrs):
-                    if ptr in timers_ready and t.handle.is_timer_ready():
-                        t.handle.call_timer()
-                        t.callback()
-            now = time.monotonic()
-            if now - last_poll >= poll:  # services, events, other subscriptions, new timers
-                last_poll = now
-                if ctx.ok() and not _stop_requested(node):
-                    _drain(executor)
-                now_timers = list(node.timers)
-                if len(now_timers) != len(timers):  # a timer was created or destroyed
-                    timers = now_timers
-                    ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
-                    tmr_ptrs = [t.handle.pointer for t in timers]
-    finally:
-        sigint.destroy()
+    while ctx.ok() and not _stop_requested(node):
+        ws.clear_entities()
+        for s in hot:
+            ws.add_subscription(s.handle)
+        for t in timers:
+            ws.add_timer(t.handle)
+        ws.add_guard_condition(sigint.handle)
+        ws.wait(poll_ns)
+        subs_ready = ws.get_ready_entities("subscription")
+        if subs_ready:
+            for s, ptr in zip(hot, sub_ptrs):
+                if ptr in subs_ready:
+                    taken = s.handle.take_message(s.msg_type, s.raw)
+                    if taken is not None:
+                        s.callback(taken[0])
+        timers_ready = ws.get_ready_entities("timer")
+        if timers_ready:
+            for t, ptr in zip(timers, tmr_ptrs):
+                if ptr in timers_ready and t.handle.is_timer_ready():
+                    t.handle.call_timer()
+                    t.callback()
+        now = time.monotonic()
+        if now - last_poll >= poll:  # services, events, other subscriptions, new timers
+            last_poll = now
+            if ctx.ok() and not _stop_requested(node):
+                _drain(executor)
+            now_timers = list(node.timers)
+            if len(now_timers) != len(timers):  # a timer was created or destroyed
+                timers = now_timers
+                ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
+                tmr_ptrs = [t.handle.pointer for t in timers]
 
 
 def _drain(executor, max_callbacks: int = 100) -> None:
