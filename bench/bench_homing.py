@@ -15,7 +15,8 @@ the sensors), the plant's seeded disturbances. Figures:
   docs/architecture.md);
 - homing time, mean / max, and where it goes (phases).
 
-Also, on 5 of the seeds, the final hold without the stick-slip logic (release and preload
+Also the other load cases on 10 of the seeds (no_rod with HomingConfig.for_load), and, on
+5 of the seeds, the final hold without the stick-slip logic (release and preload
 off, i.e. a PID with a least integral rate), to show why it is there.
 """
 from __future__ import annotations
@@ -39,11 +40,13 @@ def _wrap(x):
     return (np.asarray(x) + math.pi) % (2 * math.pi) - math.pi
 
 
-def home_once(seed: int, cfg: HomingConfig | None = None) -> dict:
+def home_once(seed: int, cfg: HomingConfig | None = None, load: str | None = None) -> dict:
     rng = np.random.default_rng(1000 + seed)
-    pcfg = PlantConfig.load().with_overrides({
-        "initial": {"q_min": [-math.pi] * 3, "q_max": [math.pi] * 3},
-        "encoder": {"offset": rng.uniform(-50.0, 50.0, 3).tolist()}})
+    over = {"initial": {"q_min": [-math.pi] * 3, "q_max": [math.pi] * 3},
+            "encoder": {"offset": rng.uniform(-50.0, 50.0, 3).tolist()}}
+    if load:
+        over["robot"] = {"load": load}
+    pcfg = PlantConfig.load().with_overrides(over)
     plant = Plant(pcfg, seed=seed)
     m = plant.measure()
     kf = JointKalman(1e-3, 1e-5, 10.0, delay=2, use_input=False)
@@ -118,6 +121,14 @@ def rows() -> list[Row]:
         Row("homing step cost, mean", float(np.mean([r["step_us"] for r in ok])), "µs/sample",
             "", "Homing.step only (Python, this machine)"),
     ]
+    for load in ("no_rod", "rod_payload"):
+        lr = [home_once(s, HomingConfig().for_load(load), load) for s in list(SEEDS)[:10]]
+        lok = [r for r in lr if r["done"]]
+        note = (f"time mean {np.mean([r['t'] for r in lok]):.2f} s, motor max "
+                f"{max(r['motor'] for r in lok):.1e} rad" if lok else "")
+        if load == "no_rod":
+            note += "; joint 3 from NO_ROD_JOINT3 (pulse mode)"
+        rows_.append(Row(f"homing success, load {load}", len(lok), "of 10 seeds", ">= 10", note))
     plain = HomingConfig(release=False, preload=False)
     pr = [home_once(s, plain) for s in list(SEEDS)[:5]]
     rows_.append(Row("homing success without release/preload", sum(r["done"] for r in pr),

@@ -9,6 +9,13 @@ homing_node:
     own_at_start: true        # own /tau from sample 0 (implicit schedule [0, 1]): a fresh
                               # graph homes by itself
     accel_std: [10.0, 10.0, 10.0]   # Kalman filter of qd (no input): unknown accel [rad/s²]
+    # Load case. The values below are for the rod on link 3 (rod, rod_payload: 30 seeds
+    # each homed). no_rod leaves joint 3 its bare rotor (1.2e-3 kg·m² instead of 0.071):
+    # the rod gains are unstable with the delay and a breakaway runs away ~100 counts (the
+    # Stribeck drop, 100 rad/s², within the reaction time), so no_rod takes joint 3's kp,
+    # kd, kp_hold, kd_hold, ki_hold and pulse_amp from rrr_control.homing.NO_ROD_JOINT3
+    # (25, 0.15, 30, 0.15, 300, 0.01: crossover ~150 rad/s, damping ~0.4, pulse mode).
+    load: ""                  # "" | no_rod | rod | rod_payload
 
     # --- search phases (search_sensor, hold_sensor, search_z, hold_z) ---
     kp: [130.0, 130.0, 50.0]  # source values [N·m/rad]
@@ -20,7 +27,7 @@ homing_node:
     ki: [175.0, 275.0, 175.0] # source values [N·m/(rad·s)]
     # Faster than the source, as it recommends: a whole turn takes 3.1 s, the searches
     # (up to a turn of link 1, then up to a turn of links 2 and 3 together) 3.9 s mean,
-    # 6.3 s max (1 rad/s: 5.3 / 8.3 s). The stop overshoot (~0.1 rad) stays below the
+    # 6.3 s max (1 rad/s: about 5.3 / 8.2 s). The stop overshoot (~0.1 rad) stays below the
     # 0.105 rad Z-pulse pitch, the sensor windows (0.03 rad) are crossed in >= 15 samples.
     search_speed: [2.0, 2.0, 2.0]   # [rad/s]
     # A speed step at the start of a search jerked links 2, 3 and, through the inertial
@@ -28,6 +35,12 @@ homing_node:
     search_accel: [10.0, 10.0, 10.0]   # [rad/s²]
     sequential: true          # links 2, 3 search once link 1 is at its sensor (their sensors
                               # are gated by link 1, ±0.05 rad): saves up to a turn
+    # Gravity is not used to choose the directions of links 2, 3 (the source suggests it):
+    # the hint, the sign of the holding torque, is ambiguous within the friction band
+    # (±0.06 rad of hanging for link 2) and near the top; link 3's needs link 2 hanging at
+    # its sensor first, which serialises the two searches. Shortest-way for link 2 alone
+    # would save ~0.8 rad of the expected 4.2 rad of the parallel 2/3 search (~0.4 s at
+    # 2 rad/s); a wrong guess costs a turn. Every search stays negative, as in SPEC §4.3.
     gate_tol: 0.01            # [rad] |e1| (and |qd1| < 0.1 rad/s) = link 1 at its sensor
     # Least integral rate of the soft search PID for stopped joints: its stiction deadband
     # (f_s/kp = 0.015 rad for joint 1) would otherwise need ~1 s of ki·e to cross.
@@ -75,6 +88,13 @@ homing_node:
     # torque: about the model's Coulomb friction (robot.yaml 1.2 / 0.8 / 0.3), so the
     # integral lands near the load torque, below the kinetic friction of the plant.
     brake_drop: [1.2, 0.8, 0.3]   # [N·m]
+    # Pulse mode per joint (0 = off): at rest near the target, hold at the brake level and
+    # every stick_samples apply one sample at the breakaway torque + an adapted excess
+    # (starting at this, ±half of it per pulse: less after a pulse that moved the joint,
+    # more after one that did not). For a joint so light that a ramp's breakaway runs away
+    # (no_rod's joint 3); the rod joints need ~0.7-2 N·m excess per count in one sample,
+    # the ramp suits them.
+    pulse_amp: [0.0, 0.0, 0.0]    # [N·m]
     release: true
     preload: true
 

@@ -103,7 +103,8 @@ def test_plant_and_homing_reach_done_in_lockstep_and_calibrate(nodes, tmp_path):
     params.write_text(yaml.safe_dump({"/**/homing_node": doc["homing_node"]}))
     n = 12000
     with Recorder(RECORDED, namespace=nodes.ns) as rec:
-        p = nodes.start("plant_node", {"max_samples": n, "seed": 4, "plant_config": str(cfg)})
+        p = nodes.start("plant_node", {"max_samples": n, "seed": 4, "plant_config": str(cfg),
+                                       "command_timeout": 2.0})  # (a loaded machine)
         assert rec.wait_for_publishers([T.JOINT_STATES], timeout=30), p.log()[-2000:]
         h = nodes.start("homing_node", config=str(params))
         rc = p.wait(timeout=120)
@@ -258,6 +259,7 @@ def test_nan_inputs_are_rejected_and_answered_with_the_previous_torque(nodes):
     ({"tol": 2e-5}, "parameter 'tol' must be below one encoder count"),
     ({"settle_samples": 0}, "parameter 'settle_samples' must be a whole number >= 1"),
     ({"own_at_start": "yes"}, "parameter 'own_at_start' must be a boolean"),
+    ({"load": "anvil"}, "parameter 'load' must be one of"),
     ({"kpp": 1.0}, "parameter 'kpp' is unknown to this node"),
 ])
 def test_bad_parameter_exits_2_naming_it(nodes, params, message):

@@ -22,8 +22,8 @@ import pytest
 import yaml
 
 from rrr_control.estimator import JointKalman
-from rrr_control.homing import (DESCRIPTIONS, PHASE_INDEX, PHASES, Homing, HomingConfig,
-                                HomingError)
+from rrr_control.homing import (DESCRIPTIONS, NO_ROD_JOINT3, PHASE_INDEX, PHASES, Homing,
+                                HomingConfig, HomingError)
 from rrr_sim.plant import Plant, PlantConfig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -101,6 +101,23 @@ def test_homes_from_anywhere_to_zero_counts(seed):
     order = [p for _, p in r["phases"]]
     assert order == ["search_sensor", "hold_sensor", "search_z", "hold_z", "move_home",
                      "hold_home", "done"]
+
+
+@pytest.mark.parametrize("load", ["no_rod", "rod_payload"])
+def test_homes_every_load_case(load):
+    plant = Plant(PlantConfig.load().with_overrides({"robot": {"load": load}}), seed=6)
+    r = run(plant, Homing(HomingConfig().for_load(load)))
+    check_homed(r)
+
+
+def test_no_rod_load_takes_joint_3_from_the_table():
+    cfg = HomingConfig().for_load("no_rod")
+    for name, v in NO_ROD_JOINT3.items():
+        assert getattr(cfg, name)[2] == v and np.array_equal(
+            getattr(cfg, name)[:2], getattr(HomingConfig(), name)[:2])
+    assert HomingConfig().for_load("rod").to_dict() == HomingConfig().to_dict()
+    with pytest.raises(HomingError, match="load must be one of"):
+        HomingConfig().for_load("anvil")
 
 
 def test_homes_from_the_packaged_start_range():
@@ -199,6 +216,7 @@ def test_hold_timeout_fails_with_the_error():
     ({"release_ratio": 1.5}, "release_ratio must be a finite number in (0, 1]"),
     ({"sequential": "yes"}, "sequential must be true or false"),
     ({"gate_tol": True}, "gate_tol must be a finite number > 0"),
+    ({"pulse_amp": [0.0, 0.0, -0.01]}, "pulse_amp of joint 3 must be >= 0"),
     ({"kpp": 1.0}, "kpp is not a homing parameter"),
 ])
 def test_bad_config_names_the_parameter_and_joint(over, words):
@@ -227,8 +245,8 @@ def test_phases_and_states():
 def test_config_file_is_the_defaults():
     doc = yaml.safe_load((ROOT / "config" / "homing.yaml").read_text())
     params = dict(doc["homing_node"]["ros__parameters"])
-    params.pop("own_at_start")
-    params.pop("accel_std")
+    for node_only in ("own_at_start", "accel_std", "load"):
+        params.pop(node_only)
     assert params == HomingConfig().to_dict()
     assert set(DESCRIPTIONS) == set(params)
 

@@ -58,11 +58,27 @@ So the precision phases use stiff gains (``kp_hold``, ``kd_hold``, ``ki_hold``) 
   margin / i_rate_min instead of a ramp across the band; after an overshoot the same rule
   jumps across the band once that side's breakaway is known (mirroring).
 - approach from one side: the cosine move ends with the joints lagging (friction opposes
-  the motion) and the integral loaded on that side; micro-steps of about a count in the
-  same direction cannot jump over the target count.
+  the motion) and the integral loaded on that side; micro-steps of up to about a count in
+  the same direction seldom jump over the target count, and an overshoot is handled by
+  the same rules from the other side.
+- pulse mode (``pulse_amp`` > 0, for no_rod's joint 3 via ``for_load``): a joint so light
+  that friction's Stribeck drop runs it away within the reaction time jumps ~100 counts
+  per breakaway whatever the ramp; instead it is held at the brake level and every
+  ``stick_samples`` gets one sample of torque at the breakaway torque plus an excess that
+  tracks the threshold (lowered after a pulse that moved it, raised after one that did
+  not): the pulse, not the reaction time, limits the step.
 - settle with hysteresis: ‖e‖ < ``tol`` = half a count (SPEC's 1e-5 rad on 1e-5-rad counts
   means zero counts; half a count keeps a one-count error out under float rounding) for
   ``settle_samples`` consecutive samples.
+
+Measured (bench/bench_homing.py, 20 seeds, start anywhere, random encoder offsets, all
+plant effects on): all done, zero counts at done, true motor angles within 8.8e-6 rad of
+home, link angles within 1.8e-5 rad (the twist); 0.67 s mean in hold_home; 6.0 s mean,
+8.2 s max in all. Without release and preload (a PID with a least integral rate) no seed
+settled within hold_timeout. rod_payload homes with the same parameters, no_rod with
+joint 3 from NO_ROD_JOINT3 (``for_load``). The plant's friction (plant.yaml) is left as it is: about 3 %
+of the motor torques is plausible for direct-drive motors with bearings and slip rings,
+and the controller copes with it.
 
 The searches keep the source's K_p and K_i; its K_d (ζ ≈ 0.16 on joint 1) rang for about
 a second at every stop at the faster search speeds the source recommends, so K_d is
@@ -85,6 +101,15 @@ PHASES = ("idle", "search_sensor", "hold_sensor", "search_z", "hold_z", "move_ho
 PHASE_INDEX = {name: i for i, name in enumerate(PHASES)}
 
 _SEARCH_GAINS = ("search_sensor", "hold_sensor", "search_z", "hold_z")
+
+# Joint 3 without its rod (load no_rod) is the bare rotor, 1.2e-3 kg·m² instead of 0.071:
+# the rod gains are unstable with the 2-sample delay (kd/J ≈ 3000 rad/s), and friction's
+# Stribeck drop (f_s − f_c ≈ 0.12 N·m) accelerates the rotor at ~100 rad/s² within the
+# 3-sample reaction, so a breakaway jumps ~100 counts whatever the ramp: pulse mode.
+# Gains for J = 1.2e-3: crossover ~150 rad/s, damping ~0.4 (bench/bench_homing.py).
+NO_ROD_JOINT3 = {"kp": 25.0, "kd": 0.15, "kp_hold": 30.0, "kd_hold": 0.15, "ki_hold": 300.0,
+                 "pulse_amp": 0.01}
+LOADS = ("", "no_rod", "rod", "rod_payload")
 _STICK = ("hold_home", "done")  # stick-slip aware integral
 
 
@@ -137,6 +162,10 @@ DESCRIPTIONS = {
     "release_ratio": "release the breakaway torque after this fraction of the error",
     "brake_drop": "release level below the breakaway torque until the stiction band is "
                   "learned [N·m] (about the Coulomb friction)",
+    "pulse_amp": "pulse mode per joint (0 = off): at rest near the target, one-sample torque "
+                 "pulses this far [N·m] above the breakaway torque (adapted) instead of a "
+                 "ramp: for a joint so light that friction's Stribeck drop runs it away "
+                 "within the reaction time (no rod on link 3)",
     "release": "breakaway release on (off: plain ramp, for comparison)",
     "preload": "preload on (off: ramp from the hold torque, for comparison)",
     "tau_max": "torque limit per joint [N·m]",
@@ -181,6 +210,7 @@ class HomingConfig:
     preload_margin: np.ndarray = _v3(0.08, 0.05, 0.03)
     release_ratio: float = 0.5
     brake_drop: np.ndarray = _v3(1.2, 0.8, 0.3)
+    pulse_amp: np.ndarray = _v3(0.0, 0.0, 0.0)
     release: bool = True
     preload: bool = True
     # --- limits ---
@@ -196,6 +226,18 @@ class HomingConfig:
         c = cls(**d)
         c.validate()
         return c
+
+    def for_load(self, load: str) -> "HomingConfig":
+        """This config for a load case: ``no_rod`` takes joint 3's gains and pulse mode
+        from NO_ROD_JOINT3; "", ``rod``, ``rod_payload`` leave it as it is."""
+        if load not in LOADS:
+            raise HomingError("load", f"must be one of {list(LOADS)}, got {load!r}")
+        d = self.to_dict()
+        if load == "no_rod":
+            for name, v in NO_ROD_JOINT3.items():
+                d[name] = list(d[name])
+                d[name][2] = v
+        return HomingConfig.from_dict(d)
 
     def to_dict(self) -> dict:
         """Plain values (lists for vectors), as in config/homing.yaml."""
@@ -242,6 +284,7 @@ _KINDS = {
     "i_rate_min": "pos3", "i_rate_fast": "pos3", "stick_samples": "count",
     "preload_margin": "nonneg3", "release_ratio": "ratio", "brake_drop": "nonneg3",
     "release": "bool", "preload": "bool", "tau_max": "pos3", "i_limit": "nonneg3",
+    "pulse_amp": "nonneg3",
 }
 
 
@@ -301,6 +344,11 @@ class Homing:
         self._release_at = [-1.0, -1.0, -1.0]  # |e| at which to release (-1: not armed)
         self.n_breakaways = [0, 0, 0]
         self._res = [float(r) for r in self.cfg.resolution]
+        self._extra = np.zeros(3)            # one-sample pulse torque (pulse mode)
+        self._pulsing = False
+        self._pulse_k = [-1, -1, -1]         # sample of the last pulse
+        self._pulse_moved = [False] * 3      # the joint moved since that pulse
+        self._pulse_a = [float(a) for a in self.cfg.pulse_amp]  # adapted pulse excess
 
     def start(self) -> None:
         """(Re)start homing from wherever the arm is; takes effect at the next step."""
@@ -409,11 +457,13 @@ class Homing:
         else:
             kp, kd = c.kp_hold, c.kd_hold
             if ph in _STICK:
-                self._stick_slip(q, e)
+                self._stick_slip(k, q, e)
             else:  # move_home
                 self._limit(self.integ + c.ki_hold * e * self.Ts, c.i_limit, self.integ)
                 self._track_rest(q, e)
         tau = kp * e + kd * (self.qd_r - qd) + self.integ
+        if ph in _STICK and self._pulsing:
+            tau += self._extra
         if ph in ("hold_sensor", "hold_z", "hold_home"):
             en = math.sqrt(float(e @ e))
             if ph == "hold_home":
@@ -466,13 +516,17 @@ class Homing:
             self._q_prev[j] = qj
             self._e_prev[j] = float(e[j])
 
-    def _stick_slip(self, q, e) -> None:
+    def _stick_slip(self, k: int, q, e) -> None:
         """Integral of hold_home and done: ramp while at rest, release after breakaway and
-        on arrival, preload when at rest again (see the module docstring)."""
+        on arrival, preload when at rest again; or pulses (see the module docstring)."""
         c = self.cfg
         Ts = self.Ts
         integ = self.integ
+        extra = self._extra
+        self._pulsing = False
         for j in range(3):
+            extra[j] = 0.0
+            amp0 = float(c.pulse_amp[j])
             qj = float(q[j])
             ej = float(e[j])
             ij = float(integ[j])
@@ -483,7 +537,10 @@ class Homing:
             if qj != qp:  # the count changed
                 d = 1 if qj > qp else 0  # direction of the motion (index into brk)
                 toward = abs(ep) >= half and (ep > 0.0) == (d == 1)
-                if self._still[j] >= c.stick_samples:  # breakaway from rest
+                pulsed = amp0 > 0.0 and self._pulse_k[j] >= 0
+                if pulsed:
+                    self._pulse_moved[j] = True
+                elif self._still[j] >= c.stick_samples:  # breakaway from rest
                     brk[d] = float(c.kp_hold[j]) * ep + ij  # total torque that broke it loose
                     self.n_breakaways[j] += 1
                     # release once it has covered release_ratio of its error (an error of
@@ -498,7 +555,8 @@ class Homing:
                 self._last_dir[j] = 1 if d else -1
             else:
                 self._still[j] += 1
-                if self._still[j] == c.stick_samples and c.preload and abs(ej) >= half:
+                if (self._still[j] == c.stick_samples and c.preload and abs(ej) >= half
+                        and not amp0 > 0.0):
                     # just came to rest short of the target: jump to just below the
                     # remembered breakaway torque of this direction
                     d = 1 if ej > 0.0 else 0
@@ -510,6 +568,25 @@ class Homing:
             self._q_prev[j] = qj
             self._e_prev[j] = ej
             if abs(ej) >= half:
+                d = 1 if ej > 0.0 else 0
+                if amp0 > 0.0 and self._still[j] >= c.stick_samples and brk[d] == brk[d]:
+                    # pulse mode: hold at the brake level; every stick_samples one sample at
+                    # the breakaway torque + an excess that tracks the threshold (less
+                    # after a pulse that moved the joint, more after one that did not)
+                    pk = self._pulse_k[j]
+                    if pk < 0 or k - pk >= c.stick_samples:
+                        if pk >= 0:
+                            a = self._pulse_a[j] + (-0.5 if self._pulse_moved[j] else 0.5) * amp0
+                            self._pulse_a[j] = min(max(a, -4.0 * amp0), 8.0 * amp0)
+                        ij = self._brake_level(j, d, ij)
+                        kpe = float(c.kp_hold[j]) * ej
+                        a = self._pulse_a[j]
+                        extra[j] = (brk[d] + a if d else brk[d] - a) - kpe - ij
+                        self._pulse_k[j] = k
+                        self._pulse_moved[j] = False
+                        self._pulsing = True
+                    integ[j] = ij
+                    continue
                 rate = float(c.ki_hold[j]) * ej
                 if self._still[j] >= c.stick_samples:  # at rest: ramp toward breakaway
                     known = brk[1 if ej > 0.0 else 0] == brk[1 if ej > 0.0 else 0]

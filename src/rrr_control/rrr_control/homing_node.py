@@ -46,11 +46,11 @@ from rrr_common import topics as T
 from rrr_common.msgs import (ArrayPacker, CommandPacker, MessageError, stamp_to_k,
                              unpack_array, unpack_joint_state)
 from rrr_common.node import publisher, run, subscription
-from rrr_common.params import Param, ParameterError, declare, length
+from rrr_common.params import Param, ParameterError, declare, length, one_of
 
 from rrr_control.estimator import EstimatorError, JointKalman
-from rrr_control.homing import (DESCRIPTIONS, PHASES, Homing, HomingConfig, HomingError,
-                                PHASE_INDEX)
+from rrr_control.homing import (DESCRIPTIONS, LOADS, PHASE_INDEX, PHASES, Homing,
+                                HomingConfig, HomingError)
 
 NAME = "homing_node"
 OWNER_NONE, OWNER_HOMING, OWNER_CONTROLLER = 0, 1, 2
@@ -68,6 +68,9 @@ def _params() -> tuple[Param, ...]:
               "[0, 1]): a fresh graph homes by itself"),
         Param("accel_std", [10.0, 10.0, 10.0], "Kalman filter of qd: std of the unknown joint "
               "acceleration [rad/s²] per joint", length(3)),
+        Param("load", "", "load case: no_rod takes joint 3's kp, kd, kp_hold, kd_hold, ki_hold, "
+              "pulse_amp from rrr_control.homing.NO_ROD_JOINT3 (the bare rotor); '', rod, "
+              "rod_payload use the parameters as given", one_of(*LOADS)),
     ]
     for name, v in HomingConfig().to_dict().items():
         if isinstance(v, list):
@@ -86,7 +89,7 @@ class HomingNode(Node):
         p = self.p = declare(self, PARAMS)
         values = {name: getattr(p, name) for name in HomingConfig().to_dict()}
         try:
-            cfg = HomingConfig.from_dict(values)
+            cfg = HomingConfig.from_dict(values).for_load(p.load)
         except HomingError as ex:
             raise ParameterError(ex.name, ex.problem) from None
         try:
@@ -130,7 +133,8 @@ class HomingNode(Node):
                              Q.with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH))]
         self.n_js, self.n_hs, self.n_sched = (s.topic_name for s in subs)
         self.hot_subscriptions = subs  # rrr_common.node fast path
-        self.log.info(f"ready: own_at_start {p.own_at_start}; search gains kp {cfg.kp.tolist()}"
+        self.log.info(f"ready: own_at_start {p.own_at_start}, load {p.load or 'as given'}; "
+                      f"search gains kp {cfg.kp.tolist()}"
                       f" kd {cfg.kd.tolist()}, hold gains kp {cfg.kp_hold.tolist()} kd "
                       f"{cfg.kd_hold.tolist()}; waiting for {self.n_js}")
 
