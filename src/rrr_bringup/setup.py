@@ -17,11 +17,12 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test", "tests"]),
-    package_data={PACKAGE: ["config/*.yaml"]},
+    package_data={PACKAGE: ["config/*.yaml", "config/*.xml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
-        ("share/" + PACKAGE + "/config", glob(PACKAGE + "/config/*.yaml")),
+        ("share/" + PACKAGE + "/config", glob(PACKAGE + "/config/*.yaml")
+         + glob(PACKAGE + "/config/*.xml")),
     ],
     install_requires=["setuptools"],
     zip_safe=False,

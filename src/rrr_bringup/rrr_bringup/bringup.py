@@ -39,6 +39,9 @@ import yaml
 
 DEFAULT_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "57",
                "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
+DDS_PROFILE = Path(__file__).resolve().parent / "config" / "fastdds.xml"
+"""Fast DDS profile for every process of the graph (larger shared-memory segments and
+port queues, faster heartbeats: no lost samples in the recorder; see the file)."""
 TAIL_LINES = 40
 EXIT_NODE_DIED, EXIT_CONFIG = 1, 2
 
@@ -73,11 +76,18 @@ def default_config_path() -> Path:
 
 def ensure_env(env: dict | None = None) -> dict:
     """``env`` (default os.environ, modified in place) with the project DDS defaults set
-    where unset: localhost discovery, domain 57, Fast DDS."""
+    where unset: localhost discovery, domain 57, Fast DDS, and the graph's Fast DDS
+    profile (:data:`DDS_PROFILE`; not if a profile file is set already, or with
+    RRR_DDS_PROFILE=0)."""
     env = os.environ if env is None else env
     for k, v in DEFAULT_ENV.items():
         if not env.get(k):
             env[k] = v
+    if (env.get("RMW_IMPLEMENTATION") == "rmw_fastrtps_cpp" and DDS_PROFILE.exists()
+            and env.get("RRR_DDS_PROFILE", "1") not in ("0", "false")
+            and not env.get("FASTRTPS_DEFAULT_PROFILES_FILE")
+            and not env.get("FASTDDS_DEFAULT_PROFILES_FILE")):
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(DDS_PROFILE)
     return env
 
 
@@ -269,6 +279,7 @@ class NodeProcess:
         self.spec, self.name, self.args = spec, spec.name, args
         self.tail: collections.deque[str] = collections.deque(maxlen=TAIL_LINES)
         self.echo = echo
+        self.quiet = False  # set by Graph.stop(): shutdown chatter goes to the log only
         self.log_path = log_path
         self._log = open(log_path, "w", buffering=1) if log_path else None
         self.t_start = time.monotonic()
@@ -289,7 +300,7 @@ class NodeProcess:
             self.tail.append(line)
             if self._log is not None:
                 self._log.write(line + "\n")
-            if self.echo is not None and self.echo(line):
+            if self.echo is not None and not self.quiet and self.echo(line):
                 sys.stdout.write(prefix + line + "\n")
                 sys.stdout.flush()
         self.proc.stdout.close()
@@ -359,6 +370,7 @@ class Graph:
         self.procs: dict[str, NodeProcess] = {}
         self._stopping = False
         self._dead_before_stop: dict[str, DeadNode] = {}
+        self.echo_on_stop = echo == "all"  # the CLI without --quiet shows the shutdown too
 
     # --- properties ----------------------------------------------------------------------
     @property
@@ -497,6 +509,7 @@ class Graph:
         self._stopping = True
         grace = self.cfg.stop_grace if grace is None else grace
         for p in self.procs.values():
+            p.quiet = self.echo_on_stop is False
             p.signal(signal.SIGINT)
         end = time.monotonic() + grace
         for p in self.procs.values():
@@ -562,7 +575,11 @@ def main(argv=None) -> int:
           + ", ".join(g.names), flush=True)
     code = 0
     try:
-        g.start(wait=False)
+        try:
+            g.start(wait=False)
+        except GraphError as ex:  # a node died before the last ones could start
+            print(f"rrr-bringup: {ex}", file=sys.stderr)
+            return EXIT_CONFIG if ex.returncode == EXIT_CONFIG else EXIT_NODE_DIED
         ready_thread_err: list[BaseException] = []
 
         def ready():

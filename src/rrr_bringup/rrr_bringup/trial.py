@@ -39,7 +39,6 @@ from __future__ import annotations
 import argparse
 import collections
 import json
-import math
 import sys
 import threading
 import time
@@ -51,7 +50,7 @@ import yaml
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String
 
 from rrr_bringup import analysis
@@ -225,6 +224,7 @@ class TrialRunner:
         self._thread.start()
         self.handback_k: int | None = None   # k_from of the last hand-back to homing
         self.next_id = 1
+        self.hooks: list = []   # fn(event, k): "start" at the trial's first /e, "end" after its last
 
     # --- ROS side (spin thread) -----------------------------------------------------------
     def _spin(self) -> None:
@@ -583,6 +583,8 @@ class TrialRunner:
                 if ke >= k0:
                     if rec.t_first is None:
                         rec.t_first, rec.k_first = now, ke
+                        for h in self.hooks:
+                            h("start", ke)
                     rec.t_last, rec.k_last = now, min(ke, k_last)
             elif now - t_prog > self.fault_timeout:
                 where = f"last /e sample {ke}" if ke >= k0 else "no /e sample of the trial"
@@ -604,6 +606,8 @@ class TrialRunner:
                            if self.k_seen[t.name] >= k0 or t.name not in OPTIONAL]
                 if all(self.k_seen[p] >= k_last for p in present) or now - t_end_e > 1.0:
                     self._drain(rec, bag)
+                    for h in self.hooks:
+                        h("end", ke)
                     if self.progress:
                         self._progress(name, n, n, now - t_rate, k_last - k_print, final=True)
                     if not handed:
@@ -646,8 +650,10 @@ class TrialRunner:
             meta["plant"] = pc if pc is not None else self._plant_counters(k0, k0 + n - 1)
         return meta
 
-    def summarise(self, res: TrialResult, plots: bool = True) -> dict:
-        """Analyse a recorded trial: summary.json, summary.md and plots in its folder."""
+    @staticmethod
+    def summarise(res: TrialResult, plots: bool = True) -> dict:
+        """Analyse a recorded trial: summary.json, summary.md and plots in its folder
+        (ROS-free: also after the runner and the graph are gone)."""
         meta = res.meta
         try:
             if not res.n:
@@ -733,11 +739,10 @@ def plan_n(params: dict) -> int:
 
 
 def run_trials(runner: TrialRunner, specs: list[TrialSpec], out: str | Path,
-               n: int | None = None) -> list[TrialResult]:
-    """Run ``specs`` one after the other (stops at the first abort); writes the overall
-    summary.json / summary.md into ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+               n: int | None = None, analyse: bool = True) -> list[TrialResult]:
+    """Run ``specs`` one after the other (stops at the first abort); the analysis of all
+    trials comes after the last (``analyse=False``: call :func:`summarise_all` yourself,
+    e.g. after stopping the graph, so the analysis does not compete with it)."""
     results: list[TrialResult] = []
     try:
         for s in specs:
@@ -748,14 +753,24 @@ def run_trials(runner: TrialRunner, specs: list[TrialSpec], out: str | Path,
             if not r.ok:
                 break
     finally:
-        for r in results:
-            if not r.summary and r.bag is not None:
-                runner.summarise(r)
-        rows = [r.summary for r in results if r.summary]
-        (out / "summary.json").write_text(json.dumps(rows, indent=2,
-                                                     default=analysis._json_default) + "\n")
-        (out / "summary.md").write_text("# Trials\n\n" + analysis.trial_table(rows))
+        if analyse:
+            summarise_all(results, out)
     return results
+
+
+def summarise_all(results: list[TrialResult], out: str | Path) -> list[dict]:
+    """Summaries of every trial not yet analysed, and summary.json / summary.md of all of
+    them in ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for r in results:
+        if not r.summary and r.bag is not None:
+            TrialRunner.summarise(r)
+    rows = [r.summary for r in results if r.summary]
+    (out / "summary.json").write_text(json.dumps(rows, indent=2,
+                                                 default=analysis._json_default) + "\n")
+    (out / "summary.md").write_text("# Trials\n\n" + analysis.trial_table(rows))
+    return rows
 
 
 # --- command line -----------------------------------------------------------------------------
@@ -818,7 +833,10 @@ def main(argv=None) -> int:
                                      f"{params['type']!r}, not {args.trajectory!r} (restart it "
                                      f"with -p type:={args.trajectory})", EXIT_REFUSED)
                 n = n or plan_n(params) if params else n
-            results = run_trials(runner, specs, out, n=n or None)
+            results = run_trials(runner, specs, out, n=n or None, analyse=False)
+        if graph is not None:
+            graph.stop()  # before the analysis: it would compete with the graph for CPU
+        summarise_all(results, out)
     except TrialError as ex:
         print(f"rrr-trial: {ex}", file=sys.stderr)
         return ex.code

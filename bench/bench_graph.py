@@ -1,0 +1,169 @@
+"""The full node graph (config/bringup.yaml) over DDS: lock-step rate, real-time timing,
+tracking errors, and where the time goes.
+
+1. Lock-step, seed 0: home, then the writing task with PD and with H∞ (the main job's
+   trials). Rate = trial samples / wall time between the trial's first and last /e
+   (the recorder of the trial runner is on, as in every real trial). Per-node CPU share
+   during the trials from /proc/<pid>/stat (utime + stime) and the plant's own
+   breakdown (step / publish / wait per sample, /plant/status timing_us).
+2. Real time, seed 0: home, then a 12.5 s trial (1.5 s start-up + 5 circles of 2.2 s);
+   share of samples on time = 1 − (late + missed) / samples from the plant's counters
+   over the trial (late: tick > 0.5 ms past its slot; missed: no /tau for the sample at
+   its tick, the previous command held).
+3. RMS joint and tip errors of the two writing trials (information: the controllers'
+   quality, not a speed).
+
+Logs and bags: out/bench-logs/graph/.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+
+from bench import Row
+from rrr_bringup.bringup import Graph
+from rrr_bringup.trial import TrialRunner, TrialSpec, plan_n, trajectory_params
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "out" / "bench-logs" / "graph"
+NS = f"/bench_graph{os.getpid()}"
+TICK = os.sysconf("SC_CLK_TCK")
+# 12.5 s: 1.5 s start-up segment + 5 circles of 2.2 s
+RT_CIRCLE = ["trajectory_node.type=circle", "trajectory_node.circle.n_circles=5",
+             "trajectory_node.circle.tf=2.2"]
+
+
+def _cpu_s(pid: int) -> float:
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / TICK
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
+class _CpuMeter:
+    """CPU seconds of every node process and this process between "start" and "end"."""
+
+    def __init__(self, graph: Graph):
+        self.graph = graph
+        self.acc: dict[str, float] = {}
+        self.wall = 0.0
+        self._c0 = None
+
+    def _now(self) -> dict[str, float]:
+        c = {n: _cpu_s(p.pid) for n, p in self.graph.procs.items()}
+        c["trial runner"] = _cpu_s(os.getpid())
+        return c
+
+    def __call__(self, event: str, _k: int) -> None:
+        if event == "start":
+            self._c0, self._t0 = self._now(), time.monotonic()
+        elif event == "end" and self._c0 is not None:
+            c1 = self._now()
+            for n, v in c1.items():
+                self.acc[n] = self.acc.get(n, 0.0) + v - self._c0[n]
+            self.wall += time.monotonic() - self._t0
+            self._c0 = None
+
+    def shares(self) -> dict[str, float]:
+        """Percent of one core per process, over the measured windows."""
+        return {n: 100.0 * v / self.wall for n, v in self.acc.items()} if self.wall else {}
+
+
+def _lockstep() -> tuple[list, dict, dict]:
+    g = Graph(mode="lockstep", seed=0, overrides=["trajectory_node.type=writing"],
+              namespace=NS + "_ls", log_dir=OUT / "lockstep" / "logs", echo="none")
+    n = plan_n(trajectory_params(g))
+    meter = _CpuMeter(g)
+    results = []
+    with g, TrialRunner(g, progress=False) as runner:
+        runner.hooks.append(meter)
+        g.start(wait=False)
+        for fb in ("pd", "hinf"):
+            r = runner.run_trial(TrialSpec("writing", fb, n=n), OUT / "lockstep",
+                                 analyse=False)
+            results.append(r)
+            if not r.ok:
+                break
+        for r in results:
+            runner.summarise(r, plots=False)
+    return results, meter.shares(), _plant_timing(results[0]) if results else {}
+
+
+def _plant_timing(res) -> dict:
+    from rrr_bringup.analysis import load_bag
+
+    try:
+        td = load_bag(res.bag, res.k0, res.n)
+    except (ValueError, OSError):
+        return {}
+    sts = [v for _k, v in td.events.get("/plant/status", []) if isinstance(v, dict)]
+    return sts[-1].get("timing_us", {}) if sts else {}
+
+
+def _realtime():
+    g = Graph(mode="realtime", seed=0, overrides=RT_CIRCLE, namespace=NS + "_rt",
+              log_dir=OUT / "realtime" / "logs", echo="none")
+    n = plan_n(trajectory_params(g))
+    with g, TrialRunner(g, progress=False, lead=2000) as runner:
+        g.start(wait=False)
+        r = runner.run_trial(TrialSpec("circle", "pd", n=n), OUT / "realtime", analyse=False)
+        runner.summarise(r, plots=False)
+    return r
+
+
+def rows() -> list[Row]:
+    shutil.rmtree(OUT, ignore_errors=True)
+    OUT.mkdir(parents=True)
+    load = os.getloadavg()[0]
+    out: list[Row] = []
+    res, shares, timing = _lockstep()
+    pd = res[0] if res else None
+    if pd is None or not pd.ok:
+        why = pd.reason if pd is not None else "no trial"
+        return [Row("full graph lock-step (writing, PD)", float("nan"), "samples/s", ">= 1000",
+                    f"FAILED: {why}")]
+    where = ", ".join(f"{n.replace('_node', '')} {v:.0f}" for n, v in
+                      sorted(shares.items(), key=lambda kv: -kv[1]))
+    out.append(Row("full graph lock-step rate (writing, PD, recorded)", pd.meta["rate_hz"],
+                   "samples/s", ">= 1000",
+                   f"goal 2000, floor 1000; {pd.n} samples, load avg {load:.1f}"))
+    if len(res) > 1 and res[1].ok:
+        out.append(Row("full graph lock-step rate (writing, H∞, recorded)",
+                       res[1].meta["rate_hz"], "samples/s", "", ""))
+    out.append(Row("  CPU % of one core per process during the trials", sum(shares.values()),
+                   "% total", "", where))
+    if timing:
+        out.append(Row("  plant per sample: step / publish / wait", timing.get("wait", 0.0),
+                       "µs wait", "", f"step {timing.get('step')} µs, publish "
+                       f"{timing.get('publish')} µs (5 topics, every subscriber), wait "
+                       f"{timing.get('wait')} µs (DDS + controller)"))
+    for r in res:
+        if not r.ok:
+            continue
+        s = r.summary
+        lab = {"pd": "PD", "hinf": "H∞"}[r.spec.feedback]
+        je, te = s["joint_error"]["rms"], s["tip_error"]["rms"]
+        out.append(Row(f"writing task joint RMS e1/e2/e3, {lab}", max(je) * 1e3, "mrad max",
+                       "", "/".join(f"{v * 1e3:.3f}" for v in je) + " mrad"))
+        out.append(Row(f"writing task tip RMS x/y/z, {lab}", s["tip_error"]["rms_norm"] * 1e3,
+                       "mm |.|", "", "/".join(f"{v * 1e3:.3f}" for v in te) + " mm"))
+    rt = _realtime()
+    pc = (rt.summary or {}).get("plant") or rt.meta.get("plant")
+    if rt.ok and pc and pc.get("samples"):
+        bad = pc.get("late", 0) + pc.get("missed", 0)
+        share = 100.0 * (1.0 - min(bad, pc["samples"]) / pc["samples"])
+        out.append(Row("real-time samples on time (12.5 s trial)", share, "%", ">= 99.9",
+                       f"{pc['samples']} samples: late {pc.get('late')}, missed "
+                       f"{pc.get('missed')}, timeouts {pc.get('timeouts')}"))
+    else:
+        out.append(Row("real-time samples on time (12.5 s trial)", float("nan"), "%",
+                       ">= 99.9", f"FAILED: {rt.status} {rt.reason}"))
+    return out
+
+
+if __name__ == "__main__":
+    for r in rows():
+        print(r)

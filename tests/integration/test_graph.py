@@ -1,0 +1,163 @@
+"""The full node graph over real DDS on localhost, through rrr_bringup's Graph and TrialRunner.
+
+- the graph homes from the plant's random start and runs a short circle trial in
+  lock-step; every 1 kHz topic is in the bag for every sample and rosbags reads every
+  message back; a second bring-up with the same seed records a bit-identical /e;
+- killing controller_node mid-trial aborts the trial (named), the bag stays readable with
+  the samples recorded so far, and the plant goes to zero torque after its timeout;
+- a bad parameter stops the bring-up with exit code 2 naming the node and the parameter.
+
+Each test runs its graph in its own namespace (the ``ns`` fixture), logs in
+out/test-logs/<test>/. RRR_TEST_BRINGUP_CONFIG selects another bringup config.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rrr_bringup import analysis
+from rrr_bringup.bringup import Graph, GraphError
+from rrr_bringup.recorder import read_back_counts
+from rrr_bringup.trial import STREAMS, TrialRunner, TrialSpec, plan_n, trajectory_params
+from rrr_common import topics as T
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = os.environ.get("RRR_TEST_BRINGUP_CONFIG") or str(ROOT / "config" / "bringup.yaml")
+LOGS = ROOT / "out" / "test-logs"
+SEED = 5
+# a short trial: one circle of 1.5 s after the 1.5 s start-up segment (3001 samples)
+CIRCLE = ["trajectory_node.type=circle", "trajectory_node.circle.n_circles=1",
+          "trajectory_node.circle.tf=1.5"]
+
+
+def _graph(request, ns, tag, extra=(), seed=SEED):
+    log_dir = LOGS / request.node.name / tag
+    return Graph(CONFIG, mode="lockstep", seed=seed, overrides=[*CIRCLE, *extra],
+                 namespace=ns, log_dir=log_dir, echo="none")
+
+
+def _run_one(request, ns, tag, tmp_path, extra=(), runner_kw=None, during=None, after=None):
+    """Bring up, home, run one circle trial; ``during(graph, runner)`` runs while the trial
+    does, ``after(graph, result)`` before the graph stops. Returns (result, after's value)."""
+    g = _graph(request, ns, tag, extra)
+    n = plan_n(trajectory_params(g))
+    assert n >= 2000, f"the short circle should be >= 2 s of sim time, got {n} samples"
+    with g, TrialRunner(g, progress=False, **(runner_kw or {})) as runner:
+        g.start(wait=False)
+        if during is None:
+            res = runner.run_trial(TrialSpec("circle", "pd", n=n), tmp_path / tag)
+        else:
+            box = {}
+            th = threading.Thread(target=lambda: box.update(
+                res=runner.run_trial(TrialSpec("circle", "pd", n=n), tmp_path / tag)))
+            th.start()
+            during(g, runner)
+            th.join(timeout=120)
+            assert not th.is_alive(), "the trial did not end"
+            res = box["res"]
+        return res, (after(g, res) if after is not None else None)
+
+
+def test_graph_homes_and_runs_a_trial_reproducibly(request, ns, tmp_path):
+    res_a, _ = _run_one(request, ns + "a", "a", tmp_path)
+    assert res_a.status == "finished", res_a.reason
+    s = res_a.summary
+    n = res_a.n
+    # every stream of the bag has every sample of the trial; rosbags decodes every message
+    assert s["complete"], f"missing samples: {s['missing']}"
+    counts = read_back_counts(res_a.bag)
+    for t in STREAMS:
+        name = ns + "a" + t.name
+        if t.name in (T.TIP_TRUE.name,) and name not in counts:
+            continue  # the plant's tip sensor is optional
+        assert counts.get(name) == n, f"{name}: {counts.get(name)} messages, expected {n}"
+    for t in (T.TRIAL, T.SCHEDULE, T.HOMING_STATE, T.PLANT_STATUS, T.TRIAL_STATUS):
+        assert counts.get(ns + "a" + t.name, 0) >= 1, f"no {t.name} in the bag"
+    # plausible tracking: the controller follows the circle within a few mrad
+    assert max(s["joint_error"]["max"]) < 0.05, s["joint_error"]
+    assert s["tip_error"]["rms_norm"] < 0.01
+    assert s["plant"] is None or s["plant"]["timeouts"] == 0
+
+    res_b, _ = _run_one(request, ns + "b", "b", tmp_path)
+    assert res_b.status == "finished", res_b.reason
+    assert (res_b.k0, res_b.n) == (res_a.k0, res_a.n), "another k0/n with the same seed"
+    a = analysis.load_bag(res_a.bag)
+    b = analysis.load_bag(res_b.bag)
+    assert np.isfinite(a.e).all()
+    assert np.array_equal(a.e, b.e), (
+        f"/e differs between two runs with seed {SEED}: first at sample "
+        f"{a.k0 + int(np.flatnonzero((a.e != b.e).any(axis=1))[0])}")
+    assert np.array_equal(a.arrays["js_q"], b.arrays["js_q"])
+
+
+def test_killed_controller_aborts_the_trial_with_a_readable_bag(request, ns, tmp_path):
+    killed_at = {}
+
+    def kill_mid_trial(g, runner):
+        end = time.monotonic() + 90
+        while time.monotonic() < end:
+            k0 = getattr(runner._rec, "k0", None)
+            if k0 is not None and runner.k_seen[T.E.name] >= k0 + 800:
+                killed_at["k"] = runner.k_seen[T.E.name]
+                g.kill("controller_node")
+                return
+            time.sleep(0.01)
+        pytest.fail("the trial never got 800 samples in")
+
+    def watch_plant(g, res):
+        """/joint_states and /plant/status for a while after the abort (graph still up)."""
+        from rrr_common.testing.recorder import Recorder
+        with Recorder([T.JOINT_STATES, T.PLANT_STATUS], namespace=ns) as rec:
+            end = time.monotonic() + 15
+            while time.monotonic() < end and rec.count(T.JOINT_STATES) < 6:
+                time.sleep(0.1)
+            return rec.messages(T.JOINT_STATES), rec.messages(T.PLANT_STATUS), g.alive()
+
+    extra = ["plant_node.command_timeout=0.2", "controller_node.reference_timeout=0.1"]
+    res, (js, status, alive) = _run_one(request, ns, "kill", tmp_path, extra=extra,
+                                        runner_kw={"fault_timeout": 3.0},
+                                        during=kill_mid_trial, after=watch_plant)
+    assert res.status == "aborted"
+    assert "controller_node" in res.reason and "killed" in res.reason, res.reason
+    s = res.summary
+    assert s["status"] == "aborted" and "controller_node" in s["reason"]
+    # the bag is closed and readable, with the samples recorded so far
+    counts = read_back_counts(res.bag)
+    got = counts[ns + T.E.name]
+    assert got >= 800 and got < res.n, got
+    td = analysis.load_bag(res.bag)
+    e_seen = td.seen["/e"]
+    assert e_seen[:800].all(), "samples before the kill are missing"
+    assert s["samples"] == int(e_seen.sum())
+
+    # the plant is at zero torque after its command_timeout: no one owns /tau
+    assert not alive  # the controller is gone, the others run on
+    assert len(js) >= 6, "the plant stopped stepping"
+    assert all(list(m.effort) == [0.0, 0.0, 0.0] for m in js[-3:]), \
+        [list(m.effort) for m in js[-3:]]
+    import json
+    st = json.loads(status[-1].data)
+    assert st["timeouts"] > 0
+
+
+def test_bad_parameter_stops_bringup_naming_node_and_parameter(request, ns):
+    # the CLI: exit code 2, the node's one-line message on stderr
+    cmd = [str(Path(sys.executable).parent / "rrr-bringup"), "--config", CONFIG,
+           "--namespace", ns, "--quiet", "--set", "controller_node.kp=[1.0, 2.0]"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=90, cwd=ROOT)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert "controller_node" in p.stderr and "'kp'" in p.stderr, p.stderr
+    # the API: GraphError naming the node, its exit code and the parameter
+    g = _graph(request, ns + "x", "api", ["plant_node.command_timeout=-1.0"])
+    with pytest.raises(GraphError) as ei:
+        g.start()
+    g.stop()
+    assert ei.value.node == "plant_node" and ei.value.returncode == 2
+    assert "command_timeout" in str(ei.value)
