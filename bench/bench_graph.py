@@ -24,7 +24,7 @@ from pathlib import Path
 
 from bench import Row
 from rrr_bringup.bringup import Graph
-from rrr_bringup.trial import TrialRunner, TrialSpec, plan_n, trajectory_params
+from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec, plan_n, trajectory_params
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "out" / "bench-logs" / "graph"
@@ -104,14 +104,22 @@ def _plant_timing(res) -> dict:
 
 
 def _realtime():
+    """(trial result or None, error text, the plant's last status)."""
     g = Graph(mode="realtime", seed=0, overrides=RT_CIRCLE, namespace=NS + "_rt",
               log_dir=OUT / "realtime" / "logs", echo="none")
     n = plan_n(trajectory_params(g))
     with g, TrialRunner(g, progress=False, lead=2000) as runner:
         g.start(wait=False)
-        r = runner.run_trial(TrialSpec("circle", "pd", n=n), OUT / "realtime", analyse=False)
+        try:
+            r = runner.run_trial(TrialSpec("circle", "pd", n=n), OUT / "realtime",
+                                 analyse=False)
+            err = "" if r.ok else f"{r.status}: {r.reason}"
+        except TrialError as ex:
+            r, err = None, str(ex)
+        last = runner.plant_statuses[-1] if runner.plant_statuses else {}
+    if r is not None:
         runner.summarise(r, plots=False)
-    return r
+    return r, err, last
 
 
 def rows() -> list[Row]:
@@ -150,17 +158,23 @@ def rows() -> list[Row]:
                        "", "/".join(f"{v * 1e3:.3f}" for v in je) + " mrad"))
         out.append(Row(f"writing task tip RMS x/y/z, {lab}", s["tip_error"]["rms_norm"] * 1e3,
                        "mm |.|", "", "/".join(f"{v * 1e3:.3f}" for v in te) + " mm"))
-    rt = _realtime()
-    pc = (rt.summary or {}).get("plant") or rt.meta.get("plant")
-    if rt.ok and pc and pc.get("samples"):
+    rt, err, last = _realtime()
+    pc = ((rt.summary or {}).get("plant") or rt.meta.get("plant")) if rt is not None else None
+    if rt is not None and rt.ok and pc and pc.get("samples"):
         bad = pc.get("late", 0) + pc.get("missed", 0)
         share = 100.0 * (1.0 - min(bad, pc["samples"]) / pc["samples"])
         out.append(Row("real-time samples on time (12.5 s trial)", share, "%", ">= 99.9",
                        f"{pc['samples']} samples: late {pc.get('late')}, missed "
                        f"{pc.get('missed')}, timeouts {pc.get('timeouts')}"))
     else:
-        out.append(Row("real-time samples on time (12.5 s trial)", float("nan"), "%",
-                       ">= 99.9", f"FAILED: {rt.status} {rt.reason}"))
+        note = f"no trial: {err[:160]}"
+        v = float("nan")
+        if last.get("samples"):  # the plant's counters over what did run (homing)
+            bad = last.get("late", 0) + last.get("missed", 0)
+            v = 100.0 * (1.0 - min(bad, last["samples"]) / last["samples"])
+            note += (f"; over the {last['samples']} samples that ran: late {last.get('late')},"
+                     f" missed {last.get('missed')}, timeouts {last.get('timeouts')}")
+        out.append(Row("real-time samples on time (12.5 s trial)", v, "%", ">= 99.9", note))
     return out
 
 

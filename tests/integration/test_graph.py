@@ -161,3 +161,25 @@ def test_bad_parameter_stops_bringup_naming_node_and_parameter(request, ns):
     g.stop()
     assert ei.value.node == "plant_node" and ei.value.returncode == 2
     assert "command_timeout" in str(ei.value)
+
+
+def test_refused_trial_names_sample_and_reason_and_runs_nothing(request, ns, tmp_path):
+    from rrr_bringup.trial import TrialError
+
+    # a circle that starts within reach but whose top (z = A + r = 1.1 m) is not
+    g = _graph(request, ns, "refused", ["trajectory_node.invalid_plan=refuse",
+                                        "trajectory_node.circle.tf=3.0",
+                                        "trajectory_node.circle.r=0.3",
+                                        "trajectory_node.circle.A=0.8"])
+    n = plan_n(trajectory_params(g))
+    with g, TrialRunner(g, progress=False) as runner:
+        g.start(wait=False)
+        with pytest.raises(TrialError) as ei:
+            runner.run_trial(TrialSpec("circle", "pd", n=n), tmp_path)
+        assert ei.value.code == 2
+        msg = str(ei.value)
+        assert "refused trial 1 at trial sample 1987" in msg and "beyond reach" in msg, msg
+        # nothing ran: the controller never owned the arm, homing still holds it
+        time.sleep(0.5)
+        assert runner.k_seen[T.E.name] < 0, "the controller published /e"
+        assert g.alive()

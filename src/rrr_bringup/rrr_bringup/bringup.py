@@ -140,6 +140,7 @@ class NodeSpec:
     params_files: list[Path] = field(default_factory=list)
     params: dict = field(default_factory=dict)
     wait: bool = False  # start only once every node started before it is on the ROS graph
+    nice: int = 0       # niceness added to the process (> 0: yields the CPU to the others)
 
     def command(self, bin_dir: Path, namespace: str = "") -> list[str]:
         exe = bin_dir / self.exe
@@ -216,12 +217,17 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
             if not p.exists():
                 raise GraphError(f"{src}: params file {p} of {nd['name']} not found")
             paths.append(p)
-        bad = sorted(set(nd) - {"name", "exe", "params_file", "params_files", "params", "wait"})
+        bad = sorted(set(nd) - {"name", "exe", "params_file", "params_files", "params", "wait",
+                                "nice"})
         if bad:
             raise GraphError(f"{src}: nodes[{i}] ({nd['name']}): unknown key(s) {bad}")
+        nice = nd.get("nice", 0)
+        if not isinstance(nice, int) or isinstance(nice, bool) or not 0 <= nice <= 19:
+            raise GraphError(f"{src}: nodes[{i}] ({nd['name']}): nice must be an integer in "
+                             f"[0, 19], got {nice!r}")
         nodes.append(NodeSpec(name=nd["name"], exe=nd.get("exe", nd["name"]),
                               params_files=paths, params=dict(nd.get("params") or {}),
-                              wait=bool(nd.get("wait", False))))
+                              wait=bool(nd.get("wait", False)), nice=nice))
     if not nodes:
         raise GraphError(f"{src}: no nodes")
     by_name = {n.name: n for n in nodes}
@@ -289,6 +295,12 @@ class NodeProcess:
             env=env, cwd=cwd, start_new_session=True,  # our Ctrl-C handling stops it
             preexec_fn=_die_with_parent if _libc is not None else None)
         self.pid = self.proc.pid
+        if spec.nice:
+            try:
+                os.setpriority(os.PRIO_PROCESS, self.pid, os.getpriority(os.PRIO_PROCESS, 0)
+                               + spec.nice)
+            except OSError:
+                pass
         self._reader = threading.Thread(target=self._read, name=f"log-{self.name}",
                                         daemon=True)
         self._reader.start()

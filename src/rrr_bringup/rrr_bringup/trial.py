@@ -482,10 +482,16 @@ class TrialRunner:
             kind, st = self._wait_accept(trial_id, k0, seq0)
             if kind == "refused":
                 status = "refused"
-                sample = st.get("sample", st.get("k_bad", st.get("at")))
-                why = st.get("reason", st.get("message", json.dumps(st)))
-                reason = f"trajectory_node refused trial {trial_id}" + \
-                    (f" at sample {sample}" if sample is not None else "") + f": {why}"
+                sample = st.get("sample")
+                why = st.get("reason") or st.get("message") or json.dumps(st)
+                where = ""
+                if isinstance(sample, (int, float)):
+                    where = f" at trial sample {int(sample)}"
+                    if isinstance(st.get("k"), (int, float)):
+                        where += f" (k = {int(st['k'])}"
+                        where += f", t = {st['t']:.3f} s)" if isinstance(st.get("t"), (int, float)) \
+                            else ")"
+                reason = f"trajectory_node refused trial {trial_id}{where}: {why}"
                 raise TrialError(reason, EXIT_REFUSED)
             n_acc = st.get("n")
             if isinstance(n_acc, (int, float)) and n_acc > 0:
@@ -529,6 +535,9 @@ class TrialRunner:
             if status == "refused":
                 raise TrialError(reason, EXIT_REFUSED) from None
             return res
+        except BaseException:  # Ctrl-C, a bug: the bag is closed (readable) all the same
+            self._close(rec, bag)
+            raise
         self._close(rec, bag)
         res.status, res.reason = status, reason
         self._publish_status(trial_id=trial_id, status=status, k0=k0, n=n, reason=reason)
