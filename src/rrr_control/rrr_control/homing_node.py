@@ -27,7 +27,11 @@ state machine does not step. A Z-pulse whose flag was in a rejected message is s
 found from the change of the latched angle (see Homing.step). A schedule entry that
 arrives after its k_from is a fault (error logged; it applies from the next sample).
 A sample index seen again (the plant republishes sample 0 until it gets a command) is
-answered again with the same torque.
+answered again with the same torque. The two inputs of a sample are paired by k (their
+arrival order across topics is not guaranteed); deep reader histories let the node lag
+behind a fast lock-step loop while it does not own /tau; a sample missed anyway restarts
+the Kalman filter (counted as ``gaps``). Counters and the mean callback time are logged at
+exit as ``finished at sample N: {json}``.
 """
 from __future__ import annotations
 
@@ -57,6 +61,8 @@ OWNER_NONE, OWNER_HOMING, OWNER_CONTROLLER = 0, 1, 2
 OWNERS = (OWNER_NONE, OWNER_HOMING, OWNER_CONTROLLER)
 SCHEDULE_DEPTH = 16   # reader history of /schedule (a late joiner gets what the writer keeps)
 TAU_WRITER_DEPTH = 2000  # writer history of /tau (as controller_node's)
+PAIR_BUFFER = 64      # samples an input waits for its partner on the other topic
+READER_DEPTH = 2000   # reader history of /joint_states, /homing_sensors
 THROTTLE = 1.0        # [s] between errors of one kind
 _Z_LATCH = ("z_latch1", "z_latch2", "z_latch3")
 
@@ -108,15 +114,17 @@ class HomingNode(Node):
         self.k_answered = -1                   # last sample /tau was published for
         self.tau = np.zeros(3)                 # last torque published (repeat / fallback)
         self.phase_published: str | None = None
-        # per-sample inputs, waiting for their partner (same k)
-        self.js_k, self.js_q, self.js_bad = -1, np.zeros(3), False
+        # per-sample inputs waiting for their partner (same k): k -> value (None: rejected)
+        self._js: dict[int, np.ndarray | None] = {}
+        self._hs: dict[int, np.ndarray | None] = {}
         self._names = list(T.JOINT_NAMES)
-        self.hs_k, self.hs_v, self.hs_bad = -1, np.zeros(9), False
+        self.last_q: np.ndarray | None = None    # inputs of sample k_last (None: rejected)
+        self.last_v: np.ndarray | None = None
         self.sensor = np.zeros(3, dtype=bool)
         self.z_pulse = np.zeros(3, dtype=bool)
         self.z_latch = np.full(3, math.nan)
         self.n = {"samples": 0, "owned": 0, "rejected": 0, "repeated": 0, "late_schedule": 0,
-                  "restarts": 0}
+                  "restarts": 0, "gaps": 0}
         self._t_err: dict[str, float] = {}
         self.cb_time = 0.0                     # [s] total time in the per-sample path
 
@@ -127,8 +135,11 @@ class HomingNode(Node):
         self.pub_tau = self.create_publisher(T.TAU.type, T.TAU.ros_name,
                                              Q.with_depth(T.TAU.qos, TAU_WRITER_DEPTH))
         self.pub_state = publisher(self, T.HOMING_STATE)
-        subs = [subscription(self, T.JOINT_STATES, self._on_joint_states),
-                subscription(self, T.HOMING_SENSORS, self._on_homing_sensors),
+        # deep reader history: not owning, the node is off the critical path and may lag
+        # behind a fast lock-step loop for a while without losing samples
+        deep = Q.with_depth(T.JOINT_STATES.qos, READER_DEPTH)
+        subs = [subscription(self, T.JOINT_STATES, self._on_joint_states, deep),
+                subscription(self, T.HOMING_SENSORS, self._on_homing_sensors, deep),
                 subscription(self, T.SCHEDULE, self._on_schedule,
                              Q.with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH))]
         self.n_js, self.n_hs, self.n_sched = (s.topic_name for s in subs)
@@ -160,22 +171,15 @@ class HomingNode(Node):
                 s = pos[0] + pos[1] + pos[2] + sum(vel) + sum(eff)
                 if s - s == 0.0:
                     k = stamp_to_k(msg.header.stamp, self.n_js)
-                    q = self.js_q
-                    q[0], q[1], q[2] = pos[0], pos[1], pos[2]
-                    self.js_k, self.js_bad = k, False
-                    if self.hs_k == k:
-                        self._sample(k)
+                    self._arrive(self._js, self._hs, k, np.array(pos, dtype=float), True)
                     self.cb_time += time.perf_counter() - t0
                     return
             unpack_joint_state(msg, self.n_js)  # names the bad field (raises)
             raise MessageError(self.n_js, "message", "is malformed")  # pragma: no cover
         except MessageError as ex:
             self._reject(self.n_js, ex)
-            if ex.k is None:
-                return
-            self.js_k, self.js_bad = ex.k, True
-        if self.hs_k == self.js_k:
-            self._sample(self.js_k)
+            if ex.k is not None:
+                self._arrive(self._js, self._hs, ex.k, None, True)
         self.cb_time += time.perf_counter() - t0
 
     def _on_homing_sensors(self, msg) -> None:
@@ -186,16 +190,28 @@ class HomingNode(Node):
                 if math.isinf(v[i]):
                     raise MessageError(self.n_hs, f"data[{i + 1}] ({_Z_LATCH[i - 6]})",
                                        "is infinite", k=k)
-            self.hs_k, self.hs_bad = k, False
-            self.hs_v = v
+            self._arrive(self._hs, self._js, k, v, False)
         except MessageError as ex:
             self._reject(self.n_hs, ex)
-            if ex.k is None:
-                return
-            self.hs_k, self.hs_bad = ex.k, True
-        if self.js_k == self.hs_k:
-            self._sample(self.hs_k)
+            if ex.k is not None:
+                self._arrive(self._hs, self._js, ex.k, None, False)
         self.cb_time += time.perf_counter() - t0
+
+    def _arrive(self, mine: dict, other: dict, k: int, value, is_js: bool) -> None:
+        """One input of sample k (None: rejected); process k once both are in. Inputs are
+        paired by k (their arrival order across the two topics is not guaranteed)."""
+        if k < self.k_last:
+            return  # long decided
+        if k in other:
+            o = other.pop(k)
+            mine.pop(k, None)
+            q, v = (value, o) if is_js else (o, value)
+            self._sample(k, q, v)
+            return
+        mine[k] = value
+        if len(mine) > PAIR_BUFFER:  # the partner of the oldest never came: forget it
+            for kk in sorted(mine)[:len(mine) - PAIR_BUFFER]:
+                del mine[kk]
 
     def _on_schedule(self, msg) -> None:
         try:
@@ -219,7 +235,7 @@ class HomingNode(Node):
                         f"{owner}] arrived at sample {k}, after its k_from (a fault); it "
                         "applies from the next sample")
         elif k_from == k and k >= 0 and owner == OWNER_HOMING:
-            self._sample(k)  # the plant waits for this sample: answer it now
+            self._sample(k, self.last_q, self.last_v)  # the plant waits for it: answer now
         # forget entries that no future sample can select
         j = bisect.bisect_right(self.sched_k, max(self.k_last, 0)) - 1
         if j > 0:
@@ -231,17 +247,22 @@ class HomingNode(Node):
         self._error(name, f"rejected message{at}: {ex}; no torque is computed from it")
 
     # --- the per-sample path -------------------------------------------------------------
-    def _sample(self, k: int) -> None:
-        """Both inputs of sample k are in: estimate, own?, step, answer, report."""
+    def _sample(self, k: int, q, v) -> None:
+        """Both inputs of sample k are in (q: encoder angles, v: /homing_sensors values;
+        None: rejected): estimate, own?, step, answer, report."""
         h = self.homing
         if k < self.k_last:
             return  # an old sample (out of order): long decided
         new = k > self.k_last
         if new:
+            if 0 <= self.k_last < k - 1:  # samples missed (not owning: off the critical
+                self.n["gaps"] += 1        # path): the estimate is stale, restart it
+                self.kf.reset()
             self.k_last = k
+            self.last_q, self.last_v = q, v
             self.n["samples"] += 1
-            if not self.js_bad:
-                self.kf.update(self.js_q)
+            if q is not None:
+                self.kf.update(q)
         owns = self.owner(k) == OWNER_HOMING
         if not new:  # seen before: the plant republishes sample 0 until it is answered
             if owns and self.k_answered == k:
@@ -262,13 +283,12 @@ class HomingNode(Node):
             if h.phase != "done":
                 h.reset()
         if owns:
-            if not (self.js_bad or self.hs_bad):
-                v = self.hs_v
+            q, v = self.last_q, self.last_v
+            if q is not None and v is not None:
                 np.greater(v[0:3], 0.5, out=self.sensor)
                 np.greater(v[3:6], 0.5, out=self.z_pulse)
                 self.z_latch[:] = v[6:9]
-                self.tau = h.step(k, self.js_q, self.kf.qd, self.sensor, self.z_pulse,
-                                  self.z_latch)
+                self.tau = h.step(k, q, self.kf.qd, self.sensor, self.z_pulse, self.z_latch)
             self.n["owned"] += 1
             self.k_answered = k
             self.pub_tau.publish(self.cmd.pack(k, self.tau))
