@@ -140,7 +140,7 @@ def test_offset_calibrates_the_encoder_to_the_absolute_angle():
 
 
 def test_restart_midway_homes_again():
-    plant = plant_anywhere(2)
+    plant = Plant(PlantConfig.load(), seed=2)
     h = Homing(HomingConfig())
     restarted = []
 
@@ -166,7 +166,7 @@ def test_a_lost_z_pulse_flag_is_found_from_the_latch():
             return "skip"
         return None
 
-    r = run(plant_anywhere(5), hook=hook)
+    r = run(Plant(PlantConfig.load(), seed=5), hook=hook)
     assert skipped
     check_homed(r)
 
@@ -177,8 +177,8 @@ def test_a_lost_z_pulse_flag_is_found_from_the_latch():
 def test_no_sensor_fails_naming_the_joint(joint):
     mask = [True, True, True]
     mask[joint - 1] = False
-    h = Homing(HomingConfig(search_timeout=8.0))
-    r = run(plant_anywhere(1), h, t_max=12.0, sensor_mask=mask)
+    h = Homing(HomingConfig(search_timeout=2.0))  # the packaged start: near the sensors
+    r = run(Plant(PlantConfig.load(), seed=1), h, t_max=4.0, sensor_mask=mask)
     assert r["phase"] == "failed"
     assert f"no sensor detection for joint(s) {joint} " in r["reason"]
     assert "search_timeout" in r["reason"]
@@ -188,8 +188,8 @@ def test_no_sensor_fails_naming_the_joint(joint):
 
 
 def test_no_z_pulse_fails_naming_the_joint():
-    h = Homing(HomingConfig(search_timeout=8.0))
-    r = run(plant_anywhere(1), h, t_max=25.0, z_mask=(True, True, False))
+    h = Homing(HomingConfig(search_timeout=2.0))
+    r = run(Plant(PlantConfig.load(), seed=1), h, t_max=8.0, z_mask=(True, True, False))
     assert r["phase"] == "failed"
     assert "no Z-pulse for joint(s) 3 " in r["reason"]
 
