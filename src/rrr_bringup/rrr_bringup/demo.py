@@ -1,4 +1,4 @@
-"""The main job (``./run``): the simulated RRR stack with the default configuration.
+"""The main job (./run): the simulated RRR stack with the default configuration.
 
 1. References, offline: the default writing task and circle through the inverse
    kinematics and the model's inverse dynamics, to out/references/ (CSV and plots).

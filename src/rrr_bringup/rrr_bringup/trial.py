@@ -312,7 +312,7 @@ class TrialRunner:
         want = {T.JOINT_STATES.name: self.subs[0]}
         while time.monotonic() < end:
             self._check("waiting for the graph")
-            if all(s.get_publisher_count() > 0 for s in want.values()):
+            if all(s.get_publisher_count() > 0 for s in want.values()) and self.k_now >= 0:
                 return
             time.sleep(0.05)
         raise TrialError(f"no publisher of {self.names[T.JOINT_STATES.name]} after {timeout:g} s "
@@ -392,9 +392,11 @@ class TrialRunner:
         out["mode"] = b.get("mode")
         return out
 
-    def remote_params(self, node: str = "trajectory_node", timeout: float = 10.0) -> dict:
-        """The parameters of a running node (dotted name -> value) over its parameter
-        services; {} if it does not answer within ``timeout``."""
+    def remote_params(self, node: str = "trajectory_node", timeout: float = 10.0,
+                      prefixes: tuple = ()) -> dict:
+        """The trajectory parameters (``PLAN_KEYS``, and ``prefixes``) of a running node
+        (dotted name -> value) over its parameter services; {} if it does not answer
+        within ``timeout``."""
         from rclpy.parameter import parameter_value_to_python
         from rclpy.parameter_client import AsyncParameterClient
 
@@ -408,13 +410,20 @@ class TrialRunner:
                 time.sleep(0.01)
             if not fut.done() or fut.result() is None:
                 return {}
-            names = list(fut.result().result.names)
-            fut = client.get_parameters(names)
-            while not fut.done() and time.monotonic() < end:
-                time.sleep(0.01)
-            if not fut.done() or fut.result() is None:
-                return {}
-            return {n: parameter_value_to_python(v) for n, v in zip(names, fut.result().values)}
+            names = [n for n in fut.result().result.names
+                     if n.split(".", 1)[0] in PLAN_KEYS + prefixes]
+            out = {}
+            # one request per name: a single undeclared or unset one empties a batch reply
+            for name in names:
+                fut = client.get_parameters([name])
+                while not fut.done() and time.monotonic() < end:
+                    time.sleep(0.005)
+                if not fut.done() or fut.result() is None or not fut.result().values:
+                    continue
+                v = parameter_value_to_python(fut.result().values[0])
+                if v is not None:
+                    out[name] = list(v) if isinstance(v, (list, tuple)) else v
+            return out
         finally:
             client.destroy() if hasattr(client, "destroy") else None
 
