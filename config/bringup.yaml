@@ -3,6 +3,8 @@
 # each as `.venv/bin/<exe> --ros-args --params-file <params_file> -p <name>:=<value> ...`.
 # Paths are relative to the workspace root. Override on the command line:
 #   rrr-bringup --mode realtime --seed 3 --set controller_node.feedback=hinf
+# A node: name, exe (console script, default = name), params_file, params {name: value},
+# wait (start once the nodes before it are on the ROS graph), nice (0-19, default 0).
 mode: lockstep            # lockstep (sim time, as fast as the loop runs) | realtime (1 kHz wall)
 seed: 0                   # plant seed: random start angles, encoder offsets, disturbances
 namespace: ""             # ROS namespace of the whole graph ("" = root)
