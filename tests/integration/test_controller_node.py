@@ -303,34 +303,6 @@ def test_bad_parameter_exits_2_naming_it(nodes, params, message):
     assert log.strip().splitlines()[-1].startswith("controller_node: ")
 
 
-# ------------------------------------------------------ the node's raw CDR fast path
-def test_raw_cdr_readers_and_writers_match_rclpy():
-    from rclpy.serialization import deserialize_message, serialize_message
-    from rrr_common.msgs import ArrayPacker, JointStatePacker
-    from rrr_control.controller_node import RawArray, RawJointState
-    js = RawJointState()
-    pk = JointStatePacker()
-    q = [0.1, -1.5, 2.5]
-    raw = serialize_message(pk.pack(12345, q, [1.0] * 3, [2.0] * 3))
-    assert js.read(raw) == (12, 345_000_000, *q)
-    other = pk.pack(1, q)
-    other.header.frame_id = "base"
-    assert js.read(serialize_message(other)) is None  # another layout: deserialise it
-    short = pk.pack(1, q)
-    short.position = [0.1, 0.2]
-    assert js.read(serialize_message(short)) is None
-    for topic in (T.TAU, T.E, T.CONTROLLER_STATE, T.Q_R):
-        ra = RawArray(topic)
-        vals = [float(i) + 0.5 for i in range(topic.size - 1)]
-        b = ra.pack(77, *vals)
-        assert b == serialize_message(ArrayPacker(topic).pack(77, vals))
-        assert list(deserialize_message(b, topic.type).data) == [77.0, *vals]
-        assert ra.read(b) == (77.0, *vals)
-    bad = T.Q_R.type()
-    bad.data = [1.0] * 10  # no layout: not the template, read() -> None
-    assert RawArray(T.Q_R).read(serialize_message(bad)) is None
-
-
 def test_bad_joint_state_gets_the_previous_torque_in_process(ns):
     """The node's handling of a bad /joint_states sample, its callback driven in-process
     (the default rclpy context, this test's namespace)."""

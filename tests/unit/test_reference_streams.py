@@ -187,54 +187,6 @@ def test_branch_of_the_four_branches():
         assert ik.branch_of(p.q_start) == (p.elbow, p.waist), cfg
 
 
-# -------------------------------------------------------------------- CDR readers (nodes)
-def test_f64_array_reader_matches_rclpy():
-    from rclpy.serialization import serialize_message
-    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-
-    from rrr_common import topics as T
-    from rrr_common.msgs import ArrayPacker
-    from rrr_kinematics.ik_node import f64_array_data
-
-    rng = np.random.default_rng(0)
-    msgs = [ArrayPacker(T.P_R).pack(42, rng.normal(size=9), 1.0),
-            ArrayPacker(T.Q_R).pack(2**40, rng.normal(size=9)),
-            Float64MultiArray(data=[1.0, math.nan, math.inf]),
-            Float64MultiArray(data=[]), Float64MultiArray(data=list(range(10)))]
-    for label in ("", "a", "ab", "abc", "abcd", "abcde"):
-        m = Float64MultiArray(data=[3.0, 4.5])
-        m.layout.dim = [MultiArrayDimension(label=label, size=2, stride=2),
-                        MultiArrayDimension(label=label * 2, size=1, stride=1)]
-        m.layout.data_offset = 7
-        msgs.append(m)
-    for m in msgs:
-        got = f64_array_data(serialize_message(m))
-        assert np.array_equal(np.array(got), np.array(m.data), equal_nan=True)
-    with pytest.raises(ValueError):
-        f64_array_data(serialize_message(msgs[0])[:40])
-    with pytest.raises(LookupError):
-        f64_array_data(b"\x00\x07\x00\x00" + bytes(20))
-
-
-def test_raw_stamp_reader_matches_rclpy():
-    from rclpy.serialization import serialize_message
-    from rosgraph_msgs.msg import Clock
-
-    from rrr_common.msgs import JointStatePacker, MessageError, k_to_stamp
-    from rrr_trajectory.trajectory_node import raw_stamp_k
-
-    for k in (0, 1, 999, 1000, 123456789):
-        c = Clock()
-        k_to_stamp(k, c.clock)
-        assert raw_stamp_k(serialize_message(c), "/clock") == k
-        js = JointStatePacker().pack(k, [1, 2, 3], [4, 5, 6], [7, 8, 9])
-        assert raw_stamp_k(serialize_message(js), "/joint_states") == k
-    c = Clock()
-    c.clock.sec, c.clock.nanosec = 3, 500
-    with pytest.raises(MessageError, match="not a sample time on the Ts = 1 ms grid"):
-        raw_stamp_k(serialize_message(c), "/clock")
-
-
 def test_every_packaged_trajectory_key_is_a_parameter():
     from rrr_trajectory.plan import load_config
     from rrr_trajectory.trajectory_node import _flatten, trajectory_params

@@ -57,3 +57,9 @@ def with_depth(profile: QoSProfile, depth: int) -> QoSProfile:
     """``profile`` with another KEEP_LAST depth (depth does not affect matching)."""
     return QoSProfile(history=profile.history, depth=int(depth),
                       reliability=profile.reliability, durability=profile.durability)
+
+
+def with_min_depth(profile: QoSProfile, depth: int) -> QoSProfile:
+    """``profile`` with a KEEP_LAST depth of at least ``depth`` (never shallower than its
+    own): for writers and readers that must keep ``lead`` + a margin."""
+    return with_depth(profile, max(int(depth), profile.depth))

@@ -19,8 +19,8 @@ Topics (rrr_common.topics; docs/interfaces.md, docs/architecture.md):
 
 Every subscription is served by rrr_common.node's fast path (``hot_subscriptions``);
 /joint_states and /q_r are read from their CDR bytes and /tau, /e, /controller/state
-published as bytes (:class:`RawJointState`, :class:`RawArray`: the same messages, without
-rclpy's per-message conversion, which was most of the callback's cost).
+published as bytes (``rrr_common.raw.RawJointState``, ``RawArray``: the same messages,
+without rclpy's per-message conversion, which was most of the callback's cost).
 The per-sample callback does no logging: the core queues events, logged after the
 answer is published (warnings and errors throttled per kind, 1 s). Malformed messages on any topic are
 rejected (counted per topic in ``rejected``, throttled error naming topic and field)
@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import json
 import math
-import struct
 import sys
 import time
 
@@ -44,9 +43,9 @@ from std_msgs.msg import String
 
 from rrr_common import qos as Q
 from rrr_common import topics as T
-from rrr_common.msgs import (ArrayPacker, JointStatePacker, MessageError, unpack_array,
-                             unpack_joint_state)
+from rrr_common.msgs import MessageError, unpack_array, unpack_joint_state
 from rrr_common.node import publisher, run, subscription
+from rrr_common.raw import RawArray, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
 
 from rrr_control.computed_torque import ComputedTorque, load_model_params
@@ -79,86 +78,6 @@ SCHEDULE_DEPTH = 16
 """Reader history of /schedule (a late joiner gets as many entries as the writer keeps)."""
 LOG_THROTTLE = 1.0   # [s] wall between log lines of one kind
 TIMING_RING = 1 << 16  # callback durations kept for the percentiles in the status
-
-
-def _with_depth(profile, depth):
-    f = getattr(Q, "with_depth", None)
-    if f is not None:
-        return f(profile, depth)
-    from rclpy.qos import QoSProfile
-    return QoSProfile(history=profile.history, depth=int(depth),
-                      reliability=profile.reliability, durability=profile.durability)
-
-
-# --- raw CDR on the per-sample path -------------------------------------------------------
-# rclpy builds a Python message for every received sample and converts one back for every
-# publish: a JointState costs ~15-60 µs to deserialise, a Float64MultiArray with its
-# labelled layout ~10-35 µs to publish, against 1-3 µs for the bytes. The messages of one
-# topic all have the same layout (rrr_common.msgs packers), so the bytes are those of a
-# template with the numbers at a fixed offset: compare the fixed part, read/write the
-# numbers. Anything else (another layout, a bad value) goes through the normal
-# deserialisation and rrr_common.msgs validation, which also names the error.
-_SENTINEL = 1234567.0625  # exact in binary
-
-
-def _offset_of(raw: bytes, value: float, e: str) -> int:
-    i = raw.find(struct.pack(e + "d", value))
-    if i < 0 or raw.find(struct.pack(e + "d", value), i + 1) >= 0:
-        raise RuntimeError("cannot locate a value in the serialized template")
-    return i
-
-
-class RawArray:
-    """Bytes of ``rrr_common.msgs.ArrayPacker(topic).msg`` with [k, values...] written in
-    (publish them: ``publisher.publish(bytes)``); ``read(raw)`` -> the data tuple of a
-    received message of this layout, or None (another layout: deserialise it)."""
-
-    def __init__(self, topic: T.Topic):
-        from rclpy.serialization import serialize_message
-        pk = ArrayPacker(topic)
-        pk.view[0] = _SENTINEL
-        tpl = serialize_message(pk.msg)
-        self.e = "<" if tpl[1] == 1 else ">"
-        self.off = _offset_of(tpl, _SENTINEL, self.e)
-        if self.off + 8 * topic.size != len(tpl):
-            raise RuntimeError(f"{topic.name}: unexpected serialized layout")
-        self.head = tpl[:self.off]
-        self.n_bytes = len(tpl)
-        self._st = struct.Struct(f"{self.e}{topic.size}d")
-        self.buf = bytearray(tpl)
-
-    def pack(self, k: int, *values) -> bytes:
-        self._st.pack_into(self.buf, self.off, k, *values)
-        return bytes(self.buf)
-
-    def read(self, raw: bytes):
-        if len(raw) == self.n_bytes and raw.startswith(self.head):
-            return self._st.unpack_from(raw, self.off)
-        return None
-
-
-class RawJointState:
-    """The stamp and positions of a serialized JointState laid out like
-    ``rrr_common.msgs.JointStatePacker``'s (names joint1..3, frame_id '', 3 values in
-    position, velocity, effort); ``read(raw)`` -> (sec, nanosec, p1, p2, p3) or None."""
-
-    def __init__(self):
-        from rclpy.serialization import serialize_message
-        pk = JointStatePacker(T.JOINT_NAMES)
-        msg = pk.pack(0, q=[_SENTINEL, 2.0, 3.0], qd=[0.0] * 3, tau=[0.0] * 3)
-        tpl = serialize_message(msg)
-        self.e = "<" if tpl[1] == 1 else ">"
-        self.pos = _offset_of(tpl, _SENTINEL, self.e)
-        self.enc = tpl[:4]
-        self.mid = tpl[12:self.pos]  # frame_id, names, position count: after the stamp
-        self.n_bytes = len(tpl)
-        self._stamp = struct.Struct(self.e + "iI")
-        self._q = struct.Struct(self.e + "3d")
-
-    def read(self, raw: bytes):
-        if len(raw) == self.n_bytes and raw[:4] == self.enc and raw[12:self.pos] == self.mid:
-            return self._stamp.unpack_from(raw, 4) + self._q.unpack_from(raw, self.pos)
-        return None
 
 
 def _vec3(text: str, pred):
@@ -248,20 +167,20 @@ class ControllerNode(Node):
         # deep writer histories: a RELIABLE KEEP_LAST writer drops samples a lagging reader
         # (the trial runner's recorder) has not acknowledged once the history is full
         mk = self.create_publisher
-        self.pub_tau = mk(T.TAU.type, T.TAU.ros_name, _with_depth(T.TAU.qos, WRITER_DEPTH))
-        self.pub_e = mk(T.E.type, T.E.ros_name, _with_depth(T.E.qos, WRITER_DEPTH))
+        self.pub_tau = mk(T.TAU.type, T.TAU.ros_name, Q.with_depth(T.TAU.qos, WRITER_DEPTH))
+        self.pub_e = mk(T.E.type, T.E.ros_name, Q.with_depth(T.E.qos, WRITER_DEPTH))
         self.pub_state = mk(T.CONTROLLER_STATE.type, T.CONTROLLER_STATE.ros_name,
-                            _with_depth(T.CONTROLLER_STATE.qos, WRITER_DEPTH))
+                            Q.with_depth(T.CONTROLLER_STATE.qos, WRITER_DEPTH))
         self.pub_status = publisher(self, CONTROLLER_STATUS)
         subs = [
             subscription(self, T.HOMING_STATE, self._on_homing),
             subscription(self, T.SCHEDULE, self._on_schedule,
-                         _with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH)),
+                         Q.with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH)),
             subscription(self, T.TRIAL, self._on_trial),
             subscription(self, T.U_ILC, self._on_u_ilc),
             subscription(self, T.TRIAL_STATUS, self._on_trial_status),
             self.create_subscription(T.Q_R.type, T.Q_R.ros_name, self._on_q_r,
-                                     _with_depth(T.Q_R.qos, Q_R_DEPTH), raw=True),
+                                     Q.with_depth(T.Q_R.qos, Q_R_DEPTH), raw=True),
             self.create_subscription(T.JOINT_STATES.type, T.JOINT_STATES.ros_name,
                                      self._on_js, T.JOINT_STATES.qos, raw=True),
         ]

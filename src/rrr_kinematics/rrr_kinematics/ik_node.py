@@ -26,8 +26,8 @@ The node keeps running.
 Cost: both subscriptions are raw and on rrr_common's fast path; /p_r data is unpacked
 from the CDR bytes with one struct call (no Python message is built), /q_r likewise
 (k and q kept in a ring by k), and /q_r is published as serialized bytes
-(``RawArrayPacker``). Parse + IK + pack is about 5 µs; the DDS publish dominates. The
-counters logged at exit (``finished: {...}``) have the per-sample callback and IK times
+(``rrr_common.raw.RawArray``). Parse + IK + pack is about 5 µs; the DDS publish dominates.
+The counters logged at exit (``finished: {...}``) have the per-sample callback and IK times
 and the process CPU time per sample.
 """
 from __future__ import annotations
@@ -38,15 +38,13 @@ import struct
 import sys
 import time
 
-import numpy as np
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
-from rclpy.serialization import deserialize_message
 
 from rrr_common import topics as T
-from rrr_common.msgs import ArrayPacker
 from rrr_common.node import run
 from rrr_common.params import Param, at_least, greater_than, one_of, declare
+from rrr_common.qos import with_min_depth
+from rrr_common.raw import RawArray, array_data
 from rrr_kinematics.errors import KinematicsError
 from rrr_kinematics.ik_stream import SeededIK
 from rrr_kinematics.kinematics import Margins
@@ -82,88 +80,6 @@ PARAMS = (
 )
 
 
-def _deeper(qos: QoSProfile, depth: int) -> QoSProfile:
-    return QoSProfile(history=qos.history, depth=max(int(depth), qos.depth),
-                      reliability=qos.reliability, durability=qos.durability)
-
-
-def _f64_data_offset(raw: bytes) -> tuple[str, int, int]:
-    """(byte order, offset of data[0], len(data)) of a serialized Float64MultiArray (plain
-    CDR, either byte order). LookupError for another encoding (use deserialize_message),
-    ValueError if the bytes are inconsistent."""
-    if len(raw) < 12 or raw[0] != 0 or raw[1] not in (0, 1):
-        raise LookupError
-    e = "<" if raw[1] == 1 else ">"
-    u32 = struct.Struct(e + "I").unpack_from
-    end = len(raw)
-    pos = 4                                   # CDR alignment is relative to this origin
-    (ndim,) = u32(raw, pos)
-    pos += 4
-    if ndim > 64:
-        raise ValueError(f"{ndim} layout dimensions")
-    for _ in range(ndim):                     # MultiArrayDimension: label, size, stride
-        (n_label,) = u32(raw, pos)
-        pos += 4 + n_label
-        pos += -(pos - 4) % 4
-        pos += 8
-    pos += 4                                  # data_offset
-    if pos + 4 > end:
-        raise ValueError("truncated")
-    (count,) = u32(raw, pos)
-    pos += 4
-    pos += -(pos - 4) % 8
-    if pos + 8 * count > end:
-        raise ValueError(f"data of {count} values does not fit in {end} bytes")
-    return e, pos, count
-
-
-def f64_array_data(raw: bytes) -> tuple:
-    """``data`` of a serialized std_msgs/Float64MultiArray as a tuple of floats, read from
-    the CDR bytes without building the message (about 1 µs instead of about 18 µs for
-    deserialize_message). LookupError / ValueError: see ``_f64_data_offset``."""
-    e, pos, count = _f64_data_offset(raw)
-    return struct.unpack_from(f"{e}{count}d", raw, pos)
-
-
-class RawArrayPacker:
-    """The serialized form of ``rrr_common.msgs.ArrayPacker(topic).msg`` (same layout and
-    label), with the data written into the bytes: publishing bytes costs about 2 µs, a
-    Float64MultiArray with a labelled layout about 35 µs (rclpy converts the layout on
-    every publish). ``pack(k, values)`` -> bytes of one sample; ``rows(R)`` -> bytes of
-    every row of R (N, size), vectorised."""
-
-    def __init__(self, topic):
-        from rclpy.serialization import serialize_message
-        self.topic = topic
-        self.template = serialize_message(ArrayPacker(topic).msg)
-        e, self.offset, count = _f64_data_offset(self.template)
-        if count != topic.size or self.offset + 8 * count != len(self.template):
-            raise ValueError(f"{topic.name}: unexpected serialized layout")
-        self.dtype = np.dtype(e + "f8")
-        self._struct = struct.Struct(f"{e}{count}d")
-        self._buf = bytearray(self.template)
-
-    def pack(self, k, values) -> bytes:
-        self._struct.pack_into(self._buf, self.offset, k, *values)
-        return bytes(self._buf)
-
-    def rows(self, rows: np.ndarray) -> list[bytes]:
-        rows = np.asarray(rows, dtype=float)
-        if rows.ndim != 2 or rows.shape[1] != self.topic.size:
-            raise ValueError(f"{self.topic.name}: rows must be (N, {self.topic.size})")
-        out = np.empty((rows.shape[0], len(self.template)), dtype=np.uint8)
-        out[:] = np.frombuffer(self.template, dtype=np.uint8)
-        out[:, self.offset:] = np.ascontiguousarray(rows, dtype=self.dtype).view(np.uint8)
-        return [r.tobytes() for r in out]
-
-
-def _data(raw: bytes, msg_type) -> tuple:
-    try:
-        return f64_array_data(raw)
-    except LookupError:
-        return tuple(deserialize_message(raw, msg_type).data)
-
-
 def _sample_index(v: float) -> int | None:
     if v == v and 0.0 <= v < 9.0e15 and v == int(v):
         return int(v)
@@ -195,12 +111,13 @@ class IKNode(Node):
         self._last_log: dict = {}   # reason -> (wall time, suppressed count)
 
         depth = p.queue_depth
-        self.pack = RawArrayPacker(T.Q_R)
-        self.pub = self.create_publisher(T.Q_R.type, T.Q_R.ros_name, _deeper(T.Q_R.qos, depth))
+        self.pack = RawArray(T.Q_R)
+        self.pub = self.create_publisher(T.Q_R.type, T.Q_R.ros_name,
+                                         with_min_depth(T.Q_R.qos, depth))
         self.sub_p = self.create_subscription(T.P_R.type, T.P_R.ros_name, self._on_p_r,
-                                              _deeper(T.P_R.qos, depth), raw=True)
+                                              with_min_depth(T.P_R.qos, depth), raw=True)
         self.sub_q = self.create_subscription(T.Q_R.type, T.Q_R.ros_name, self._on_q_r,
-                                              _deeper(T.Q_R.qos, depth), raw=True)
+                                              with_min_depth(T.Q_R.qos, depth), raw=True)
         self.p_name, self.q_name = self.sub_p.topic_name, self.sub_q.topic_name
         self.cpu = [0.0, 0, 0.0, 0]   # process CPU time and received count: first, latest
         self.hot_subscriptions = [self.sub_p, self.sub_q]  # rrr_common.node fast path
@@ -228,9 +145,7 @@ class IKNode(Node):
     def _on_q_r(self, raw) -> None:
         # k of the sample is the first double of data; read it without decoding the rest
         try:
-            data = f64_array_data(raw)
-        except LookupError:
-            data = tuple(deserialize_message(raw, T.Q_R.type).data)
+            data = array_data(raw, T.Q_R.type)
         except (ValueError, struct.error):
             return
         if len(data) != T.Q_R.size:
@@ -263,7 +178,7 @@ class IKNode(Node):
             else:
                 c[2], c[3] = time.process_time(), self.n["received"]
         try:
-            data = _data(raw, T.P_R.type)
+            data = array_data(raw, T.P_R.type)
         except (ValueError, struct.error) as exc:
             return self._reject("decode", None, f"cannot decode the message: {exc}")
         if len(data) != P_R_SIZE:
@@ -327,7 +242,7 @@ class IKNode(Node):
                              f"{ik.branch[1]}) is {ik.jump:.3g} rad from the seed "
                              f"{self.q_name} (max_jump {self.p.max_jump:g}); branch or "
                              "configuration mismatch?", throttle_duration_sec=1.0)
-        self.pub.publish(self.pack.pack(k, v))
+        self.pub.publish(self.pack.pack(k, *v))
         self.n["published"] += 1
 
     def _flush(self, seed) -> None:

@@ -51,8 +51,8 @@ full, so the writers' history is ``lead`` + 1000 deep, and readers (ik_node, the
 controller) must keep at least ``lead`` + a margin too (``qos.with_depth``). In lock-step
 a reader cannot fall further behind than ``lead``: the plant waits for the controller,
 which waits for its /q_r. The whole trial's messages are serialized once when it is accepted
-(``RawArrayPacker``): a publish then costs about 2 µs. The pacing subscription is raw
-(the stamp is read from the CDR bytes, no message is built) and on rrr_common's fast
+(``rrr_common.raw.RawArray``): a publish then costs about 2 µs. The pacing subscription is
+raw (the stamp is read from the CDR bytes, no message is built) and on rrr_common's fast
 path.
 """
 from __future__ import annotations
@@ -60,13 +60,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import struct
 import sys
 import time
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
@@ -74,8 +72,9 @@ from rrr_common import topics as T
 from rrr_common.msgs import MessageError, stamp_to_k
 from rrr_common.node import publisher, run, subscription
 from rrr_common.params import Param, at_least, greater_than, in_range, length, one_of, declare
+from rrr_common.qos import with_min_depth
+from rrr_common.raw import RawArray, raw_stamp_k
 from rrr_kinematics import KinematicsError
-from rrr_kinematics.ik_node import RawArrayPacker
 from rrr_trajectory.errors import TrajectoryError
 from rrr_trajectory.plan import load_config, make_plan
 from rrr_trajectory.stream import accepted_n, reference_stream
@@ -194,28 +193,6 @@ def trajectory_params() -> list[Param]:
     return out
 
 
-def _deeper(qos: QoSProfile, depth: int) -> QoSProfile:
-    return QoSProfile(history=qos.history, depth=max(int(depth), qos.depth),
-                      reliability=qos.reliability, durability=qos.durability)
-
-
-def raw_stamp_k(raw: bytes, topic: str) -> int:
-    """Sample index of a serialized /clock or /joint_states message, read from the CDR
-    bytes: both begin with a builtin_interfaces/Time (sec int32, nanosec uint32) right
-    after the 4-byte encapsulation header. Must lie on the 1 ms grid (MessageError)."""
-    if len(raw) < 12:
-        raise MessageError(topic, "stamp", f"cannot be read from {len(raw)} bytes")
-    kind = raw[1]
-    if raw[0] != 0 or kind not in (0, 1):  # not plain CDR (XCDR2 etc.): deserialize
-        raise LookupError
-    sec, nsec = struct.unpack_from("<iI" if kind == 1 else ">iI", raw, 4)
-    q, r = divmod(nsec, 1_000_000)
-    if r or sec < 0:
-        raise MessageError(topic, "stamp", f"= {sec}.{nsec:09d} s is not a sample time "
-                           "on the Ts = 1 ms grid")
-    return sec * 1000 + q
-
-
 def _parse_trial(data) -> tuple:
     """(trial_id, k0, n, feedback) of a /trial message, or ValueError with the reason."""
     if len(data) != T.TRIAL.size:
@@ -267,14 +244,15 @@ class TrajectoryNode(Node):
         self.cpu_samples = 0             # their samples
 
         depth = p.lead + WRITER_MARGIN
-        self.pub_p = self.create_publisher(P_R.type, P_R.ros_name, _deeper(P_R.qos, depth),
+        self.pub_p = self.create_publisher(P_R.type, P_R.ros_name,
+                                           with_min_depth(P_R.qos, depth),
                                            event_callbacks=self._matched_cb("pub_p"))
         self.pub_q = self.create_publisher(T.Q_R.type, T.Q_R.ros_name,
-                                           _deeper(T.Q_R.qos, depth),
+                                           with_min_depth(T.Q_R.qos, depth),
                                            event_callbacks=self._matched_cb("pub_q"))
         self.pub_status = publisher(self, TRIAL_STATUS)
-        self.pack_p = RawArrayPacker(P_R)     # serialized messages: ~2 µs per publish
-        self.pack_q = RawArrayPacker(T.Q_R)
+        self.pack_p = RawArray(P_R)     # serialized messages: ~2 µs per publish
+        self.pack_q = RawArray(T.Q_R)
         self.p_msgs: list[bytes] = []         # the active trial's messages, by k - k0
         self.q_msgs: list[bytes] = []
         self.status_msg = String()
