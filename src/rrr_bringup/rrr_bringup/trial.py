@@ -344,8 +344,8 @@ class TrialRunner:
                                  f"{self.k_now})")
             if self.progress and now - t_print >= 2.0 and self.k_now >= 0:
                 t_print = now
-                ph = int(states[-1][1][1]) if states else -1
-                name = _phase_name(ph)
+                name = _phase_name(int(states[-1][1][1])) if states else \
+                    "waiting for /homing/state"
                 self._say(f"[trial] homing: {name} (plant at sample {self.k_now})")
             time.sleep(0.01)
 
