@@ -21,9 +21,12 @@ homing_node:
     kp: [130.0, 130.0, 50.0]  # source values [N·m/rad]
     # The source's K_d = [2, 2, 0.7] gives damping ratios of ~0.16 (joint 1, J ≈ 0.29 kg·m²),
     # 0.14 (joint 2, 0.39) and 0.18 (joint 3, 0.07): every stop rang for about a second
-    # (measured: hold_sensor 0.9 s, hold_z 1.0 s mean). About critical damping instead
-    # (2·sqrt(kp·J) = 12, 14, 3.8): 0.46 s and 0.32 s.
-    kd: [12.0, 14.0, 3.5]     # [N·m·s/rad]
+    # (measured: hold_sensor 0.9 s, hold_z 1.0 s mean). Joint 1: critical damping (12).
+    # Joints 2, 3 (ζ ≈ 0.55): their coupled mode has only ~0.03 kg·m² (D23 ≈ 0.12), and
+    # with [14, 3.5] (ζ ≈ 1) it went unstable with one extra sample of delay plus a few
+    # missed samples (a real-time loop that misses its slot); [8, 2] homes 8 seeds of 8
+    # with 2 extra samples and 10 % missed. hold_sensor 0.53 s, hold_z 0.52 s mean.
+    kd: [12.0, 8.0, 2.0]      # [N·m·s/rad]
     ki: [175.0, 275.0, 175.0] # source values [N·m/(rad·s)]
     # Faster than the source, as it recommends: a whole turn takes 3.1 s, the searches
     # (up to a turn of link 1, then up to a turn of links 2 and 3 together) 3.9 s mean,
@@ -61,9 +64,11 @@ homing_node:
 
     # --- precision phases (move_home, hold_home, done) ---
     # Stiff PID: kp·e is still only 0.01 N·m per count (the integral does the fine work);
-    # damping ratios ~0.6, 0.4, 0.4; stable with the 2-sample delay and the 28 Hz mode.
+    # damping ratios ~0.6, 0.2, 0.2 by the diagonal inertias, kd of joints 2, 3 limited by
+    # their coupled mode with extra delay as above ([15, 4]: 0 of 8 seeds with 2 extra
+    # samples); stable with the 28 Hz mode.
     kp_hold: [1000.0, 1000.0, 400.0]     # [N·m/rad]
-    kd_hold: [20.0, 15.0, 4.0]           # [N·m·s/rad]
+    kd_hold: [20.0, 8.0, 2.0]            # [N·m·s/rad]
     ki_hold: [10000.0, 10000.0, 4000.0]  # [N·m/(rad·s)] (while moving away / far)
     move_time: 0.5            # [s] cosine move z + δ (0.3 s: more lag at the end, +0.2 s hold)
     # ‖e‖ < 1e-5 rad (SPEC) on 1e-5-rad counts means zero counts on every joint; half a

@@ -120,6 +120,29 @@ def test_no_rod_load_takes_joint_3_from_the_table():
         HomingConfig().for_load("anvil")
 
 
+def test_homes_with_extra_delay_and_missed_commands():
+    """A real-time loop whose commands come a sample late, some not at all (the plant
+    holds the last command): two samples of extra delay, 10 % of the samples missed."""
+    plant = plant_anywhere(3)
+    h = Homing(HomingConfig())
+    h.start()
+    kf = JointKalman(1e-3, 1e-5, 10.0, delay=2, use_input=False)
+    rng = np.random.default_rng(0)
+    fifo, applied = [np.zeros(3)] * 2, np.zeros(3)
+    m = plant.measure()
+    for _ in range(30000):
+        _, qd = kf.update(m.q)
+        fifo.append(h.step(m.k, m.q, qd, m.homing_sensor, m.z_pulse, m.z_latch))
+        late = fifo.pop(0)
+        if rng.random() >= 0.1:
+            applied = late
+        if h.phase in ("done", "failed"):
+            break
+        m = plant.step(applied)
+    assert h.phase == "done", h.reason
+    assert not np.round((h.q_r - m.q) / COUNT).any()
+
+
 def test_homes_from_the_packaged_start_range():
     r = run(Plant(PlantConfig.load(), seed=3))
     check_homed(r)

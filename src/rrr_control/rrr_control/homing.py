@@ -72,9 +72,10 @@ So the precision phases use stiff gains (``kp_hold``, ``kd_hold``, ``ki_hold``) 
   ``settle_samples`` consecutive samples.
 
 Measured (bench/bench_homing.py, 20 seeds, start anywhere, random encoder offsets, all
-plant effects on): all done, zero counts at done, true motor angles within 8.8e-6 rad of
-home, link angles within 1.8e-5 rad (the twist); 0.67 s mean in hold_home; 6.0 s mean,
-8.2 s max in all. Without release and preload (a PID with a least integral rate) no seed
+plant effects on): all done, zero counts at done, true motor angles within 9.1e-6 rad of
+home, link angles within 2.1e-5 rad (the twist; 1.3e-5 rad 0.5 s later); 0.41 s mean in
+hold_home; 6.1 s mean, 8.7 s max in all; also with two samples of extra delay and 10 %
+of the commands missed (tests/unit/test_homing.py). Without release and preload (a PID with a least integral rate) no seed
 settled within hold_timeout. rod_payload homes with the same parameters, no_rod with
 joint 3 from NO_ROD_JOINT3 (``for_load``). The plant's friction (plant.yaml) is left as it is: about 3 %
 of the motor torques is plausible for direct-drive motors with bearings and slip rings,
@@ -82,7 +83,9 @@ and the controller copes with it.
 
 The searches keep the source's K_p and K_i; its K_d (ζ ≈ 0.16 on joint 1) rang for about
 a second at every stop at the faster search speeds the source recommends, so K_d is
-raised to about critical damping. Their holds need no precision (relaxed ``tol_search``,
+raised (joint 1 to about critical damping; joints 2, 3 less: their coupled mode, with
+0.03 kg·m² of inertia, must stay stable with one or two samples of extra delay, as a
+real-time loop that misses its slot adds). Their holds need no precision (relaxed ``tol_search``,
 ``tol_z``, as the source recommends): only the latched Z-pulse angle and the final hold
 matter. Gravity is not used to pick the directions of links 2 and 3: their hint (the
 holding torque's sign) is ambiguous inside the friction band and near the top, link 3's
@@ -129,7 +132,7 @@ def _v3(*x: float):
 # what each HomingConfig field means (ROS parameter descriptions of homing_node)
 DESCRIPTIONS = {
     "kp": "search phases: proportional gain per joint [N·m/rad] (source: 130, 130, 50)",
-    "kd": "search phases: derivative gain per joint [N·m·s/rad] (about critical damping)",
+    "kd": "search phases: derivative gain per joint [N·m·s/rad] (source: 2, 2, 0.7)",
     "ki": "search phases: integral gain per joint [N·m/(rad·s)] (source: 175, 275, 175)",
     "search_speed": "speed of the negative searches per joint [rad/s]",
     "search_accel": "acceleration to the search speed per joint [rad/s²]",
@@ -180,7 +183,7 @@ class HomingConfig:
 
     # --- search phases ---
     kp: np.ndarray = _v3(130.0, 130.0, 50.0)
-    kd: np.ndarray = _v3(12.0, 14.0, 3.5)
+    kd: np.ndarray = _v3(12.0, 8.0, 2.0)
     ki: np.ndarray = _v3(175.0, 275.0, 175.0)
     search_speed: np.ndarray = _v3(2.0, 2.0, 2.0)
     search_accel: np.ndarray = _v3(10.0, 10.0, 10.0)
@@ -198,7 +201,7 @@ class HomingConfig:
     resolution: np.ndarray = _v3(1e-5, 1e-5, 1e-5)
     # --- precision phases ---
     kp_hold: np.ndarray = _v3(1000.0, 1000.0, 400.0)
-    kd_hold: np.ndarray = _v3(20.0, 15.0, 4.0)
+    kd_hold: np.ndarray = _v3(20.0, 8.0, 2.0)
     ki_hold: np.ndarray = _v3(10000.0, 10000.0, 4000.0)
     move_time: float = 0.5
     tol: float = 5e-6
