@@ -43,7 +43,6 @@ import time
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from rrr_common import qos as Q
 from rrr_common import topics as T
