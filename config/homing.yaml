@@ -4,7 +4,7 @@
 # these values (tests/unit/test_homing.py keeps them equal). Vectors: joints 1, 2, 3.
 # Figures quoted below: 20 seeds, random start anywhere on the circle, random encoder
 # offsets, all plant effects on (bench/bench_homing.py).
-homing_node:
+/**/homing_node:
   ros__parameters:
     own_at_start: true        # own /tau from sample 0 (implicit schedule [0, 1]): a fresh
                               # graph homes by itself

@@ -100,7 +100,7 @@ def test_plant_and_homing_reach_done_in_lockstep_and_calibrate(nodes, tmp_path):
     # the shipped parameter file, keyed for any namespace (the tests run in their own)
     doc = yaml.safe_load((ROOT / "config" / "homing.yaml").read_text())
     params = tmp_path / "homing.yaml"
-    params.write_text(yaml.safe_dump({"/**/homing_node": doc["homing_node"]}))
+    params.write_text(yaml.safe_dump({"/**/homing_node": doc["/**/homing_node"]}))
     n = 12000
     with Recorder(RECORDED, namespace=nodes.ns) as rec:
         p = nodes.start("plant_node", {"max_samples": n, "seed": 4, "plant_config": str(cfg),
