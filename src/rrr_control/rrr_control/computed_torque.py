@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from rrr_kinematics.description import read_yaml
+
 from .estimator import JointKalman
 
 
@@ -31,12 +33,7 @@ def load_model_params(regressor, path: str | Path | None = None, load: str | Non
     if not path:
         return regressor.base_params(load=load)
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ModelError(f"cannot read model parameters {path}: {exc}") from None
-    except yaml.YAMLError as exc:
-        raise ModelError(f"{path}: not valid YAML: {exc}") from None
+    doc = read_yaml(path, "model parameters", ModelError)
     if not isinstance(doc, dict) or not isinstance(doc.get("base_parameters"), dict):
         raise ModelError(f"{path}: needs a mapping 'base_parameters: {{name: value}}'")
     given = doc["base_parameters"]

@@ -99,16 +99,24 @@ def _inertia(v, where: str) -> np.ndarray:
     return inertia
 
 
+def read_yaml(path: str | Path, what: str, error=None):
+    """Parse a YAML file; a missing/unreadable file or bad YAML raises ``error`` (default
+    DescriptionError) naming ``what`` and the path. Shared by every package's config loader."""
+    error = error or DescriptionError
+    path = Path(path)
+    try:
+        return yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise error(f"cannot read {what} {path}: {exc}") from None
+    except yaml.YAMLError as exc:
+        raise error(f"{path}: not valid YAML: {exc}") from None
+
+
 def load_description(path: str | Path | None = None, load: str | None = None) -> RobotDescription:
     """Read robot.yaml (default: the packaged one). ``load`` overrides the file's load case."""
     path = Path(path) if path else default_description_path()
     src = str(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise DescriptionError(f"cannot read robot description {src}: {exc}") from None
-    except yaml.YAMLError as exc:
-        raise DescriptionError(f"{src}: not valid YAML: {exc}") from None
+    doc = read_yaml(path, "robot description")
     if not isinstance(doc, dict):
         raise DescriptionError(f"{src}: top level must be a mapping")
     dh = doc.get("dh")

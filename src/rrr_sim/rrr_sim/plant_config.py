@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from rrr_kinematics.description import read_yaml
 
 LOAD_CASES = ("no_rod", "rod", "rod_payload")
 EFFECTS = ("gravity", "friction", "stribeck", "flexibility", "delay", "quantisation",
@@ -234,12 +235,7 @@ class PlantConfig:
         if path is None:
             return cls.from_dict({}, str(default_config_path()))
         path = Path(path)
-        try:
-            doc = yaml.safe_load(path.read_text())
-        except OSError as exc:
-            raise PlantConfigError(f"cannot read plant config {path}: {exc}") from None
-        except yaml.YAMLError as exc:
-            raise PlantConfigError(f"{path}: not valid YAML: {exc}") from None
+        doc = read_yaml(path, "plant config", PlantConfigError)
         try:
             return cls.from_dict(doc or {}, str(path))
         except PlantConfigError as exc:

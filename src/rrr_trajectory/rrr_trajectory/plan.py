@@ -38,7 +38,7 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
-import yaml
+from rrr_kinematics.description import read_yaml
 from rrr_kinematics import (KinematicsError, Margins, default_kinematics, forward, inverse,
                             tip_to_joint)
 
@@ -319,12 +319,7 @@ def default_config_path() -> Path:
 def load_config(path: str | Path | None = None) -> dict:
     """A trajectory config file as a dict (default: the packaged defaults)."""
     path = Path(path) if path else default_config_path()
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise TrajectoryError(f"cannot read trajectory config {path}: {exc}") from None
-    except yaml.YAMLError as exc:
-        raise TrajectoryError(f"{path}: not valid YAML: {exc}") from None
+    doc = read_yaml(path, "trajectory config", TrajectoryError)
     if not isinstance(doc, dict):
         raise TrajectoryError(f"{path}: top level must be a mapping")
     return doc
