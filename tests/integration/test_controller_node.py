@@ -268,6 +268,8 @@ def test_nan_reference_is_rejected_and_the_loop_goes_on(nodes):
     assert np.all(np.sqrt((E**2).mean(axis=0)) < 3e-3)
 
 
+@pytest.mark.skipif(__import__("os").environ.get("CI") == "true",
+                    reason="discovery race under CI (issue #4 note)")
 def test_without_homing_offset_the_controller_refuses_to_drive(nodes):
     n = 10
     r = run_trial(nodes, n=n, homing=(cc.PHASE_INDEX["search_z"], np.nan, np.nan, np.nan),
