@@ -11,10 +11,14 @@ namespace: ""             # ROS namespace of the whole graph ("" = root)
 mode_params: [plant_node.mode]   # where `mode` goes
 seed_params: [plant_node.seed]   # where `seed` goes
 mode_overrides:           # parameters set in one mode only (before --set overrides)
-  realtime: [trajectory_node.pace=joint_states]   # no /clock in real time: pace by /joint_states
+  realtime: [trajectory_node.pace=joint_states,    # no /clock in real time: pace by /joint_states
+             homing_node.hold_pace=0.0]          # the plant keeps the time
 startup_timeout: 60.0     # [s] wall for every node to appear on the ROS graph
 startup_settle: 0.5       # [s] a node must then stay alive this long more
 stop_grace: 5.0           # [s] after SIGINT before SIGKILL
+processes:                # nodes composed into one process by rrr-container (one loop, no
+  loop: [plant_node, controller_node, homing_node]  # context switch plant <-> torque owner);
+                          # a group starts where its last member is listed; --separate: none
 nodes:                    # in this order; wait: true = start once the nodes before are up
   - name: plant_node
     params_file: config/plant.yaml

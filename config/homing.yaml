@@ -8,6 +8,10 @@
   ros__parameters:
     own_at_start: true        # own /tau from sample 0 (implicit schedule [0, 1]): a fresh
                               # graph homes by itself
+    hold_pace: 0.001          # [s] lock-step: once done, hold at this wall pace per sample
+                              # (real time, 1 kHz): an idle graph does not spin the CPU and
+                              # the trial runner meets k0 = k_done + lead reproducibly
+                              # (0: as fast as the loop; bringup sets 0 in real-time mode)
     accel_std: [10.0, 10.0, 10.0]   # Kalman filter of qd (no input): unknown accel [rad/s²]
     # Load case. The values below are for the rod on link 3 (rod, rod_payload: 30 seeds
     # each homed). no_rod leaves joint 3 its bare rotor (1.2e-3 kg·m² instead of 0.071):

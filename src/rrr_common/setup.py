@@ -8,6 +8,7 @@ PACKAGE = "rrr_common"
 # Console scripts: each is a node/tool, found by `ros2 run rrr_common <name>` on a ROS install.
 CONSOLE_SCRIPTS = [
     "pd_test_node = rrr_common.testing.pd_node:main",
+    "rrr-container = rrr_common.container:main",
 ]
 
 setup(

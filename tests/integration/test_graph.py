@@ -2,9 +2,11 @@
 
 - the graph homes from the plant's random start and runs a short circle trial in
   lock-step; every 1 kHz topic is in the bag for every sample and rosbags reads every
-  message back; a second bring-up with the same seed records a bit-identical /e;
-- killing controller_node mid-trial aborts the trial (named), the bag stays readable with
-  the samples recorded so far, and the plant goes to zero torque after its timeout;
+  message back; a second bring-up with the same seed, every node in its own process
+  instead of the composed loop, records a bit-identical /e;
+- killing controller_node (in its own process) mid-trial aborts the trial (named), the bag
+  stays readable with the samples recorded so far, and the plant goes to zero torque
+  after its timeout; killing the composed loop process aborts the trial naming it;
 - a bad parameter stops the bring-up with exit code 2 naming the node and the parameter.
 
 Each test runs its graph in its own namespace (the ``ns`` fixture), logs in
@@ -37,16 +39,17 @@ CIRCLE = ["trajectory_node.type=circle", "trajectory_node.circle.n_circles=1",
           "trajectory_node.circle.tf=1.5"]
 
 
-def _graph(request, ns, tag, extra=(), seed=SEED):
+def _graph(request, ns, tag, extra=(), seed=SEED, compose=None):
     log_dir = LOGS / request.node.name / tag
     return Graph(CONFIG, mode="lockstep", seed=seed, overrides=[*CIRCLE, *extra],
-                 namespace=ns, log_dir=log_dir, echo="none")
+                 namespace=ns, log_dir=log_dir, echo="none", compose=compose)
 
 
-def _run_one(request, ns, tag, tmp_path, extra=(), runner_kw=None, during=None, after=None):
+def _run_one(request, ns, tag, tmp_path, extra=(), runner_kw=None, during=None, after=None,
+             compose=None):
     """Bring up, home, run one circle trial; ``during(graph, runner)`` runs while the trial
     does, ``after(graph, result)`` before the graph stops. Returns (result, after's value)."""
-    g = _graph(request, ns, tag, extra)
+    g = _graph(request, ns, tag, extra, compose=compose)
     n = plan_n(trajectory_params(g))
     assert n >= 2000, f"the short circle should be >= 2 s of sim time, got {n} samples"
     with g, TrialRunner(g, progress=False, **(runner_kw or {})) as runner:
@@ -85,7 +88,8 @@ def test_graph_homes_and_runs_a_trial_reproducibly(request, ns, tmp_path):
     assert s["tip_error"]["rms_norm"] < 0.01
     assert s["plant"] is None or s["plant"]["timeouts"] == 0
 
-    res_b, _ = _run_one(request, ns + "b", "b", tmp_path)
+    # run b: every node in its own process (no composition): the same numbers
+    res_b, _ = _run_one(request, ns + "b", "b", tmp_path, compose=False)
     assert res_b.status == "finished", res_b.reason
     assert (res_b.k0, res_b.n) == (res_a.k0, res_a.n), "another k0/n with the same seed"
     a = analysis.load_bag(res_a.bag)
@@ -126,10 +130,13 @@ def test_killed_controller_aborts_the_trial_with_a_readable_bag(request, ns, tmp
                 time.sleep(0.1)
             return rec.messages(T.JOINT_STATES), rec.messages(T.PLANT_STATUS), g.alive()
 
+    # every node in its own process: the controller dies alone (composed with the plant,
+    # it would take the plant with it)
     extra = ["plant_node.command_timeout=0.2", "controller_node.reference_timeout=0.1"]
     res, (js, status, alive) = _run_one(request, ns, "kill", tmp_path, extra=extra,
                                         runner_kw={"fault_timeout": 3.0},
-                                        during=kill_mid_trial, after=watch_plant)
+                                        during=kill_mid_trial, after=watch_plant,
+                                        compose=False)
     assert res.status == "aborted"
     assert "controller_node" in res.reason and "killed" in res.reason, res.reason
     s = res.summary
@@ -151,6 +158,33 @@ def test_killed_controller_aborts_the_trial_with_a_readable_bag(request, ns, tmp
     import json
     st = json.loads(status[-1].data)
     assert st["timeouts"] > 0
+
+
+def test_killed_composed_loop_aborts_the_trial_naming_its_nodes(request, ns, tmp_path):
+    g0 = _graph(request, ns, "probe")
+    procs = g0.processes
+    loop = next((p for p, members in procs.items() if "controller_node" in members), None)
+    if loop is None or len(procs[loop]) < 2:
+        pytest.skip("the bringup config does not compose the controller with other nodes")
+
+    def kill_mid_trial(g, runner):
+        end = time.monotonic() + 90
+        while time.monotonic() < end:
+            k0 = getattr(runner._rec, "k0", None)
+            if k0 is not None and runner.k_seen[T.E.name] >= k0 + 500:
+                g.kill("controller_node")  # its process: the composed loop
+                return
+            time.sleep(0.01)
+        pytest.fail("the trial never got 500 samples in")
+
+    res, _ = _run_one(request, ns, "kill", tmp_path, runner_kw={"fault_timeout": 3.0},
+                      during=kill_mid_trial)
+    assert res.status == "aborted"
+    assert loop in res.reason and "controller_node" in res.reason and "killed" in res.reason, \
+        res.reason
+    got = read_back_counts(res.bag)[ns + T.E.name]
+    assert 500 <= got < res.n, got
+    assert analysis.load_bag(res.bag).seen["/e"][:500].all()
 
 
 def test_bad_parameter_stops_bringup_naming_node_and_parameter(request, ns):

@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from rrr_common import qos
 from rrr_common import topics as T
 from rrr_common.msgs import ArrayPacker, JointStatePacker, MessageError, k_to_stamp
-from rrr_common.raw import (RawArray, RawJointState, array_data, f64_array_data,
+from rrr_common.raw import (RawArray, RawClock, RawJointState, array_data, f64_array_data,
                             f64_array_offset, raw_stamp_k)
 
 ARRAY_TOPICS = (T.TAU, T.E, T.CONTROLLER_STATE, T.Q_R, T.P_R)
@@ -113,12 +114,16 @@ def test_f64_array_data_reads_big_endian_cdr():
 @pytest.mark.parametrize("topic", ARRAY_TOPICS, ids=lambda t: t.name)
 def test_raw_array_pack_rows_read_match_rclpy(topic):
     ra = RawArray(topic)
-    assert ra.template == serialize_message(ArrayPacker(topic).msg)
+    # the same message as rclpy's bytes (which leave the alignment padding uninitialised:
+    # the template's padding is zero, so compare what the bytes mean)
+    assert deserialize_message(ra.template, topic.type) == ArrayPacker(topic).msg
+    assert len(ra.template) == len(serialize_message(ArrayPacker(topic).msg))
     layout = ArrayPacker(topic).msg.layout
     assert layout.dim and layout.dim[0].label   # a layout with labels
     vals = [float(i) + 0.5 for i in range(topic.size - 1)]
     b = ra.pack(77, *vals)
-    assert b == serialize_message(ArrayPacker(topic).pack(77, vals))
+    ref = serialize_message(ArrayPacker(topic).pack(77, vals))
+    assert len(b) == len(ref) and ra.read(ref) == (77.0, *vals)  # rclpy's bytes are read too
     m = deserialize_message(b, topic.type)
     assert list(m.data) == [77.0, *vals] and m.layout == layout
     assert ra.read(b) == (77.0, *vals) == f64_array_data(b)
@@ -171,6 +176,60 @@ def test_raw_joint_state_matches_rclpy():
     renamed = JointStatePacker(names=("a", "b", "c")).pack(1, q)
     assert js.read(serialize_message(renamed)) is None
     assert js.read(b"\x00\x07" + raw[2:]) is None
+
+
+def test_raw_joint_state_pack_and_read_all_match_rclpy():
+    js = RawJointState()
+    pk = JointStatePacker()
+    q, qd, tau = [0.1, -1.5, 2.5], [3.0, -4.0, 0.25], [1.5, -2.5, 9.0]
+    b = js.pack(98765, q, np.array(qd), tau)
+    assert deserialize_message(b, JointState) == pk.pack(98765, q, qd, tau)
+    ref = serialize_message(pk.pack(98765, q, qd, tau))
+    assert len(b) == len(ref)
+    assert js.read_all(ref) == js.read_all(b) == (98, 765_000_000, *q, *qd, *tau)
+    no_vel = serialize_message(JointStatePacker(velocity=False).pack(1, q))
+    assert js.read_all(no_vel) is None and js.read(no_vel) is None
+
+
+def test_raw_layout_checks_ignore_the_padding_bytes():
+    """rclpy's serializer leaves the alignment padding uninitialised: the layout checks
+    must compare only counts and strings (else every message falls back to
+    deserialisation), and the templates' own padding is zero (bags get stable bytes)."""
+    js = RawJointState()
+    ref = bytearray(serialize_message(JointStatePacker().pack(7, [1, 2, 3], [4, 5, 6],
+                                                              [7, 8, 9])))
+    tpl = js.template
+    pads = [i for i in range(12, js.eff) if tpl[i] == 0 and ref[i] == 0]
+    # garbage in every byte that is zero in both and not part of a count or the stamp
+    meaningful = set()
+    for a, b in js._check_all:
+        meaningful.update(range(a, b))
+    garbage = bytearray(ref)
+    for i in pads:
+        if i not in meaningful and not any(a <= i < a + 24 for a in (js.pos, js.vel)):
+            garbage[i] = 0xA5
+    assert garbage != ref
+    assert js.read_all(bytes(garbage)) == (0, 7_000_000, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0,
+                                           7.0, 8.0, 9.0)
+    ra = RawArray(T.TAU)
+    pad_tau = [i for i in range(len(ra.template))
+               if not any(a <= i < b for a, b in ra._check) and i < ra.offset]
+    assert pad_tau and all(ra.template[i] == 0 for i in pad_tau)
+    g = bytearray(ra.pack(5, 1.0, 2.0, 3.0))
+    for i in pad_tau:
+        g[i] = 0x5A
+    assert ra.read(bytes(g)) == (5.0, 1.0, 2.0, 3.0)
+    g[ra._check[-1][0]] ^= 0xFF  # a count byte: another layout
+    assert ra.read(bytes(g)) is None
+
+
+def test_raw_clock_matches_rclpy():
+    rc = RawClock()
+    for k in (0, 1, 999, 1000, 123456789):
+        c = Clock()
+        k_to_stamp(k, c.clock)
+        assert deserialize_message(rc.pack(k), Clock) == c
+        assert raw_stamp_k(rc.pack(k), "/clock") == k
 
 
 def test_raw_stamp_k_matches_rclpy():

@@ -268,7 +268,7 @@ def test_phases_and_states():
 def test_config_file_is_the_defaults():
     doc = yaml.safe_load((ROOT / "config" / "homing.yaml").read_text())
     params = dict(doc["/**/homing_node"]["ros__parameters"])
-    for node_only in ("own_at_start", "accel_std", "load"):
+    for node_only in ("own_at_start", "hold_pace", "accel_std", "load"):
         params.pop(node_only)
     assert params == HomingConfig().to_dict()
     assert set(DESCRIPTIONS) == set(params)

@@ -143,9 +143,13 @@ class NodeSpec:
     nice: int = 0       # niceness added to the process (> 0: yields the CPU to the others)
 
     def command(self, bin_dir: Path, namespace: str = "") -> list[str]:
-        exe = bin_dir / self.exe
-        path = str(exe) if exe.exists() else (shutil.which(self.exe) or str(exe))
-        args = [path, "--ros-args"]
+        return [_exe_path(bin_dir, self.exe)] + self.ros_args(namespace)
+
+    def describe(self) -> str:
+        return self.name
+
+    def ros_args(self, namespace: str = "") -> list[str]:
+        args = ["--ros-args"]
         if namespace:
             args += ["-r", f"__ns:={namespace}"]
         if self.name != self.exe:
@@ -155,6 +159,47 @@ class NodeSpec:
         for k, v in self.params.items():
             args += ["-p", f"{k}:={_ros_value(v)}"]
         return args
+
+
+def _exe_path(bin_dir: Path, exe: str) -> str:
+    p = bin_dir / exe
+    return str(p) if p.exists() else (shutil.which(exe) or str(p))
+
+
+@dataclass
+class ProcessSpec:
+    """One process of the graph: a node alone, or a group composed by rrr-container."""
+
+    name: str
+    nodes: list[NodeSpec]
+
+    @property
+    def composed(self) -> bool:
+        return len(self.nodes) > 1 or self.name != self.nodes[0].name
+
+    @property
+    def wait(self) -> bool:
+        return any(n.wait for n in self.nodes)
+
+    @property
+    def nice(self) -> int:
+        return max(n.nice for n in self.nodes)
+
+    @property
+    def exe(self) -> str:
+        return "rrr-container" if self.composed else self.nodes[0].exe
+
+    def command(self, bin_dir: Path, namespace: str = "") -> list[str]:
+        if not self.composed:
+            return self.nodes[0].command(bin_dir, namespace)
+        args = [_exe_path(bin_dir, "rrr-container")]
+        for n in self.nodes:
+            args += ["--node", n.exe] + n.ros_args(namespace)
+        return args
+
+    def describe(self) -> str:
+        names = [n.name for n in self.nodes]
+        return self.name if names == [self.name] else f"{self.name} ({', '.join(names)})"
 
 
 @dataclass
@@ -167,13 +212,31 @@ class GraphConfig:
     startup_settle: float = 0.5
     stop_grace: float = 5.0
     source: str = ""
+    processes: dict[str, list[str]] = field(default_factory=dict)
+
+    def process_specs(self) -> list[ProcessSpec]:
+        """The processes in start order: a group starts where its last member is listed
+        (so the nodes before it are up first), a node of no group where it is listed."""
+        group_of = {n: g for g, members in self.processes.items() for n in members}
+        by_name = {n.name: n for n in self.nodes}
+        out: list[ProcessSpec] = []
+        for spec in self.nodes:
+            g = group_of.get(spec.name)
+            if g is None:
+                out.append(ProcessSpec(spec.name, [spec]))
+                continue
+            members = [m for m in self.processes[g] if m in by_name]
+            if spec.name == max(members, key=lambda m: self.nodes.index(by_name[m])):
+                out.append(ProcessSpec(g, [by_name[m] for m in members]))
+        return out
 
 
 def load_config(config=None, mode: str | None = None, seed: int | None = None,
                 overrides=None, namespace: str | None = None,
-                only: list[str] | None = None) -> GraphConfig:
+                only: list[str] | None = None, compose: bool | None = None) -> GraphConfig:
     """The graph of ``config`` (a path or a dict; default config/bringup.yaml) with the
-    mode, seed, namespace and parameter overrides applied."""
+    mode, seed, namespace and parameter overrides applied; ``compose`` False: every node
+    in its own process (ignore ``processes``), True/None: as configured."""
     root = repo_root()
     src = ""
     if config is None or isinstance(config, (str, Path)):
@@ -191,7 +254,8 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
         doc = dict(config)
         src = "<dict>"
     known = {"mode", "seed", "namespace", "nodes", "mode_params", "seed_params",
-             "startup_timeout", "startup_settle", "stop_grace", "trial", "mode_overrides"}
+             "startup_timeout", "startup_settle", "stop_grace", "trial", "mode_overrides",
+             "processes"}
     bad = sorted(set(doc) - known)
     if bad:
         raise GraphError(f"{src}: unknown key(s) {bad}; known: {sorted(known)}")
@@ -253,13 +317,45 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
         if missing:
             raise GraphError(f"no node(s) {missing} in the graph (nodes: {', '.join(by_name)})")
         nodes = [n for n in nodes if n.name in only]
+    processes = _load_processes(doc.get("processes"), list(by_name), [n.name for n in nodes],
+                                src) if compose is not False else {}
     ns = doc.get("namespace", "") if namespace is None else namespace
     if ns and not ns.startswith("/"):
         ns = "/" + ns
     return GraphConfig(nodes=nodes, mode=mode, seed=seed, namespace=ns or "",
                        startup_timeout=float(doc.get("startup_timeout", 60.0)),
                        startup_settle=float(doc.get("startup_settle", 0.5)),
-                       stop_grace=float(doc.get("stop_grace", 5.0)), source=src)
+                       stop_grace=float(doc.get("stop_grace", 5.0)), source=src,
+                       processes=processes)
+
+
+def _load_processes(doc, all_names: list[str], node_names: list[str],
+                    src: str) -> dict[str, list[str]]:
+    """``processes: {group: [node, ...]}`` checked: known nodes, each in one group, group
+    names not clashing with node names. Members not in the graph (``only``) are left out;
+    a group left with one member runs it alone."""
+    if not doc:
+        return {}
+    if not isinstance(doc, dict):
+        raise GraphError(f"{src}: processes must be a mapping group: [node, ...]")
+    seen: dict[str, str] = {}
+    out: dict[str, list[str]] = {}
+    for g, members in doc.items():
+        if not isinstance(members, list) or not all(isinstance(m, str) for m in members):
+            raise GraphError(f"{src}: processes.{g} must be a list of node names")
+        if g in all_names:
+            raise GraphError(f"{src}: processes.{g}: a group cannot be named like a node")
+        for m in members:
+            if m not in all_names:
+                raise GraphError(f"{src}: processes.{g}: no node {m!r} in the graph (nodes: "
+                                 + ", ".join(all_names) + ")")
+            if m in seen:
+                raise GraphError(f"{src}: processes: {m} is in both {seen[m]} and {g}")
+            seen[m] = g
+        kept = [m for m in members if m in node_names]
+        if len(kept) > 1:
+            out[str(g)] = kept
+    return out
 
 
 # --- processes -------------------------------------------------------------------------------
@@ -353,16 +449,17 @@ def echo_policy(level: str):
 
 @dataclass
 class DeadNode:
-    name: str
+    name: str           # the process (a node's own name, or its group's)
     returncode: int
     lines: list[str]
+    label: str = ""     # "group (node, node, ...)" for a composed process
 
     def describe(self, n: int = 10) -> str:
         what = {-signal.SIGKILL: "was killed (SIGKILL)", -signal.SIGTERM: "was terminated",
                 -signal.SIGSEGV: "crashed (SIGSEGV)"}.get(self.returncode,
                                                           f"exited with code {self.returncode}")
         body = "\n".join("    " + ln for ln in self.lines[-n:]) or "    (no output)"
-        return f"{self.name} {what}; last log lines:\n{body}"
+        return f"{self.label or self.name} {what}; last log lines:\n{body}"
 
 
 class Graph:
@@ -370,8 +467,11 @@ class Graph:
 
     def __init__(self, config=None, *, mode: str | None = None, seed: int | None = None,
                  overrides=None, namespace: str | None = None, log_dir: str | Path | None = None,
-                 echo: str = "all", env: dict | None = None, only: list[str] | None = None):
-        self.cfg = load_config(config, mode, seed, overrides, namespace, only)
+                 echo: str = "all", env: dict | None = None, only: list[str] | None = None,
+                 compose: bool | None = None):
+        self.cfg = load_config(config, mode, seed, overrides, namespace, only, compose)
+        self.specs = self.cfg.process_specs()
+        self.process_of = {n.name: p.name for p in self.specs for n in p.nodes}
         self.env = ensure_env(dict(os.environ) if env is None else dict(env))
         ensure_env()  # this process's own rclpy (the trial runner) on the same domain
         self.env["PYTHONUNBUFFERED"] = "1"
@@ -401,11 +501,31 @@ class Graph:
     def names(self) -> list[str]:
         return [n.name for n in self.cfg.nodes]
 
+    @property
+    def processes(self) -> dict[str, list[str]]:
+        """Process name -> the nodes it runs (a node alone: its own name)."""
+        return {p.name: [n.name for n in p.nodes] for p in self.specs}
+
+    def set_param(self, node: str, name: str, value) -> None:
+        """Set a parameter of ``node`` for its start (before :meth:`start`)."""
+        if self.procs:
+            raise GraphError(f"set_param({node}.{name}) after the graph started")
+        spec = next((n for n in self.cfg.nodes if n.name == node), None)
+        if spec is None:
+            raise GraphError(f"set_param: no node {node!r} in the graph")
+        spec.params[name] = value
+
+    def describe_processes(self) -> str:
+        return ", ".join(p.describe() for p in self.specs)
+
     def proc(self, name: str) -> NodeProcess:
-        return self.procs[name]
+        """The process running node (or process) ``name``."""
+        return self.procs[self.process_of.get(name, name)]
 
     def command(self, name: str) -> list[str]:
-        spec = next(n for n in self.cfg.nodes if n.name == name)
+        """The command line of the process running node (or process) ``name``."""
+        pname = self.process_of.get(name, name)
+        spec = next(p for p in self.specs if p.name == pname)
         return spec.command(self.bin_dir, self.namespace)
 
     # --- start ---------------------------------------------------------------------------
@@ -418,19 +538,20 @@ class Graph:
             self.log_dir.mkdir(parents=True, exist_ok=True)
         root = repo_root()
         timeout = timeout if timeout is not None else self.cfg.startup_timeout
-        for spec in self.cfg.nodes:
+        for spec in self.specs:
             if spec.name in self.procs:
                 continue
             if spec.wait and self.procs:
                 try:
-                    self.wait_ready(timeout, names=list(self.procs), settle=0.0)
+                    self.wait_ready(timeout, settle=0.0, names=[
+                        n for pn in self.procs for n in self.processes[pn]])
                 except BaseException:
                     self.stop()
                     raise
             args = spec.command(self.bin_dir, self.namespace)
             if not Path(args[0]).exists():
                 self.stop()
-                raise GraphError(f"{spec.name}: console script {spec.exe} not found in "
+                raise GraphError(f"{spec.describe()}: console script {spec.exe} not found in "
                                  f"{self.bin_dir} (run ./scripts/bootstrap)", node=spec.name)
             log = self.log_dir / f"{spec.name}.log" if self.log_dir else None
             self.procs[spec.name] = NodeProcess(spec, args, self.env, log, self.echo, root)
@@ -448,8 +569,20 @@ class Graph:
             d = dead[0]
             for p in self.procs.values():
                 p.join_reader(0.5) if p.returncode is not None else None
-            d = DeadNode(d.name, d.returncode, self.procs[d.name].last_lines(TAIL_LINES))
-            raise GraphError(f"{during}: {d.describe()}", node=d.name, returncode=d.returncode)
+            d = DeadNode(d.name, d.returncode, self.procs[d.name].last_lines(TAIL_LINES),
+                         d.label)
+            raise GraphError(f"{during}: {d.describe()}", node=self._culprit(d),
+                             returncode=d.returncode)
+
+    def _culprit(self, d: DeadNode) -> str:
+        """The node a dead process names: itself, or the member of a composed process whose
+        name starts one of its last lines (``<node>: <message>`` from rrr-container)."""
+        members = self.processes.get(d.name, [d.name])
+        for line in reversed(d.lines):
+            for m in members:
+                if line.startswith(m + ":"):
+                    return m
+        return d.name
 
     def wait_ready(self, timeout: float = 60.0, names: list[str] | None = None,
                    settle: float | None = None) -> None:
@@ -475,7 +608,7 @@ class Graph:
                     break
                 if time.monotonic() > end:
                     tails = "\n".join(
-                        f"  {m}: " + (" | ".join(self.procs[m].last_lines(3)) or "(no output)")
+                        f"  {m}: " + (" | ".join(self.proc(m).last_lines(3)) or "(no output)")
                         for m in missing)
                     raise GraphError(f"start-up: node(s) {', '.join(missing)} not on the ROS "
                                      f"graph after {timeout:g} s:\n{tails}", node=missing[0])
@@ -500,7 +633,8 @@ class Graph:
             for name, p in self.procs.items():
                 rc = p.returncode
                 if rc is not None and name not in self._dead_before_stop:
-                    self._dead_before_stop[name] = DeadNode(name, rc, p.last_lines(TAIL_LINES))
+                    self._dead_before_stop[name] = DeadNode(name, rc, p.last_lines(TAIL_LINES),
+                                                            p.spec.describe())
         for name, d in self._dead_before_stop.items():  # refresh their tails
             d.lines = self.procs[name].last_lines(TAIL_LINES)
         return sorted(self._dead_before_stop.values(),
@@ -510,8 +644,9 @@ class Graph:
         return "\n".join(d.describe() for d in self.dead_nodes())
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
-        """Send ``sig`` to one node (fault-injection in tests)."""
-        self.procs[name].signal(sig)
+        """Send ``sig`` to the process of node ``name`` (fault injection in tests; a
+        composed process takes all its nodes with it)."""
+        self.proc(name).signal(sig)
 
     # --- stop ----------------------------------------------------------------------------
     def stop(self, grace: float | None = None) -> dict[str, int | None]:
@@ -557,7 +692,9 @@ def add_graph_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE",
                     help="parameter override, repeatable (e.g. plant_node.command_timeout=0.2)")
     ap.add_argument("--namespace", default=None, help="ROS namespace of the whole graph")
-    ap.add_argument("--log-dir", default=None, help="write <node>.log files here")
+    ap.add_argument("--log-dir", default=None, help="write <process>.log files here")
+    ap.add_argument("--separate", dest="compose", action="store_false", default=None,
+                    help="every node in its own process (ignore the config's processes: groups)")
 
 
 class _Stop(Exception):
@@ -579,12 +716,12 @@ def main(argv=None) -> int:
     try:
         g = Graph(args.config, mode=args.mode, seed=args.seed, overrides=args.overrides,
                   namespace=args.namespace, log_dir=args.log_dir,
-                  echo="warn" if args.quiet else "all")
+                  echo="warn" if args.quiet else "all", compose=args.compose)
     except GraphError as ex:
         print(f"rrr-bringup: {ex}", file=sys.stderr)
         return EXIT_CONFIG
-    print(f"[bringup] {g.mode}, seed {g.seed}, ROS_DOMAIN_ID {g.env['ROS_DOMAIN_ID']}, nodes: "
-          + ", ".join(g.names), flush=True)
+    print(f"[bringup] {g.mode}, seed {g.seed}, ROS_DOMAIN_ID {g.env['ROS_DOMAIN_ID']}, "
+          f"processes: {g.describe_processes()}", flush=True)
     code = 0
     try:
         try:

@@ -72,7 +72,7 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
         shutil.rmtree(trials_dir / nm, ignore_errors=True)
     try:
         graph = Graph(args.config, mode=args.mode, seed=args.seed, overrides=overrides,
-                      log_dir=out / "logs", echo="warn")
+                      log_dir=out / "logs", echo="warn", compose=args.compose)
     except GraphError as ex:
         raise DemoError(f"bringup config: {ex}", 2) from None
     n = plan_n(trajectory_params(graph))

@@ -223,6 +223,13 @@ class TrialRunner:
         self._thread = threading.Thread(target=self._spin, name="trial-runner", daemon=True)
         self._thread.start()
         self.handback_k: int | None = None   # k_from of the last hand-back to homing
+        # A graph this runner will see start: homing waits for the runner's schedule entry
+        # [0, homing] (published once the plant is seen), so the runner is listening when
+        # homing ends and k0 = k_done + lead is met on every run (reproducible hand-over)
+        self._start_homing = False
+        if graph is not None and not graph.procs and "homing_node" in graph.names:
+            graph.set_param("homing_node", "own_at_start", False)
+            self._start_homing = True
         self.next_id = 1
         self.hooks: list = []   # fn(event, k): "start" at the trial's first /e, "end" after its last
 
@@ -313,6 +320,12 @@ class TrialRunner:
         while time.monotonic() < end:
             self._check("waiting for the graph")
             if all(s.get_publisher_count() > 0 for s in want.values()) and self.k_now >= 0:
+                if self._start_homing:  # (latched: a homing node matched later gets it too)
+                    self._start_homing = False
+                    sch = Float64MultiArray()
+                    sch.data = [0.0, float(OWNER_HOMING)]
+                    self.pub_schedule.publish(sch)
+                    self.log.info("schedule [0, homing]: homing starts")
                 return
             time.sleep(0.05)
         raise TrialError(f"no publisher of {self.names[T.JOINT_STATES.name]} after {timeout:g} s "
@@ -834,7 +847,7 @@ def main(argv=None) -> int:
             overrides = list(args.overrides) + [f"trajectory_node.type={args.trajectory}"]
             graph = Graph(args.config, mode=args.mode, seed=args.seed, overrides=overrides,
                           namespace=args.namespace, log_dir=args.log_dir or out / "logs",
-                          echo="warn")
+                          echo="warn", compose=args.compose)
             if graph.mode == "realtime" and args.lead is None:
                 lead = max(lead, 2000)
             n = n or plan_n(trajectory_params(graph))

@@ -36,6 +36,7 @@ from typing import Callable
 import rclpy
 from rclpy.executors import (ConditionReachedException, ExternalShutdownException,
                              ShutdownException, SingleThreadedExecutor, TimeoutException)
+from rclpy.callback_groups import CallbackGroup
 from rclpy.signals import SignalHandlerGuardCondition
 
 from rrr_common.topics import Topic
@@ -54,21 +55,40 @@ def subscription(node, topic: Topic, callback, qos=None):
     return node.create_subscription(topic.type, topic.ros_name, callback, qos or topic.qos)
 
 
-def _stop_requested(node) -> bool:
-    return getattr(node, "exit_code", None) is not None
+def _stop_requested(nodes) -> bool:
+    return any(getattr(n, "exit_code", None) is not None for n in nodes)
 
 
-def _spin_plain(node, executor) -> None:
+def _spin_plain(nodes, executor) -> None:
     ctx = executor.context
-    while ctx.ok() and not _stop_requested(node):
-        executor.spin_once()
+    while ctx.ok() and not _stop_requested(nodes):
+        executor.spin_once(timeout_sec=0.1)
 
 
-def _spin_fast(node, executor, hot, poll: float = 0.01) -> None:
-    """Serve ``hot`` subscriptions and the node's timers from one reused wait set (the
+class _FastPathGroup(CallbackGroup):
+    """The callback group of the hot subscriptions while the fast path serves them: the
+    executor never adds them to its own wait set (it would take their messages itself
+    at about 100 µs each, and rebuild a wait set of every entity of every node for it)."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def _all_timers(nodes) -> list:
+    return [t for n in nodes for t in n.timers]
+
+
+def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
+    """Serve ``hot`` subscriptions and the nodes' timers from one reused wait set (the
     same rclpy WaitSet calls rclpy.wait_for_message uses); poll ``executor`` for the rest."""
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-    ctx = node.context
+    ctx = nodes[0].context
     # The guard condition rclpy's signal handler triggers. It must outlive this loop:
     # destroying it while the handler thread triggers it (SIGINT raises KeyboardInterrupt
     # here right away) crashed the process (SIGSEGV, 2 in 60 SIGINTs). So use the
@@ -76,13 +96,16 @@ def _spin_fast(node, executor, hot, poll: float = 0.01) -> None:
     sigint = getattr(executor, "_sigint_gc", None)
     if sigint is None:
         sigint = executor._rrr_sigint_gc = SignalHandlerGuardCondition(context=ctx)
-    timers = list(node.timers)
+    fast_group = _FastPathGroup()
+    for s in hot:
+        s.callback_group = fast_group
+    timers = _all_timers(nodes)
     ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
     sub_ptrs = [s.handle.pointer for s in hot]
     tmr_ptrs = [t.handle.pointer for t in timers]
     poll_ns = int(poll * 1e9)
     last_poll = time.monotonic()
-    while ctx.ok() and not _stop_requested(node):
+    while ctx.ok() and not _stop_requested(nodes):
         ws.clear_entities()
         for s in hot:
             ws.add_subscription(s.handle)
@@ -106,9 +129,9 @@ def _spin_fast(node, executor, hot, poll: float = 0.01) -> None:
         now = time.monotonic()
         if now - last_poll >= poll:  # services, events, other subscriptions, new timers
             last_poll = now
-            if ctx.ok() and not _stop_requested(node):
+            if ctx.ok() and not _stop_requested(nodes):
                 _drain(executor)
-            now_timers = list(node.timers)
+            now_timers = _all_timers(nodes)
             if len(now_timers) != len(timers):  # a timer was created or destroyed
                 timers = now_timers
                 ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
@@ -140,19 +163,22 @@ def _drain(executor, max_callbacks: int = 100) -> None:
 
 
 def spin(node, executor=None) -> None:
-    """Spin ``node`` until shutdown or ``node.exit_code`` is set (fast path if the node has
+    """Spin ``node`` (or a list of nodes sharing one context: rrr_common.container) until
+    shutdown or one of them sets ``exit_code`` (fast path if they have
     ``hot_subscriptions``, see the module doc)."""
+    nodes = list(node) if isinstance(node, (list, tuple)) else [node]
     if executor is None:
-        executor = SingleThreadedExecutor(context=node.context)
-        executor.add_node(node)
-    hot = list(getattr(node, "hot_subscriptions", ()) or ())
+        executor = SingleThreadedExecutor(context=nodes[0].context)
+        for n in nodes:
+            executor.add_node(n)
+    hot = [s for n in nodes for s in (getattr(n, "hot_subscriptions", ()) or ())]
     if hot and os.environ.get("RRR_PLAIN_EXECUTOR", "") not in ("1", "true"):
         try:
-            _spin_fast(node, executor, hot)
+            _spin_fast(nodes, executor, hot)
             return
         except (ImportError, AttributeError) as ex:  # rclpy internals changed: plain path
-            node.get_logger().warning(f"fast path unavailable ({ex}); using the executor")
-    _spin_plain(node, executor)
+            nodes[0].get_logger().warning(f"fast path unavailable ({ex}); using the executor")
+    _spin_plain(nodes, executor)
 
 
 def _prog_name(args) -> str:
@@ -160,49 +186,88 @@ def _prog_name(args) -> str:
     return os.path.basename(argv[0]) if argv else "node"
 
 
+def _profiler():
+    """``RRR_PROFILE=<dir>``: profile the spin loop with cProfile (docs/development.md)."""
+    if not os.environ.get("RRR_PROFILE"):
+        return None
+    import cProfile
+    return cProfile.Profile()
+
+
+def _dump_profile(prof, prog: str) -> None:
+    from pathlib import Path
+    d = Path(os.environ["RRR_PROFILE"])
+    d.mkdir(parents=True, exist_ok=True)
+    path = d / f"{prog}-{os.getpid()}.prof"
+    prof.dump_stats(str(path))
+    print(f"{prog}: profile written to {path}", file=sys.stderr)
+
+
 def run(node_factory: Callable[[], object], args: list[str] | None = None,
         name: str | None = None) -> int:
     """Run one node to completion; returns the process exit code (see module doc)."""
     name = name or _prog_name(args)
+    return run_nodes([(name, node_factory)], args, prog=name)
+
+
+def run_nodes(factories: list[tuple[str, Callable[[], object]]],
+              args: list[str] | None = None, prog: str | None = None) -> int:
+    """Run several nodes in one process and one loop (rrr_common.container), or one
+    (:func:`run`); returns the process exit code. The nodes are built in order (a
+    ValueError names the node, exit 2), spun together until shutdown or until one of
+    them sets ``exit_code``, then each gets ``on_exit()`` and is destroyed (in reverse
+    order)."""
+    prog = prog or _prog_name(args)
     try:
         rclpy.init(args=args)
     except Exception as ex:  # e.g. malformed --ros-args, unreadable params file
-        print(f"{name}: cannot start ROS: {ex}", file=sys.stderr)
+        print(f"{prog}: cannot start ROS: {ex}", file=sys.stderr)
         return EXIT_CONFIG
-    node = None
+    nodes: list[tuple[str, object]] = []
     code = EXIT_OK
     try:
-        try:
-            node = node_factory()
-        except ValueError as ex:
-            print(f"{name}: {ex}", file=sys.stderr)
-            return EXIT_CONFIG
+        for name, factory in factories:
+            try:
+                nodes.append((name, factory()))
+            except ValueError as ex:
+                print(f"{name}: {ex}", file=sys.stderr)
+                return EXIT_CONFIG
         executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        for _, node in nodes:
+            executor.add_node(node)
+        objs = [n for _, n in nodes]
+        prof = _profiler()
         try:
-            spin(node, executor)
-            code = getattr(node, "exit_code", None) or EXIT_OK
+            if prof is None:
+                spin(objs, executor)
+            else:
+                try:
+                    prof.runcall(spin, objs, executor)
+                finally:
+                    _dump_profile(prof, prog)
+            code = next((n.exit_code for n in objs
+                         if getattr(n, "exit_code", None) is not None), None) or EXIT_OK
         except (KeyboardInterrupt, ExternalShutdownException):
             code = EXIT_OK
         except Exception:
-            if not node.context.ok():  # SIGINT/SIGTERM raced with a wait: a clean stop
+            if not objs[0].context.ok():  # SIGINT/SIGTERM raced with a wait: a clean stop
                 code = EXIT_OK
             else:  # a bug in a callback: say where, exit 1
-                print(f"{name}: unexpected error:\n{traceback.format_exc()}", file=sys.stderr)
+                print(f"{prog}: unexpected error:\n{traceback.format_exc()}", file=sys.stderr)
                 code = EXIT_ERROR
         return code
-    except KeyboardInterrupt:  # Ctrl-C while building the node
+    except KeyboardInterrupt:  # Ctrl-C while building the nodes
         return EXIT_OK
     finally:
-        try:
-            if node is not None:
+        for name, node in reversed(nodes):
+            try:
                 on_exit = getattr(node, "on_exit", None)
                 if on_exit is not None:
                     on_exit()
                 node.destroy_node()
-        except KeyboardInterrupt:
-            pass
-        except Exception:
-            print(f"{name}: error while shutting down:\n{traceback.format_exc()}",
-                  file=sys.stderr)
+            except KeyboardInterrupt:
+                pass
+            except Exception:
+                print(f"{name}: error while shutting down:\n{traceback.format_exc()}",
+                      file=sys.stderr)
         rclpy.try_shutdown()

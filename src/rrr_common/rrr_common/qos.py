@@ -7,9 +7,11 @@ Why these (measured on this 2-core machine, Fast DDS, localhost, docs/interfaces
   recorders must see every sample. On localhost reliability costs little: plant ↔
   controller round trip median 320 µs RELIABLE vs 280 µs BEST_EFFORT (ping-pong of the
   same messages). KEEP_LAST, VOLATILE: a late joiner gets no history.
-  Depth 100 (0.1 s at 1 kHz) for streams so a recorder that stalls briefly loses nothing
-  (a RELIABLE KEEP_LAST writer overwrites unacknowledged samples once its history is
-  full); 10 for commands (lock-step has one command in flight).
+  Depth 1000 for streams (1 s at 1 kHz, about 0.5 s of the composed lock-step loop at
+  ~2000 samples/s) so a recorder that stalls briefly loses nothing (a RELIABLE KEEP_LAST
+  writer overwrites unacknowledged samples once its history is full: with depth 100 a
+  trial runner busy for ~50 ms at the start of a trial lost its first /e samples); 10
+  for commands (lock-step has one command in flight).
 - ``CLOCK``: RELIABLE depth 10 — compatible with rclpy's own /clock subscription
   (BEST_EFFORT, depth 1) and with RELIABLE readers.
 - ``STATUS`` (/plant/status, /homing/state, /trial/status) and ``TRIAL`` (whole-trial
@@ -37,7 +39,7 @@ def _profile(depth: int, reliable: bool = True, latched: bool = False) -> QoSPro
     )
 
 
-STREAM = _profile(100)
+STREAM = _profile(1000)
 """1 kHz sample streams (/joint_states, /homing_sensors, /sim/*, /p_r, /q_r, /e)."""
 
 COMMAND = _profile(10)

@@ -29,7 +29,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rrr_common import topics as T
 from rrr_common.msgs import ArrayPacker, JointStatePacker, MessageError
 
-__all__ = ["RawArray", "RawJointState", "array_data", "f64_array_data",
+__all__ = ["RawArray", "RawClock", "RawJointState", "array_data", "f64_array_data",
            "f64_array_offset", "raw_stamp_k"]
 
 
@@ -80,6 +80,65 @@ def array_data(raw: bytes, msg_type) -> tuple:
         return tuple(deserialize_message(raw, msg_type).data)
 
 
+class _Layout:
+    """Walks plain CDR and records the significant byte ranges (encapsulation, counts,
+    string bytes) apart from the value ranges and the alignment padding. Serializers
+    leave padding uninitialised (it differs from message to message), so a layout check
+    compares only the significant ranges, and templates get zeroed padding."""
+
+    def __init__(self, raw: bytes):
+        self.raw = raw
+        self.e = "<" if raw[1] == 1 else ">"
+        self.pos = 4
+        self.sig: list[tuple[int, int]] = [(0, 4)]
+        self.values: list[tuple[int, int]] = []
+
+    def _align(self, n: int) -> None:
+        self.pos += -(self.pos - 4) % n
+
+    def u32(self) -> int:
+        self._align(4)
+        (v,) = struct.unpack_from(self.e + "I", self.raw, self.pos)
+        self.sig.append((self.pos, self.pos + 4))
+        self.pos += 4
+        return v
+
+    def string(self) -> None:
+        n = self.u32()
+        self.sig.append((self.pos, self.pos + n))
+        self.pos += n
+
+    def values_of(self, nbytes: int, align: int) -> int:
+        self._align(align)
+        start = self.pos
+        self.values.append((start, start + nbytes))
+        self.pos += nbytes
+        return start
+
+    def merged(self) -> list[tuple[int, int]]:
+        out: list[list[int]] = []
+        for a, b in sorted(self.sig):
+            if out and a <= out[-1][1]:
+                out[-1][1] = max(out[-1][1], b)
+            elif b > a:
+                out.append([a, b])
+        return [(a, b) for a, b in out]
+
+    def clean_template(self) -> bytearray:
+        """The bytes with every padding byte zeroed."""
+        buf = bytearray(len(self.raw))
+        for a, b in self.sig + self.values:
+            buf[a:b] = self.raw[a:b]
+        return buf
+
+
+def _same(raw: bytes, tpl: bytes, slices) -> bool:
+    for a, b in slices:
+        if raw[a:b] != tpl[a:b]:
+            return False
+    return True
+
+
 class RawArray:
     """The serialized form of ``rrr_common.msgs.ArrayPacker(topic).msg`` (same layout and
     labels). ``pack(k, *values)`` -> bytes of one sample (publish them:
@@ -94,6 +153,16 @@ class RawArray:
         e, self.offset, count = f64_array_offset(self.template)
         if count != topic.size or self.offset + 8 * count != len(self.template):
             raise ValueError(f"{topic.name}: unexpected serialized layout")
+        lay = _Layout(self.template)
+        for _ in range(lay.u32()):
+            lay.string()
+            lay.u32(), lay.u32()
+        lay.u32()
+        n = lay.u32()
+        if lay.values_of(8 * n, 8) != self.offset:
+            raise ValueError(f"{topic.name}: unexpected serialized layout")
+        self.template = bytes(lay.clean_template())
+        self._check = lay.merged()
         self.head = self.template[:self.offset]
         self.n_bytes = len(self.template)
         self.dtype = np.dtype(e + "f8")
@@ -114,7 +183,7 @@ class RawArray:
         return [r.tobytes() for r in out]
 
     def read(self, raw: bytes):
-        if len(raw) == self.n_bytes and raw.startswith(self.head):
+        if len(raw) == self.n_bytes and _same(raw, self.template, self._check):
             return self._struct.unpack_from(raw, self.offset)
         return None
 
@@ -130,27 +199,80 @@ def _offset_of(raw: bytes, value: float, e: str) -> int:
 
 
 class RawJointState:
-    """The stamp and positions of a serialized JointState laid out like
+    """The stamp and arrays of a serialized JointState laid out like
     ``rrr_common.msgs.JointStatePacker``'s (names joint1..3, frame_id '', 3 values in
-    position, velocity, effort); ``read(raw)`` -> (sec, nanosec, p1, p2, p3) or None
-    (another layout or encoding: deserialise it)."""
+    position, velocity, effort). ``read(raw)`` -> (sec, nanosec, p1, p2, p3),
+    ``read_all(raw)`` -> (sec, nanosec, p1..p3, v1..v3, e1..e3); None for another layout
+    or encoding (deserialise it)."""
 
     def __init__(self):
         pk = JointStatePacker(T.JOINT_NAMES)
-        msg = pk.pack(0, q=[_SENTINEL, 2.0, 3.0], qd=[0.0] * 3, tau=[0.0] * 3)
+        s2, s3 = _SENTINEL + 1.0, _SENTINEL + 2.0
+        msg = pk.pack(0, q=[_SENTINEL, 2.0, 3.0], qd=[s2, 0.0, 0.0], tau=[s3, 0.0, 0.0])
         tpl = serialize_message(msg)
         self.e = "<" if tpl[1] == 1 else ">"
-        self.pos = _offset_of(tpl, _SENTINEL, self.e)
-        self.enc = tpl[:4]
-        self.mid = tpl[12:self.pos]  # frame_id, names, position count: after the stamp
+        lay = _Layout(tpl)
+        lay.values_of(8, 4)                  # header.stamp
+        lay.string()                         # header.frame_id
+        for _ in range(lay.u32()):           # name
+            lay.string()
+        offs = []
+        for _ in range(3):                   # position, velocity, effort
+            offs.append(lay.values_of(8 * lay.u32(), 8))
+        self.pos, self.vel, self.eff = offs
+        if (self.pos, self.vel, self.eff) != (_offset_of(tpl, _SENTINEL, self.e),
+                                              _offset_of(tpl, s2, self.e),
+                                              _offset_of(tpl, s3, self.e)):
+            raise RuntimeError("unexpected serialized JointState layout")
+        tpl = bytes(lay.clean_template())
+        self.template = tpl
+        sig = lay.merged()
+        self._check_q = [(a, b) for a, b in sig if b <= self.pos]   # up to the positions
+        self._check_all = sig
         self.n_bytes = len(tpl)
         self._stamp = struct.Struct(self.e + "iI")
         self._q = struct.Struct(self.e + "3d")
+        self._buf = bytearray(tpl)
+
+    def pack(self, k: int, q, qd, tau) -> bytes:
+        """The bytes of ``JointStatePacker.pack(k, q, qd, tau)`` (3 values each), about
+        3 µs instead of about 40 µs to publish the message."""
+        b = self._buf
+        k = int(k)
+        self._stamp.pack_into(b, 4, k // 1000, (k % 1000) * 1_000_000)
+        self._q.pack_into(b, self.pos, q[0], q[1], q[2])
+        self._q.pack_into(b, self.vel, qd[0], qd[1], qd[2])
+        self._q.pack_into(b, self.eff, tau[0], tau[1], tau[2])
+        return bytes(b)
 
     def read(self, raw: bytes):
-        if len(raw) == self.n_bytes and raw[:4] == self.enc and raw[12:self.pos] == self.mid:
+        if len(raw) == self.n_bytes and _same(raw, self.template, self._check_q):
             return self._stamp.unpack_from(raw, 4) + self._q.unpack_from(raw, self.pos)
         return None
+
+    def read_all(self, raw: bytes):
+        if len(raw) == self.n_bytes and _same(raw, self.template, self._check_all):
+            u = self._q.unpack_from
+            return (self._stamp.unpack_from(raw, 4) + u(raw, self.pos) + u(raw, self.vel)
+                    + u(raw, self.eff))
+        return None
+
+
+class RawClock:
+    """The bytes of a rosgraph_msgs/Clock at sample k: ``pack(k)``."""
+
+    def __init__(self):
+        from rosgraph_msgs.msg import Clock
+        tpl = serialize_message(Clock())
+        if len(tpl) != 12:
+            raise RuntimeError("unexpected serialized Clock layout")
+        self._buf = bytearray(tpl)
+        self._stamp = struct.Struct(("<" if tpl[1] == 1 else ">") + "iI")
+
+    def pack(self, k: int) -> bytes:
+        k = int(k)
+        self._stamp.pack_into(self._buf, 4, k // 1000, (k % 1000) * 1_000_000)
+        return bytes(self._buf)
 
 
 def raw_stamp_k(raw: bytes, topic: str) -> int:

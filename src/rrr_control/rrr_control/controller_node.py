@@ -125,8 +125,9 @@ def _load_hinf(path: str):
 
 
 class ControllerNode(Node):
-    def __init__(self):
-        super().__init__(NAME)
+    def __init__(self, **node_kwargs):
+        # node_kwargs: rclpy.node.Node options (cli_args, ... : rrr_common.container)
+        super().__init__(NAME, **node_kwargs)
         p = self.p = declare(self, PARAMS)
         self.log = self.get_logger()
         from rrr_kinematics.description import load_description
@@ -410,6 +411,9 @@ class ControllerNode(Node):
             self.log.info(line)
         else:
             print(f"[{NAME}] {line}", file=sys.stderr, flush=True)
+
+
+NODE_CLASS = ControllerNode  # what rrr-container builds (rrr_common.container)
 
 
 def main(args=None) -> int:

@@ -43,13 +43,15 @@ import time
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from rrr_common import qos as Q
 from rrr_common import topics as T
 from rrr_common.msgs import (ArrayPacker, CommandPacker, MessageError, stamp_to_k,
                              unpack_array, unpack_joint_state)
 from rrr_common.node import publisher, run, subscription
-from rrr_common.params import Param, ParameterError, declare, length, one_of
+from rrr_common.raw import RawArray, RawJointState
+from rrr_common.params import Param, ParameterError, at_least, declare, length, one_of
 
 from rrr_control.estimator import EstimatorError, JointKalman
 from rrr_control.homing import (DESCRIPTIONS, LOADS, PHASE_INDEX, PHASES, Homing,
@@ -71,6 +73,11 @@ def _params() -> tuple[Param, ...]:
     out = [
         Param("own_at_start", True, "own /tau from sample 0 (the implicit schedule entry "
               "[0, 1]): a fresh graph homes by itself"),
+        Param("hold_pace", 0.001, "lock-step: once done and holding home, answer at most one "
+              "sample per hold_pace wall seconds (0: as fast as the loop runs; real time: 0). "
+              "An idle graph then holds at real-time pace instead of spinning the CPU, and a "
+              "trial runner that schedules k0 = k_done + lead has lead x hold_pace seconds to do "
+              "so, whatever the loop speed: the hand-over stays reproducible [s]", at_least(0.0)),
         Param("accel_std", [10.0, 10.0, 10.0], "Kalman filter of qd: std of the unknown joint "
               "acceleration [rad/s²] per joint", length(3)),
         Param("load", "", "load case: no_rod takes joint 3's kp, kd, kp_hold, kd_hold, ki_hold, "
@@ -89,8 +96,9 @@ PARAMS = _params()
 
 
 class HomingNode(Node):
-    def __init__(self):
-        super().__init__(NAME)
+    def __init__(self, **node_kwargs):
+        # node_kwargs: rclpy.node.Node options (cli_args, ... : rrr_common.container)
+        super().__init__(NAME, **node_kwargs)
         p = self.p = declare(self, PARAMS)
         values = {name: getattr(p, name) for name in HomingConfig().to_dict()}
         try:
@@ -137,8 +145,14 @@ class HomingNode(Node):
         # deep reader history: not owning, the node is off the critical path and may lag
         # behind a fast lock-step loop for a while without losing samples
         deep = Q.with_depth(T.JOINT_STATES.qos, READER_DEPTH)
-        subs = [subscription(self, T.JOINT_STATES, self._on_joint_states, deep),
-                subscription(self, T.HOMING_SENSORS, self._on_homing_sensors, deep),
+        # raw CDR: the bytes are read in place (rrr_common.raw), a message is built only
+        # for another layout or a bad value (full validation names the field)
+        self.js_raw, self.hs_raw = RawJointState(), RawArray(T.HOMING_SENSORS)
+        self._t_hold_next = 0.0   # hold_pace: wall time of the next held answer
+        subs = [self.create_subscription(T.JOINT_STATES.type, T.JOINT_STATES.ros_name,
+                                         self._on_joint_states, deep, raw=True),
+                self.create_subscription(T.HOMING_SENSORS.type, T.HOMING_SENSORS.ros_name,
+                                         self._on_homing_sensors, deep, raw=True),
                 subscription(self, T.SCHEDULE, self._on_schedule,
                              Q.with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH))]
         self.n_js, self.n_hs, self.n_sched = (s.topic_name for s in subs)
@@ -160,8 +174,19 @@ class HomingNode(Node):
         return self.sched_owner[i] if i >= 0 else OWNER_NONE
 
     # --- subscriptions -------------------------------------------------------------------
-    def _on_joint_states(self, msg) -> None:
+    def _on_joint_states(self, raw: bytes) -> None:
         t0 = time.perf_counter()
+        r = self.js_raw.read_all(raw)
+        if r is not None and r[1] % 1_000_000 == 0 and r[0] >= 0:
+            s = sum(r[2:])  # a NaN or inf anywhere makes s - s NaN
+            if s - s == 0.0:
+                self._arrive(self._js, self._hs, r[0] * 1000 + r[1] // 1_000_000,
+                             np.array(r[2:5]), True)
+                self.cb_time += time.perf_counter() - t0
+                return
+        self._on_joint_states_msg(deserialize_message(raw, T.JOINT_STATES.type), t0)
+
+    def _on_joint_states_msg(self, msg, t0: float) -> None:
         try:
             pos, vel, eff = msg.position, msg.velocity, msg.effort
             if (len(pos) == 3 and len(vel) in (0, 3) and len(eff) in (0, 3)
@@ -181,8 +206,18 @@ class HomingNode(Node):
                 self._arrive(self._js, self._hs, ex.k, None, True)
         self.cb_time += time.perf_counter() - t0
 
-    def _on_homing_sensors(self, msg) -> None:
+    def _on_homing_sensors(self, raw: bytes) -> None:
         t0 = time.perf_counter()
+        d = self.hs_raw.read(raw)
+        if d is not None:
+            s = sum(d[:7])  # k, sensors, pulses finite; z_latch NaN (no pulse yet) or finite
+            k = d[0]
+            if s - s == 0.0 and 0 <= k < 9.0e15 and k == int(k) and not any(
+                    math.isinf(x) for x in d[7:]):
+                self._arrive(self._hs, self._js, int(k), np.array(d[1:]), False)
+                self.cb_time += time.perf_counter() - t0
+                return
+        msg = deserialize_message(raw, T.HOMING_SENSORS.type)
         try:
             k, v = unpack_array(msg, T.HOMING_SENSORS, nan_ok=_Z_LATCH, name=self.n_hs)
             for i in range(6, 9):  # z_latch: NaN before the first pulse, never infinite
@@ -290,10 +325,22 @@ class HomingNode(Node):
                 self.tau = h.step(k, q, self.kf.qd, self.sensor, self.z_pulse, self.z_latch)
             self.n["owned"] += 1
             self.k_answered = k
+            if self.p.hold_pace > 0.0 and h.phase == "done":
+                self._pace()
             self.pub_tau.publish(self.cmd.pack(k, self.tau))
         else:
             self.tau[:] = 0.0
         self._report(k)
+
+    def _pace(self) -> None:
+        """hold_pace: wait until the held answer is due (lock-step idles at real time)."""
+        now = time.monotonic()
+        due = self._t_hold_next
+        if now < due:
+            time.sleep(due - now)
+            now = due
+        # slower than the pace: no sleeping; more than 50 ms behind: no burst to catch up
+        self._t_hold_next = (due if now - due < 0.05 else now) + self.p.hold_pace
 
     def _report(self, k: int) -> None:
         h = self.homing
@@ -317,6 +364,9 @@ class HomingNode(Node):
               "owning": self.owning, **self.n,
               "mean_callback_us": round(self.cb_time / n * 1e6, 1)}
         self.log.info(f"finished at sample {self.k_last}: {json.dumps(st)}")
+
+
+NODE_CLASS = HomingNode  # what rrr-container builds (rrr_common.container)
 
 
 def main(args=None) -> int:

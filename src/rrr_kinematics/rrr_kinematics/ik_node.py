@@ -87,8 +87,9 @@ def _sample_index(v: float) -> int | None:
 
 
 class IKNode(Node):
-    def __init__(self):
-        super().__init__(NAME)
+    def __init__(self, **node_kwargs):
+        # node_kwargs: rclpy.node.Node options (cli_args, ... : rrr_common.container)
+        super().__init__(NAME, **node_kwargs)
         self.log = self.get_logger()
         p = self.p = declare(self, PARAMS)
         try:
@@ -287,6 +288,9 @@ class IKNode(Node):
                 pass
         else:
             print(f"[{NAME}] {line}", file=sys.stderr, flush=True)
+
+
+NODE_CLASS = IKNode  # what rrr-container builds (rrr_common.container)
 
 
 def main(args=None) -> int:

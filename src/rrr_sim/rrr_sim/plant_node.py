@@ -33,14 +33,14 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rosgraph_msgs.msg import Clock as ClockMsg
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from rrr_common import qos
 from rrr_common import topics as T
-from rrr_common.msgs import (ArrayPacker, JointStatePacker, MessageError, k_to_stamp,
-                             unpack_command)
+from rrr_common.msgs import MessageError, unpack_command
 from rrr_common.node import publisher, run, subscription
+from rrr_common.raw import RawArray, RawClock, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
 from rrr_sim.plant import Plant, PlantConfig, PlantConfigError
 from rrr_sim.plant_config import EFFECTS, LOAD_CASES
@@ -84,8 +84,9 @@ COUNTERS = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "mi
 
 
 class PlantNode(Node):
-    def __init__(self):
-        super().__init__(NAME)
+    def __init__(self, **node_kwargs):
+        # node_kwargs: rclpy.node.Node options (cli_args, ... : rrr_common.container)
+        super().__init__(NAME, **node_kwargs)
         p = self.p = declare(self, PARAMS)
         try:
             cfg = PlantConfig.load(p.plant_config or None)
@@ -112,12 +113,15 @@ class PlantNode(Node):
         self.started = False
         self.finished = False
 
-        # prebuilt messages, reused every sample
-        self.clock_msg = ClockMsg()
-        self.js = JointStatePacker(T.JOINT_NAMES)
-        self.js_true = JointStatePacker(T.JOINT_NAMES)
-        self.homing = ArrayPacker(T.HOMING_SENSORS)
-        self.tip = ArrayPacker(T.TIP_TRUE)
+        # every sample is published as raw CDR bytes (rrr_common.raw: the same bytes as the
+        # rrr_common.msgs packers' messages, ~3 µs instead of ~40 µs per publish)
+        self.clock_raw = RawClock()
+        self.js = RawJointState()
+        self.js_true = RawJointState()
+        self.homing = RawArray(T.HOMING_SENSORS)
+        self.tip = RawArray(T.TIP_TRUE)
+        self.tau_raw = RawArray(T.TAU)
+        self.hs_vals = np.zeros(9)
         self.status_msg = String()
         self.qd_enc = np.zeros(3)
         self.q_prev = None
@@ -130,7 +134,8 @@ class PlantNode(Node):
         self.pub_status = publisher(self, T.PLANT_STATUS)
         # a deep reader queue: in real time under load, commands pile up while the plant is
         # stalled; each is taken, checked and counted (stale/rejected) instead of dropped
-        self.sub_tau = subscription(self, T.TAU, self._on_tau, qos.with_depth(T.TAU.qos, 100))
+        self.sub_tau = self.create_subscription(T.TAU.type, T.TAU.ros_name, self._on_tau,
+                                                qos.with_depth(T.TAU.qos, 100), raw=True)
         self.hot_subscriptions = [self.sub_tau]  # rrr_common.node fast path
         self.tau_name = self.sub_tau.topic_name   # resolved (namespaced) name, for messages
 
@@ -155,8 +160,7 @@ class PlantNode(Node):
     def _publish(self, m) -> None:
         k = m.k
         if self.pub_clock is not None:
-            k_to_stamp(k, self.clock_msg.clock)
-            self.pub_clock.publish(self.clock_msg)
+            self.pub_clock.publish(self.clock_raw.pack(k))
         if self.q_prev is None:
             self.q_prev = np.array(m.q, dtype=float)
         else:
@@ -164,11 +168,14 @@ class PlantNode(Node):
             self.qd_enc *= 1.0 / T.Ts
             self.q_prev[:] = m.q
         self.pub_js.publish(self.js.pack(k, m.q, self.qd_enc, m.tau))
-        self.pub_homing.publish(self.homing.pack(k, m.homing_sensor, m.z_pulse, m.z_latch))
+        v = self.hs_vals
+        v[0:3], v[3:6], v[6:9] = m.homing_sensor, m.z_pulse, m.z_latch
+        self.pub_homing.publish(self.homing.pack(k, *v.tolist()))
         if self.pub_true is not None:
             self.pub_true.publish(self.js_true.pack(k, m.q_true, m.qd_true, m.tau))
             if m.tip_true is not None:
-                self.pub_tip.publish(self.tip.pack(k, m.tip_true))
+                t = m.tip_true
+                self.pub_tip.publish(self.tip.pack(k, t[0], t[1], t[2]))
 
     def _step(self, tau) -> None:
         t0 = time.perf_counter()
@@ -184,12 +191,18 @@ class PlantNode(Node):
         if self.p.max_samples and m.k >= self.p.max_samples:
             self._finish()
 
-    def _on_tau(self, msg) -> None:
+    def _on_tau(self, raw: bytes) -> None:
         t_in = time.perf_counter()
         if self.finished:
             return
         try:
-            k, tau = unpack_command(msg, name=self.tau_name)
+            d = self.tau_raw.read(raw)
+            if d is not None and 0 <= d[0] < 9.0e15 and d[0] == int(d[0]) \
+                    and d[1] - d[1] == 0.0 and d[2] - d[2] == 0.0 and d[3] - d[3] == 0.0:
+                k, tau = int(d[0]), np.array(d[1:])
+            else:  # another layout or a bad value: full validation (names the problem)
+                k, tau = unpack_command(deserialize_message(raw, T.TAU.type),
+                                        name=self.tau_name)
         except MessageError as ex:
             self.n["rejected"] += 1
             this = ex.k is not None and ex.k == self.m.k and self.started
@@ -337,6 +350,9 @@ class PlantNode(Node):
                     pub.wait_for_all_acked(Duration(seconds=1.0))
                 except Exception:  # best effort only
                     pass
+
+
+NODE_CLASS = PlantNode  # what rrr-container builds (rrr_common.container)
 
 
 def main(args=None) -> int:

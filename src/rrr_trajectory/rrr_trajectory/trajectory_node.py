@@ -213,8 +213,9 @@ def _parse_trial(data) -> tuple:
 
 
 class TrajectoryNode(Node):
-    def __init__(self):
-        super().__init__(NAME)
+    def __init__(self, **node_kwargs):
+        # node_kwargs: rclpy.node.Node options (cli_args, ... : rrr_common.container)
+        super().__init__(NAME, **node_kwargs)
         self.log = self.get_logger()
         p = self.p = declare(self, NODE_PARAMS + tuple(trajectory_params()))
         self.cfg = {key: val for key, val in vars(p).items()
@@ -492,6 +493,9 @@ class TrajectoryNode(Node):
                 pass
         else:
             print(f"[{NAME}] {line}", file=sys.stderr, flush=True)
+
+
+NODE_CLASS = TrajectoryNode  # what rrr-container builds (rrr_common.container)
 
 
 def main(args=None) -> int:
