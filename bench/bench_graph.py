@@ -122,6 +122,47 @@ def _realtime():
     return r, err, last
 
 
+_BASELINE = """
+import os, sys, time
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+    fifo = 1
+except (OSError, AttributeError):
+    fifo = 0
+n = int(sys.argv[1]); late = 0; worst = 0.0
+nxt = time.monotonic() + 0.001
+for _ in range(n):
+    d = nxt - time.monotonic()
+    if d > 0:
+        time.sleep(d)
+    b = time.monotonic() - nxt
+    late += b > 0.0005
+    worst = max(worst, b)
+    nxt += 0.001
+    if b > 0.1:
+        nxt = time.monotonic() + 0.001
+print(n, late, worst, fifo)
+"""
+
+
+def _machine_baseline(n: int = 12500) -> tuple[float, str]:
+    """The machine's own real-time ceiling: a bare Python 1 kHz sleep loop (no ROS, no
+    work), SCHED_FIFO 50 as the graph's loop gets when permitted; share of ticks within
+    0.5 ms of their slot (the plant's late threshold)."""
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-c", _BASELINE, str(n)], capture_output=True,
+                       text=True, timeout=n / 1000 * 3 + 30)
+    try:
+        total, late, worst, fifo = r.stdout.split()
+        total, late = int(total), int(late)
+    except ValueError:
+        return float("nan"), f"failed: {r.stderr.strip()[-120:]}"
+    share = 100.0 * (1 - late / total)
+    return share, (f"{late} of {total} ticks > 0.5 ms late, worst {float(worst) * 1e3:.1f} ms; "
+                   f"{'SCHED_FIFO 50' if fifo == '1' else 'normal priority'}")
+
+
 def rows() -> list[Row]:
     shutil.rmtree(OUT, ignore_errors=True)
     OUT.mkdir(parents=True)
@@ -158,14 +199,22 @@ def rows() -> list[Row]:
                        "", "/".join(f"{v * 1e3:.3f}" for v in je) + " mrad"))
         out.append(Row(f"writing task tip RMS x/y/z, {lab}", s["tip_error"]["rms_norm"] * 1e3,
                        "mm |.|", "", "/".join(f"{v * 1e3:.3f}" for v in te) + " mm"))
+    base, base_note = _machine_baseline()
+    out.append(Row("machine: bare 1 kHz sleep loop, ticks on time (12.5 s)", base, "%", "",
+                   base_note + " (the ceiling of the row below)"))
     rt, err, last = _realtime()
     pc = ((rt.summary or {}).get("plant") or rt.meta.get("plant")) if rt is not None else None
     if rt is not None and rt.ok and pc and pc.get("samples"):
         bad = pc.get("late", 0) + pc.get("missed", 0)
         share = 100.0 * (1.0 - min(bad, pc["samples"]) / pc["samples"])
+        tm = last.get("timing_us") or {}
+        tl, ans = tm.get("tick_late") or {}, tm.get("answer") or {}
+        where = (f"; tick lateness p50 {tl.get('p50')} / p99 {tl.get('p99')} / max "
+                 f"{tl.get('max')} µs, sample -> /tau p50 {ans.get('p50')} / p99 "
+                 f"{ans.get('p99')} µs") if tl else ""
         out.append(Row("real-time samples on time (12.5 s trial)", share, "%", ">= 99.9",
                        f"{pc['samples']} samples: late {pc.get('late')}, missed "
-                       f"{pc.get('missed')}, timeouts {pc.get('timeouts')}"))
+                       f"{pc.get('missed')}, timeouts {pc.get('timeouts')}{where}"))
     else:
         note = f"no trial: {err[:160]}"
         v = float("nan")

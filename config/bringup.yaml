@@ -4,7 +4,8 @@
 # Paths are relative to the workspace root. Override on the command line:
 #   rrr-bringup --mode realtime --seed 3 --set controller_node.feedback=hinf
 # A node: name, exe (console script, default = name), params_file, params {name: value},
-# wait (start once the nodes before it are on the ROS graph), nice (0-19, default 0).
+# wait (start once the nodes before it are on the ROS graph), nice (0-19, default 0),
+# rt_priority (1-99: SCHED_FIFO priority of its process in real-time mode; 0 = none).
 mode: lockstep            # lockstep (sim time, as fast as the loop runs) | realtime (1 kHz wall)
 seed: 0                   # plant seed: random start angles, encoder offsets, disturbances
 namespace: ""             # ROS namespace of the whole graph ("" = root)
@@ -22,6 +23,8 @@ processes:                # nodes composed into one process by rrr-container (on
 nodes:                    # in this order; wait: true = start once the nodes before are up
   - name: plant_node
     params_file: config/plant.yaml
+    rt_priority: 50         # real-time mode: SCHED_FIFO 50 for its process (the loop); a
+                            # machine that does not permit it runs it normally (a warning)
   - name: controller_node
     params_file: config/controller.yaml
   - name: trajectory_node

@@ -336,6 +336,23 @@ def test_late_schedule_entry_is_reported(reg):
     assert "arrived late, at sample 50" in _levels(core, "schedule")[0][2]
 
 
+def test_schedule_entry_for_the_current_unanswered_sample_is_in_time(reg):
+    # the runner's [0, homing] while the plant waits at sample 0 for its first command
+    core = _core(reg)
+    assert core.measurement(0, HOME - OFFSET) == cc.NOT_OWNER
+    core.add_schedule(0, cc.HOMING)
+    assert core.n["late_schedule"] == 0 and not _levels(core, "schedule")
+    # ... but an entry naming the controller for a sample it let pass is late
+    core.add_schedule(0, cc.CONTROLLER)
+    assert core.n["late_schedule"] == 1
+    # and so is any entry for a sample the controller has answered
+    core = _owned(reg, k0=100)
+    core.put_reference(100, _ref(HOME))
+    assert core.measurement(100, HOME - OFFSET) == ANSWER
+    core.add_schedule(100, cc.HOMING)
+    assert core.n["late_schedule"] == 1
+
+
 def test_owning_before_the_trial_holds_where_ownership_began(reg):
     core = _owned(reg, k0=100)
     core.add_schedule(95, cc.CONTROLLER)

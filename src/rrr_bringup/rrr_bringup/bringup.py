@@ -141,6 +141,7 @@ class NodeSpec:
     params: dict = field(default_factory=dict)
     wait: bool = False  # start only once every node started before it is on the ROS graph
     nice: int = 0       # niceness added to the process (> 0: yields the CPU to the others)
+    rt_priority: int = 0  # real-time mode: SCHED_FIFO priority of the process (0: none)
 
     def command(self, bin_dir: Path, namespace: str = "") -> list[str]:
         return [_exe_path(bin_dir, self.exe)] + self.ros_args(namespace)
@@ -184,6 +185,10 @@ class ProcessSpec:
     @property
     def nice(self) -> int:
         return max(n.nice for n in self.nodes)
+
+    @property
+    def rt_priority(self) -> int:
+        return max(n.rt_priority for n in self.nodes)
 
     @property
     def exe(self) -> str:
@@ -282,7 +287,7 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
                 raise GraphError(f"{src}: params file {p} of {nd['name']} not found")
             paths.append(p)
         bad = sorted(set(nd) - {"name", "exe", "params_file", "params_files", "params", "wait",
-                                "nice"})
+                                "nice", "rt_priority"})
         if bad:
             raise GraphError(f"{src}: nodes[{i}] ({nd['name']}): unknown key(s) {bad}")
         nice = nd.get("nice", 0)
@@ -291,7 +296,8 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
                              f"[0, 19], got {nice!r}")
         nodes.append(NodeSpec(name=nd["name"], exe=nd.get("exe", nd["name"]),
                               params_files=paths, params=dict(nd.get("params") or {}),
-                              wait=bool(nd.get("wait", False)), nice=nice))
+                              wait=bool(nd.get("wait", False)), nice=nice,
+                              rt_priority=_rt_priority(nd, src, i) if mode == "realtime" else 0))
     if not nodes:
         raise GraphError(f"{src}: no nodes")
     by_name = {n.name: n for n in nodes}
@@ -327,6 +333,14 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
                        startup_settle=float(doc.get("startup_settle", 0.5)),
                        stop_grace=float(doc.get("stop_grace", 5.0)), source=src,
                        processes=processes)
+
+
+def _rt_priority(nd: dict, src: str, i: int) -> int:
+    v = nd.get("rt_priority", 0)
+    if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v <= 99:
+        raise GraphError(f"{src}: nodes[{i}] ({nd['name']}): rt_priority must be an integer in "
+                         f"[0, 99], got {v!r}")
+    return v
 
 
 def _load_processes(doc, all_names: list[str], node_names: list[str],
@@ -367,6 +381,22 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
         _libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: no orphans if we are killed
 
 
+_FIFO_OK: dict[int, bool] = {}
+
+
+def _can_fifo(priority: int) -> bool:
+    """Whether a child of this process may run with SCHED_FIFO at ``priority`` (tried once
+    in a short-lived child)."""
+    if not hasattr(os, "sched_setscheduler"):
+        return False
+    if priority not in _FIFO_OK:
+        code = ("import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
+                f"os.sched_param({int(priority)}))")
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=30)
+        _FIFO_OK[priority] = r.returncode == 0
+    return _FIFO_OK[priority]
+
+
 class NodeProcess:
     """A running node: its Popen, a reader thread and the last lines of its output."""
 
@@ -386,10 +416,22 @@ class NodeProcess:
         self._log = open(log_path, "w", buffering=1) if log_path else None
         self.t_start = time.monotonic()
         self.t_exit: float | None = None
+        rt = spec.rt_priority
+        self.rt_note = ""
+        if rt and not _can_fifo(rt):
+            self.rt_note = (f"rt_priority {rt}: SCHED_FIFO not permitted here (needs root or "
+                            "CAP_SYS_NICE / an rtprio limit); running with normal priority")
+            rt = 0
+
+        def preexec():
+            if _libc is not None:
+                _die_with_parent()
+            if rt:  # before exec: every thread the node creates (DDS too) inherits it
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt))
         self.proc = subprocess.Popen(
             args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             env=env, cwd=cwd, start_new_session=True,  # our Ctrl-C handling stops it
-            preexec_fn=_die_with_parent if _libc is not None else None)
+            preexec_fn=preexec)
         self.pid = self.proc.pid
         if spec.nice:
             try:
@@ -554,7 +596,10 @@ class Graph:
                 raise GraphError(f"{spec.describe()}: console script {spec.exe} not found in "
                                  f"{self.bin_dir} (run ./scripts/bootstrap)", node=spec.name)
             log = self.log_dir / f"{spec.name}.log" if self.log_dir else None
-            self.procs[spec.name] = NodeProcess(spec, args, self.env, log, self.echo, root)
+            proc = self.procs[spec.name] = NodeProcess(spec, args, self.env, log, self.echo,
+                                                       root)
+            if proc.rt_note:
+                sys.stderr.write(f"[bringup] {spec.describe()}: {proc.rt_note}\n")
         if wait:
             try:
                 self.wait_ready(timeout)

@@ -27,6 +27,7 @@ wait for the last samples to be acknowledged).
 """
 from __future__ import annotations
 
+import gc
 import os
 import sys
 import time
@@ -84,9 +85,18 @@ def _all_timers(nodes) -> list:
     return [t for n in nodes for t in n.timers]
 
 
+def drain_period(nodes, default: float = 0.01) -> float:
+    """How often the fast path lets the executor run everything else: ``default``, or
+    the longest ``drain_period`` a node asks for (a real-time plant does: one drain costs
+    0.3-1 ms in a composed process, which would make its next 1 kHz tick late)."""
+    asked = [float(n.drain_period) for n in nodes if getattr(n, "drain_period", None)]
+    return max(asked) if asked else default
+
+
 def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
     """Serve ``hot`` subscriptions and the nodes' timers from one reused wait set (the
-    same rclpy WaitSet calls rclpy.wait_for_message uses); poll ``executor`` for the rest."""
+    same rclpy WaitSet calls rclpy.wait_for_message uses); every ``poll`` s (or the
+    nodes' :func:`drain_period`) run what is ready in ``executor`` (the rest)."""
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     ctx = nodes[0].context
     # The guard condition rclpy's signal handler triggers. It must outlive this loop:
@@ -100,11 +110,14 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
     for s in hot:
         s.callback_group = fast_group
     timers = _all_timers(nodes)
+    for t in timers:  # served here only (the executor would call a ready one too)
+        t.callback_group = fast_group
     ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
     sub_ptrs = [s.handle.pointer for s in hot]
     tmr_ptrs = [t.handle.pointer for t in timers]
     poll_ns = int(poll * 1e9)
-    last_poll = time.monotonic()
+    period = drain_period(nodes, poll)
+    last_poll = last_drain = time.monotonic()
     while ctx.ok() and not _stop_requested(nodes):
         ws.clear_entities()
         for s in hot:
@@ -127,13 +140,17 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
                     t.handle.call_timer()
                     t.callback()
         now = time.monotonic()
-        if now - last_poll >= poll:  # services, events, other subscriptions, new timers
-            last_poll = now
+        if now - last_drain >= period:  # services, events, other subscriptions
+            last_drain = now
             if ctx.ok() and not _stop_requested(nodes):
                 _drain(executor)
+        if now - last_poll >= poll:  # new timers
+            last_poll = now
             now_timers = _all_timers(nodes)
             if len(now_timers) != len(timers):  # a timer was created or destroyed
                 timers = now_timers
+                for t in timers:
+                    t.callback_group = fast_group
                 ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
                 tmr_ptrs = [t.handle.pointer for t in timers]
 
@@ -174,7 +191,7 @@ def spin(node, executor=None) -> None:
     hot = [s for n in nodes for s in (getattr(n, "hot_subscriptions", ()) or ())]
     if hot and os.environ.get("RRR_PLAIN_EXECUTOR", "") not in ("1", "true"):
         try:
-            _spin_fast(nodes, executor, hot)
+            _spin_fast(nodes, executor, hot, poll=float(os.environ.get("RRR_POLL", "0.01")))
             return
         except (ImportError, AttributeError) as ex:  # rclpy internals changed: plain path
             nodes[0].get_logger().warning(f"fast path unavailable ({ex}); using the executor")
@@ -236,6 +253,10 @@ def run_nodes(factories: list[tuple[str, Callable[[], object]]],
         for _, node in nodes:
             executor.add_node(node)
         objs = [n for _, n in nodes]
+        # everything built so far lives as long as the process: keep it out of the
+        # collector's scans (shorter GC pauses on the per-sample path)
+        gc.collect()
+        gc.freeze()
         prof = _profiler()
         try:
             if prof is None:

@@ -322,7 +322,12 @@ class ControllerCore:
 
     def add_schedule(self, k_from: int, owner: int) -> None:
         self.schedule.add(k_from, owner)
-        if k_from <= self.k_last:
+        # late: its k_from has passed, or is the current sample and already decided (the
+        # controller answered it, or it names the controller, which cannot answer a sample
+        # it has let pass); [k, other owner] for the current unanswered sample is in time
+        # (e.g. [0, homing] while the plant waits at sample 0 for its first command)
+        if k_from < self.k_last or (k_from == self.k_last and (
+                self._answered or owner == CONTROLLER)):
             self.n["late_schedule"] += 1
             self._event("error", "schedule", f"schedule entry [k_from {k_from}, owner "
                         f"{OWNER_NAMES[owner]}] arrived late, at sample {self.k_last} (a fault: "

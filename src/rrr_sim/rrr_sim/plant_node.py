@@ -80,6 +80,7 @@ PARAMS = (
           greater_than(0.0)),
 )
 
+RT_RING = 1 << 15  # real time: last tick lateness / command latency samples kept
 COUNTERS = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed")
 
 
@@ -137,6 +138,9 @@ class PlantNode(Node):
         self.sub_tau = self.create_subscription(T.TAU.type, T.TAU.ros_name, self._on_tau,
                                                 qos.with_depth(T.TAU.qos, 100), raw=True)
         self.hot_subscriptions = [self.sub_tau]  # rrr_common.node fast path
+        # real time: let the executor (parameter services, QoS events) run only every
+        # 0.5 s; each run costs 0.3-1 ms in the composed loop and delays the next tick
+        self.drain_period = None if self.lockstep else 0.5
         self.tau_name = self.sub_tau.topic_name   # resolved (namespaced) name, for messages
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -150,6 +154,11 @@ class PlantNode(Node):
         self.t_status = self.t_begin
         self.k_status = 0
         self.t_sent = self.t_begin          # wall time the current sample was published
+        # real time: lateness of each tick (past its slot) and the latency of each valid
+        # command (from publishing its sample to its arrival), for the status percentiles
+        self.rt_late = np.zeros(RT_RING)
+        self.rt_answer = np.zeros(RT_RING)
+        self.n_late_rec = self.n_answer_rec = 0
         self._t_sent_perf = None            # perf_counter of the same (lock-step timing)
         self.m = self.plant.measure()
         self._publish(self.m)
@@ -224,7 +233,10 @@ class PlantNode(Node):
                            f"{kp}; rejected", throttle_duration_sec=1.0)
             return
         self.last_tau[:] = tau
-        self.t_last_valid = time.monotonic()
+        now = self.t_last_valid = time.monotonic()
+        if not self.lockstep and self.started:
+            self.rt_answer[self.n_answer_rec & (RT_RING - 1)] = now - self.t_sent
+            self.n_answer_rec += 1
         self._start_if_needed()
         if self.lockstep:
             self._count_wait(t_in)
@@ -282,6 +294,8 @@ class PlantNode(Node):
         behind = now - (self.slot0 + (self.j + 1) * T.Ts)
         if behind < 0:  # timer fired early: wait for the next one
             return
+        self.rt_late[self.n_late_rec & (RT_RING - 1)] = behind
+        self.n_late_rec += 1
         if behind > self.p.late_threshold:
             self.n["late"] += 1
         if behind > 0.1:  # far behind (machine stalled): re-base instead of a long burst
@@ -320,8 +334,22 @@ class PlantNode(Node):
             "rate_hz": round((self.m.k - self.k_status) / dt, 1) if dt > 0 else 0.0,
             "mean_rate_hz": round(n["samples"] / (now - self.t_run), 1)
             if self.started and now > self.t_run else 0.0,
-            "timing_us": {key: round(v / steps * 1e6, 1) for key, v in self.timing.items()},
+            "timing_us": {key: round(v / steps * 1e6, 1) for key, v in self.timing.items()}
+            if self.lockstep else self._rt_timing(),
         }
+
+    def _rt_timing(self) -> dict:
+        """Real time: percentiles [µs] of the tick lateness (``tick_late``) and of the
+        command latency (``answer``: sample published -> its /tau in), last 32768."""
+        out = {}
+        for key, ring, n in (("tick_late", self.rt_late, self.n_late_rec),
+                             ("answer", self.rt_answer, self.n_answer_rec)):
+            a = ring[:min(n, RT_RING)] * 1e6
+            if a.size:
+                p50, p99, p999 = np.percentile(a, [50, 99, 99.9])
+                out[key] = {"p50": round(float(p50), 1), "p99": round(float(p99), 1),
+                            "p99.9": round(float(p999), 1), "max": round(float(a.max()), 1)}
+        return out
 
     def _publish_status(self, now: float) -> dict:
         s = self.status(now)
