@@ -15,6 +15,7 @@ refuses to drive (clear error, publishes nothing).
 from __future__ import annotations
 
 import json
+import re
 import threading
 import time
 from pathlib import Path
@@ -103,6 +104,20 @@ class Feeder:
             self.pub_status.publish(msg)
         self.armed = True
 
+    def wait_delivered(self, controller, timeout: float = 60.0) -> None:
+        """Until the latched inputs are matched by controller_node and it has logged the
+        trial (the last of them) as received: a sample before that would meet a controller
+        without its homing state, schedule or trial (a discovery race, not a result)."""
+        end = time.monotonic() + timeout
+        for pub in (self.pub_homing, self.pub_schedule, self.pub_trial):
+            while pub.get_subscription_count() == 0:
+                assert time.monotonic() < end, f"controller_node never subscribed to {pub.topic}"
+                time.sleep(0.02)
+        while not re.search(r"trial \d+ \(samples .*\) received", controller.log()):
+            assert time.monotonic() < end, "controller_node never logged the trial as received"
+            time.sleep(0.05)
+        time.sleep(0.2)  # the homing state and schedule went out before the trial
+
     def wait_for_plant(self, timeout: float = 60.0) -> None:
         end = time.monotonic() + timeout
         while self.sub.get_publisher_count() == 0:
@@ -168,6 +183,7 @@ def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DON
             time.sleep(0.5)  # let the controller's side of discovery settle too
             feeder.setup(homing=homing, trial=(1, 0, trial_n, feedback),
                          accepted_n=N_TRAJ if trial_n == 0 else None)
+            feeder.wait_delivered(c)
             feeder.publish_upto(LEAD)
             if not plant_first:
                 p = nodes.start("plant_node", plant_params)
@@ -268,8 +284,6 @@ def test_nan_reference_is_rejected_and_the_loop_goes_on(nodes):
     assert np.all(np.sqrt((E**2).mean(axis=0)) < 3e-3)
 
 
-@pytest.mark.skipif(__import__("os").environ.get("CI") == "true",
-                    reason="discovery race under CI (issue #4 note)")
 def test_without_homing_offset_the_controller_refuses_to_drive(nodes):
     n = 10
     r = run_trial(nodes, n=n, homing=(cc.PHASE_INDEX["search_z"], np.nan, np.nan, np.nan),

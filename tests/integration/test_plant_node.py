@@ -9,7 +9,6 @@ commands and keeps going; real-time mode runs at wall-clock speed; SIGINT/SIGTER
 from __future__ import annotations
 
 import re
-import os
 import signal
 import time
 
@@ -209,15 +208,16 @@ def test_realtime_mode_runs_at_wall_clock_speed(nodes):
     assert pd.stop(grace=20.0) == 0
 
 
-@pytest.mark.skipif(os.environ.get("CI") == "true",
-                    reason="known race: rclpy's executor __del__ can print an AttributeError "
-                           "traceback (_sigint_gc) at a signal; exit code stays 0 (issue #4 note)")
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signal_gives_clean_exit(nodes, sig):
+@pytest.mark.parametrize("delay", [0.0, 0.3])
+def test_signal_gives_clean_exit(nodes, sig, delay):
+    """Right at "ready" (the end of the node's constructor: what a supervisor sees) and
+    a little later, while spinning: exit 0, no traceback."""
     p = nodes.start("plant_node", {})
     end = time.monotonic() + 30
     while "plant ready" not in p.log() and time.monotonic() < end:
-        time.sleep(0.05)
+        time.sleep(0.01)
+    time.sleep(delay)
     p.signal(sig)
     assert p.wait(timeout=10) == 0
-    assert "Traceback" not in p.log()
+    assert "Traceback" not in p.log(), p.log()

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import time
 
@@ -279,13 +278,6 @@ def test_trial_references_equal_the_plan(nodes, driver, pace, cfg):
     print(f"\n{pace}: trajectory_node {ct}\nik_node {ci}")
 
 
-# Known discovery/timing race (seen failing on a quiet 2-core machine in CI runs; passes
-# on reruns): kept for local runs, skipped under CI until fixed (issue #4 closing note).
-_CI_FLAKY = pytest.mark.skipif(os.environ.get("CI") == "true",
-                               reason="known discovery/timing race under CI; see issue #4 note")
-
-
-@_CI_FLAKY
 def test_samples_wait_for_a_late_ik_node(nodes, driver):
     """A trial accepted before ik_node has subscribed: its samples are held (warning
     naming ik_node) until it has, then run complete and exact."""
@@ -387,7 +379,6 @@ def test_bad_start_up_exits_2_naming_it(nodes, exe, params, message):
 
 
 # ----------------------------------------------------------------------------- ik_node
-@_CI_FLAKY
 def test_ik_node_rejects_bad_samples_and_keeps_going(nodes, driver):
     plan = make_plan(TURNS)
     k0 = 20000
@@ -398,7 +389,9 @@ def test_ik_node_rejects_bad_samples_and_keeps_going(nodes, driver):
     bad = {5: "nan", 10: "size", 12: "unreachable", 15: "flag"}
     ns_p, ns_q = f"{nodes.ns}/p_r", f"{nodes.ns}/q_r"
     with Recorder([T.Q_R], namespace=nodes.ns) as rec:
-        ik = nodes.start("ik_node", {"seed_timeout": 0.5}, config=IK_CFG)
+        # seed_timeout well above the 0.2 s the seed comes late (a loaded machine must not
+        # turn segment 1 unseeded), yet short enough for segment 2 to time out
+        ik = nodes.start("ik_node", {"seed_timeout": 2.0}, config=IK_CFG)
         driver.wait_matched(T.P_R)
         driver.wait_matched(T.Q_R, 2)
         # segment 1: /p_r first, its seed /q_r (sample before) 0.2 s later

@@ -243,13 +243,16 @@ def run_nodes(factories: list[tuple[str, Callable[[], object]]],
     nodes: list[tuple[str, object]] = []
     code = EXIT_OK
     try:
+        # before the nodes: a signal that interrupts the executor's constructor leaves a
+        # half-built executor whose __del__ prints a traceback (rclpy); a node logs
+        # "ready" at the end of its constructor, which is when supervisors send signals
+        executor = SingleThreadedExecutor()
         for name, factory in factories:
             try:
                 nodes.append((name, factory()))
             except ValueError as ex:
                 print(f"{name}: {ex}", file=sys.stderr)
                 return EXIT_CONFIG
-        executor = SingleThreadedExecutor()
         for _, node in nodes:
             executor.add_node(node)
         objs = [n for _, n in nodes]

@@ -109,6 +109,12 @@ class IKNode(Node):
         self.prev_k = None       # k of the previous ik = 1 sample (solved or rejected)
         self.pending: list = []  # (k, data) of a segment waiting for its seed
         self.pending_since = 0.0
+        # /q_r held until the writer has matched every subscriber the graph shows (a
+        # sample published between discovery's graph entry and the match is lost for
+        # that reader: VOLATILE); checked until true once, then published at once
+        self.outbox: list[bytes] = []
+        self.matched = False
+        self.t_match_check = 0.0
         self._last_log: dict = {}   # reason -> (wall time, suppressed count)
 
         depth = p.queue_depth
@@ -243,8 +249,33 @@ class IKNode(Node):
                              f"{ik.branch[1]}) is {ik.jump:.3g} rad from the seed "
                              f"{self.q_name} (max_jump {self.p.max_jump:g}); branch or "
                              "configuration mismatch?", throttle_duration_sec=1.0)
-        self.pub.publish(self.pack.pack(k, *v))
+        self._out(self.pack.pack(k, *v))
         self.n["published"] += 1
+
+    def _subscribers_matched(self) -> bool:
+        now = time.monotonic()
+        if now - self.t_match_check < 0.02:
+            return False
+        self.t_match_check = now
+        known = len(self.get_subscriptions_info_by_topic(self.pub.topic_name))
+        return self.pub.get_subscription_count() >= known
+
+    def _out(self, raw: bytes) -> None:
+        if not self.matched:
+            if not self._subscribers_matched():
+                self.outbox.append(raw)
+                return
+            self._release()
+        self.pub.publish(raw)
+
+    def _release(self) -> None:
+        self.matched = True
+        box, self.outbox = self.outbox, []
+        if box:
+            self.log.info(f"{self.q_name}: every subscriber matched; publishing the "
+                          f"{len(box)} samples held until then")
+        for raw in box:
+            self.pub.publish(raw)
 
     def _flush(self, seed) -> None:
         pending, self.pending = self.pending, []
@@ -260,6 +291,8 @@ class IKNode(Node):
         self._flush(None)
 
     def _on_timer(self) -> None:
+        if not self.matched and self.outbox and self._subscribers_matched():
+            self._release()
         if self.pending and time.monotonic() - self.pending_since > self.p.seed_timeout:
             self._start_unseeded(f"not received within seed_timeout "
                                  f"{self.p.seed_timeout:g} s")

@@ -418,15 +418,21 @@ class TrajectoryNode(Node):
 
     def _missing_subscribers(self) -> list[str]:
         """The nodes of p_r_subscribers / q_r_subscribers this node has not yet seen
-        subscribe (graph cache: discovery makes both the cache entry and the match)."""
+        subscribe, or whose subscription its writer has not matched yet. Discovery fills
+        the graph cache and matches the writer separately: a sample published between
+        the two is lost for that reader (VOLATILE), e.g. ik_node's seed."""
         ns = self.get_namespace()
         missing = []
         for pub, names in ((self.pub_p, self.p.p_r_subscribers),
                            (self.pub_q, self.p.q_r_subscribers)):
             if names:
-                have = {i.node_name for i in self.get_subscriptions_info_by_topic(
-                    pub.topic_name) if i.node_namespace == ns}
-                missing += [f"{n} on {pub.topic_name}" for n in names if n not in have]
+                info = self.get_subscriptions_info_by_topic(pub.topic_name)
+                have = {i.node_name for i in info if i.node_namespace == ns}
+                gone = [n for n in names if n not in have]
+                if not gone and pub.get_subscription_count() < len(info):
+                    gone = [f"{len(info) - pub.get_subscription_count()} subscription(s) "
+                            "not matched yet"]
+                missing += [f"{n} on {pub.topic_name}" for n in gone]
         return missing
 
     def _publish_upto(self, k_limit: int) -> None:
