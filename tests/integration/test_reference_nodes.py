@@ -444,4 +444,6 @@ def test_ik_node_rejects_bad_samples_and_keeps_going(nodes, driver):
     assert np.abs(seg2[:, :3] + TWO_PI * turns - Q[nj:nj + 10, :3]).max() <= 1e-9
     c = counters(log)
     assert c["rejected"] == len(bad) and c["published"] == len(good) + 10
-    assert c["seeded"] == 1 and c["unseeded"] == 1 and c["waited"] == 2
+    # segment 2 waited for its seed (in vain); segment 1 did too unless its /p_r reached
+    # the IK after the seed sent 0.2 s later (a loaded machine): either way it is seeded
+    assert c["seeded"] == 1 and c["unseeded"] == 1 and 1 <= c["waited"] <= 2, c

@@ -27,21 +27,10 @@ from numbers import Integral
 import numpy as np
 
 from .errors import TrajectoryError
+from .checks import number as _number
 
 TWO_PI = 2.0 * math.pi
 DIRECTIONS = ("ccw", "cw", "alternate")
-
-
-def _number(v, name: str) -> float:
-    if isinstance(v, bool):
-        raise TrajectoryError(f"{name} must be a number, got {v!r}")
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise TrajectoryError(f"{name} must be a number, got {v!r}") from None
-    if not math.isfinite(x):
-        raise TrajectoryError(f"{name} must be finite, got {v!r}")
-    return x
 
 
 class Circle:

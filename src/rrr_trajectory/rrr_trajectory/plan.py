@@ -44,6 +44,7 @@ from rrr_kinematics import (KinematicsError, Margins, default_kinematics, forwar
 
 from .circle import DIRECTIONS, Circle
 from .errors import TrajectoryError
+from .checks import vec3 as _vec3
 from .profiles import JointMove, Line
 from .writing import Writing
 
@@ -100,16 +101,6 @@ class PlanCheck:
 def _detail(exc: Exception) -> str:
     """A kinematics error's message without its own "sample k: " prefix."""
     return getattr(exc, "detail", str(exc))
-
-
-def _vec3(v, name: str) -> np.ndarray:
-    try:
-        a = np.asarray(v, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise TrajectoryError(f"{name} must be 3 numbers, got {v!r}") from None
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise TrajectoryError(f"{name} must be 3 finite numbers, got {v!r}")
-    return a
 
 
 class Plan:

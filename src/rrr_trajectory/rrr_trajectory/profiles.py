@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from .checks import vec3
 from .errors import TrajectoryError
 
 TWO_PI = 2.0 * math.pi
@@ -68,12 +69,7 @@ def quintic_v(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _vec3(v, name: str) -> tuple[float, float, float]:
-    try:
-        a = np.asarray(v, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise TrajectoryError(f"{name} must be 3 numbers, got {v!r}") from None
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise TrajectoryError(f"{name} must be 3 finite numbers, got {v!r}")
+    a = vec3(v, name)
     return float(a[0]), float(a[1]), float(a[2])
 
 

@@ -34,6 +34,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from .errors import TrajectoryError
+from .checks import number as _number
 from .profiles import cycloidal, cycloidal_v
 
 FONTS_SINGLE_STROKE = ("futural", "rowmans", "futuram", "scripts", "greeks", "cyrillic")
@@ -52,18 +53,6 @@ def _font(name: str):
         raise TrajectoryError(f"writing.font: unknown Hershey font {name!r}; "
                               f"single-stroke fonts: {FONTS_SINGLE_STROKE}") from None
     return f
-
-
-def _number(v, name: str, positive: bool = False) -> float:
-    if isinstance(v, bool):
-        raise TrajectoryError(f"{name} must be a number, got {v!r}")
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise TrajectoryError(f"{name} must be a number, got {v!r}") from None
-    if not math.isfinite(x) or (positive and x <= 0.0):
-        raise TrajectoryError(f"{name} must be {'> 0' if positive else 'finite'}, got {v!r}")
-    return x
 
 
 def text_strokes(text: str, font: str = "futural") -> tuple[list[np.ndarray], float, float]:
