@@ -77,7 +77,7 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
         raise DemoError(f"bringup config: {ex}", 2) from None
     n = plan_n(trajectory_params(graph))
     print(f"[demo] 2/3 node graph ({graph.mode}, seed {graph.seed}, ROS_DOMAIN_ID "
-          f"{graph.env['ROS_DOMAIN_ID']}): {', '.join(graph.names)}; logs in {out}/logs/",
+          f"{graph.env['ROS_DOMAIN_ID']}): {graph.describe_processes()}; logs in {out}/logs/",
           flush=True)
     print(f"[demo]     writing task: {n} samples ({n / 1000:.3f} s) per trial, PD then H∞",
           flush=True)

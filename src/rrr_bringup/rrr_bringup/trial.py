@@ -325,7 +325,7 @@ class TrialRunner:
                     sch = Float64MultiArray()
                     sch.data = [0.0, float(OWNER_HOMING)]
                     self.pub_schedule.publish(sch)
-                    self.log.info("schedule [0, homing]: homing starts")
+                    self._say("[trial] homing starts (schedule [0, homing])")
                 return
             time.sleep(0.05)
         raise TrialError(f"no publisher of {self.names[T.JOINT_STATES.name]} after {timeout:g} s "
@@ -855,7 +855,7 @@ def main(argv=None) -> int:
                          fault_timeout=fault, progress=not args.quiet) as runner:
             if graph is not None:  # the runner listens before homing can finish
                 print(f"[trial] starting the graph ({graph.mode}, seed {graph.seed}): "
-                      + ", ".join(graph.names), flush=True)
+                      + graph.describe_processes(), flush=True)
                 graph.start(wait=False)  # start-up deaths: seen while homing
             else:
                 params = runner.remote_params("trajectory_node")
