@@ -138,9 +138,10 @@ class PlantNode(Node):
         self.sub_tau = self.create_subscription(T.TAU.type, T.TAU.ros_name, self._on_tau,
                                                 qos.with_depth(T.TAU.qos, 100), raw=True)
         self.hot_subscriptions = [self.sub_tau]  # rrr_common.node fast path
-        # real time: let the executor (parameter services, QoS events) run only every
-        # 0.5 s; each run costs 0.3-1 ms in the composed loop and delays the next tick
-        self.drain_period = None if self.lockstep else 0.5
+        # let the executor (parameter services, QoS events) run only every 50 ms (lock-
+        # step) / 0.5 s (real time) instead of 10 ms: each run costs 0.3-1 ms in the
+        # composed loop (time off the loop; in real time it delays the next tick)
+        self.drain_period = 0.05 if self.lockstep else 0.5
         self.tau_name = self.sub_tau.topic_name   # resolved (namespaced) name, for messages
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
