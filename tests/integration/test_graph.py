@@ -45,6 +45,17 @@ def _graph(request, ns, tag, extra=(), seed=SEED, compose=None):
                  namespace=ns, log_dir=log_dir, echo="none", compose=compose)
 
 
+def _warnings(request, tag: str, n: int = 12) -> str:
+    """The last warnings/errors and final status lines of every node log of run ``tag``
+    (to tell a wall-clock fallback such as a reference timeout from a real difference)."""
+    out = [f"--- run {tag}:"]
+    for log in sorted((LOGS / request.node.name / tag).glob("*.log")):
+        lines = [ln for ln in log.read_text(errors="replace").splitlines()
+                 if "[WARN]" in ln or "[ERROR]" in ln or "finished" in ln or "held" in ln]
+        out += [f"{log.name}: {ln[:400]}" for ln in lines[-n:]]
+    return "\n".join(out)
+
+
 def _run_one(request, ns, tag, tmp_path, extra=(), runner_kw=None, during=None, after=None,
              compose=None):
     """Bring up, home, run one circle trial; ``during(graph, runner)`` runs while the trial
@@ -97,7 +108,8 @@ def test_graph_homes_and_runs_a_trial_reproducibly(request, ns, tmp_path):
     assert np.isfinite(a.e).all()
     assert np.array_equal(a.e, b.e), (
         f"/e differs between two runs with seed {SEED}: first at sample "
-        f"{a.k0 + int(np.flatnonzero((a.e != b.e).any(axis=1))[0])}")
+        f"{a.k0 + int(np.flatnonzero((a.e != b.e).any(axis=1))[0])}\n"
+        + _warnings(request, "a") + "\n" + _warnings(request, "b"))
     # the encoder angles too, on every sample both bags hold (a recorder that lost a few
     # /joint_states samples of run b under load is a recording gap, not a different run;
     # /e above is complete and must match exactly)

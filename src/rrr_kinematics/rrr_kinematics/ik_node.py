@@ -50,6 +50,7 @@ from rrr_kinematics.ik_stream import SeededIK
 from rrr_kinematics.kinematics import Margins
 
 NAME = "ik_node"
+MATCH_TIMEOUT = 1.0  # [s] the longest /q_r is held for an unmatched subscription
 RING = 4096      # /q_r samples kept by k for seeding
 MAX_GAP = 50     # ik = 1 samples this close (in k) to the previous one continue the segment
 
@@ -253,12 +254,21 @@ class IKNode(Node):
         self.n["published"] += 1
 
     def _subscribers_matched(self) -> bool:
-        now = time.monotonic()
-        if now - self.t_match_check < 0.02:
-            return False
-        self.t_match_check = now
+        """Whether the /q_r writer has matched every subscription the graph shows (or
+        MATCH_TIMEOUT has passed since the first held sample: then publish anyway)."""
         known = len(self.get_subscriptions_info_by_topic(self.pub.topic_name))
-        return self.pub.get_subscription_count() >= known
+        matched = self.pub.get_subscription_count()
+        if matched >= known:
+            return True
+        now = time.monotonic()
+        if not self.outbox:
+            self.t_match_check = now  # the first sample held
+        elif now - self.t_match_check > MATCH_TIMEOUT:
+            self.log.warning(f"{self.q_name}: {known - matched} of {known} subscriptions not "
+                             f"matched after {MATCH_TIMEOUT:g} s; publishing anyway (they "
+                             "may miss samples)")
+            return True
+        return False
 
     def _out(self, raw: bytes) -> None:
         if not self.matched:
@@ -272,8 +282,9 @@ class IKNode(Node):
         self.matched = True
         box, self.outbox = self.outbox, []
         if box:
+            held = (time.monotonic() - self.t_match_check) * 1e3
             self.log.info(f"{self.q_name}: every subscriber matched; publishing the "
-                          f"{len(box)} samples held until then")
+                          f"{len(box)} samples held until then ({held:.0f} ms)")
         for raw in box:
             self.pub.publish(raw)
 
