@@ -12,10 +12,13 @@ helpers that take a :class:`rrr_common.topics.Topic`.
   ``max_samples``). SIGINT / SIGTERM: exit 0, no traceback.
 - Fast path: if the node lists ``hot_subscriptions`` (the per-sample critical path, e.g.
   the plant's /tau), :func:`spin` serves them from one reused wait set and calls their
-  callbacks directly, with the node's timers; everything else (parameter services,
-  other subscriptions, ...) goes through a SingleThreadedExecutor drained every 10 ms
-  (every ready callback, up to 100): put every 1 kHz subscription in
-  ``hot_subscriptions``, the others see up to 10 ms latency. A SingleThreadedExecutor
+  callbacks directly, with the node's timers (both in a callback group the executor
+  never runs); everything else (parameter services, other subscriptions, QoS events)
+  goes through a SingleThreadedExecutor drained every 10 ms (every ready callback, up to
+  100; a node may ask for a longer ``drain_period``): put every 1 kHz subscription in
+  ``hot_subscriptions``, the others see up to 10 ms latency.
+- Several nodes in one process (:func:`run_nodes`, ``rrr-container``): one loop serves
+  all their hot subscriptions and timers; the first node to set ``exit_code`` ends it. A SingleThreadedExecutor
   alone costs about 100 µs per callback (it rebuilds its wait set from every entity each
   time); with the fast path a plant ↔ controller ping-pong runs at about 3000-4600 round
   trips/s instead of about 1500 on this machine. ``RRR_PLAIN_EXECUTOR=1`` disables it.
@@ -106,15 +109,15 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
     sigint = getattr(executor, "_sigint_gc", None)
     if sigint is None:
         sigint = executor._rrr_sigint_gc = SignalHandlerGuardCondition(context=ctx)
-    fast_group = _FastPathGroup()
-    for s in hot:
-        s.callback_group = fast_group
     timers = _all_timers(nodes)
-    for t in timers:  # served here only (the executor would call a ready one too)
-        t.callback_group = fast_group
     ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
     sub_ptrs = [s.handle.pointer for s in hot]
     tmr_ptrs = [t.handle.pointer for t in timers]
+    # from here on only this loop serves them (after the last rclpy internal the plain
+    # fallback of spin() could trip over: it must still see them)
+    fast_group = _FastPathGroup()
+    for e in (*hot, *timers):  # (the executor would also take a ready one itself)
+        e.callback_group = fast_group
     poll_ns = int(poll * 1e9)
     period = drain_period(nodes, poll)
     last_poll = last_drain = time.monotonic()
@@ -191,7 +194,7 @@ def spin(node, executor=None) -> None:
     hot = [s for n in nodes for s in (getattr(n, "hot_subscriptions", ()) or ())]
     if hot and os.environ.get("RRR_PLAIN_EXECUTOR", "") not in ("1", "true"):
         try:
-            _spin_fast(nodes, executor, hot, poll=float(os.environ.get("RRR_POLL", "0.01")))
+            _spin_fast(nodes, executor, hot)
             return
         except (ImportError, AttributeError) as ex:  # rclpy internals changed: plain path
             nodes[0].get_logger().warning(f"fast path unavailable ({ex}); using the executor")
