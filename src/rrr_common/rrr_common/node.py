@@ -59,6 +59,29 @@ def subscription(node, topic: Topic, callback, qos=None):
     return node.create_subscription(topic.type, topic.ros_name, callback, qos or topic.qos)
 
 
+def wait_acked(publishers, timeout: float = 1.0) -> None:
+    """Give each of ``publishers`` (None: skipped) up to ``timeout`` s until every
+    subscriber has acknowledged its samples (best effort: e.g. at exit)."""
+    from rclpy.duration import Duration
+    for pub in publishers:
+        if pub is not None:
+            try:
+                pub.wait_for_all_acked(Duration(seconds=timeout))
+            except Exception:  # noqa: BLE001 - best effort only
+                pass
+
+
+def report_exit(node, name: str, line: str, publishers=()) -> None:
+    """A node's final status line from ``on_exit``: logged (then ``publishers`` get
+    :func:`wait_acked`) while the context is up; printed to stderr as ``[name] line``
+    after a signal shut it down (no rosout then)."""
+    if node.context.ok():
+        node.get_logger().info(line)
+        wait_acked(publishers)
+    else:
+        print(f"[{name}] {line}", file=sys.stderr, flush=True)
+
+
 def _stop_requested(nodes) -> bool:
     return any(getattr(n, "exit_code", None) is not None for n in nodes)
 

@@ -44,7 +44,7 @@ from std_msgs.msg import String
 from rrr_common import qos as Q
 from rrr_common import topics as T
 from rrr_common.msgs import MessageError, unpack_array, unpack_joint_state
-from rrr_common.node import publisher, run, subscription
+from rrr_common.node import publisher, report_exit, run, subscription
 from rrr_common.raw import RawArray, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
 
@@ -404,13 +404,8 @@ class ControllerNode(Node):
         return s
 
     def on_exit(self) -> None:
-        from rclpy import ok
-        s = self._publish_status() if ok() else self.status()
-        line = f"finished at sample {s['k']}: {json.dumps(s)}"
-        if ok():
-            self.log.info(line)
-        else:
-            print(f"[{NAME}] {line}", file=sys.stderr, flush=True)
+        s = self._publish_status() if self.context.ok() else self.status()
+        report_exit(self, NAME, f"finished at sample {s['k']}: {json.dumps(s)}")
 
 
 NODE_CLASS = ControllerNode  # what rrr-container builds (rrr_common.container)

@@ -49,7 +49,7 @@ from rrr_common import qos as Q
 from rrr_common import topics as T
 from rrr_common.msgs import (ArrayPacker, CommandPacker, MessageError, stamp_to_k,
                              unpack_array, unpack_joint_state)
-from rrr_common.node import publisher, run, subscription
+from rrr_common.node import publisher, report_exit, run, subscription
 from rrr_common.raw import RawArray, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, length, one_of
 
@@ -363,7 +363,7 @@ class HomingNode(Node):
         st = {"node": NAME, "k": self.k_last, "phase": self.phase_published,
               "owning": self.owning, **self.n,
               "mean_callback_us": round(self.cb_time / n * 1e6, 1)}
-        self.log.info(f"finished at sample {self.k_last}: {json.dumps(st)}")
+        report_exit(self, NAME, f"finished at sample {self.k_last}: {json.dumps(st)}")
 
 
 NODE_CLASS = HomingNode  # what rrr-container builds (rrr_common.container)

@@ -41,7 +41,7 @@ import time
 from rclpy.node import Node
 
 from rrr_common import topics as T
-from rrr_common.node import run
+from rrr_common.node import report_exit, run
 from rrr_common.params import Param, at_least, greater_than, one_of, declare
 from rrr_common.qos import with_min_depth
 from rrr_common.raw import RawArray, array_data
@@ -321,17 +321,7 @@ class IKNode(Node):
                 "cpu_us_per_sample": round(cpu_us, 1)}
 
     def on_exit(self) -> None:
-        line = f"finished: {json.dumps(self.status())}"
-        from rclpy import ok
-        if ok():
-            self.log.info(line)
-            try:
-                from rclpy.duration import Duration
-                self.pub.wait_for_all_acked(Duration(seconds=1.0))
-            except Exception:  # best effort only
-                pass
-        else:
-            print(f"[{NAME}] {line}", file=sys.stderr, flush=True)
+        report_exit(self, NAME, f"finished: {json.dumps(self.status())}", (self.pub,))
 
 
 NODE_CLASS = IKNode  # what rrr-container builds (rrr_common.container)

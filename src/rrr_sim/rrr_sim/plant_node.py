@@ -30,7 +30,6 @@ import time
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
@@ -39,7 +38,7 @@ from std_msgs.msg import String
 from rrr_common import qos
 from rrr_common import topics as T
 from rrr_common.msgs import MessageError, unpack_command
-from rrr_common.node import publisher, run, subscription
+from rrr_common.node import publisher, run, subscription, wait_acked
 from rrr_common.raw import RawArray, RawClock, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
 from rrr_sim.plant import Plant, PlantConfig, PlantConfigError
@@ -369,16 +368,9 @@ class PlantNode(Node):
 
     def on_exit(self) -> None:
         """Give subscribers the last samples: wait (<= 1 s) until all are acknowledged."""
-        from rclpy import ok
-        if not ok():
-            return
-        for pub in (self.pub_js, self.pub_homing, self.pub_true, self.pub_tip,
-                    self.pub_status, self.pub_clock):
-            if pub is not None:
-                try:
-                    pub.wait_for_all_acked(Duration(seconds=1.0))
-                except Exception:  # best effort only
-                    pass
+        if self.context.ok():
+            wait_acked((self.pub_js, self.pub_homing, self.pub_true, self.pub_tip,
+                        self.pub_status, self.pub_clock))
 
 
 NODE_CLASS = PlantNode  # what rrr-container builds (rrr_common.container)

@@ -70,7 +70,7 @@ from std_msgs.msg import String
 
 from rrr_common import topics as T
 from rrr_common.msgs import MessageError, stamp_to_k
-from rrr_common.node import publisher, run, subscription
+from rrr_common.node import publisher, report_exit, run, subscription
 from rrr_common.params import Param, at_least, greater_than, in_range, length, one_of, declare
 from rrr_common.qos import with_min_depth
 from rrr_common.raw import RawArray, raw_stamp_k
@@ -487,18 +487,8 @@ class TrajectoryNode(Node):
                 "cpu_us_per_sample": round(self.cpu_trials / max(self.cpu_samples, 1) * 1e6, 1)}
 
     def on_exit(self) -> None:
-        line = f"finished: {json.dumps(self.status())}"
-        from rclpy import ok
-        if ok():
-            self.log.info(line)
-            try:
-                from rclpy.duration import Duration
-                for pub in (self.pub_p, self.pub_q, self.pub_status):
-                    pub.wait_for_all_acked(Duration(seconds=1.0))
-            except Exception:  # best effort only
-                pass
-        else:
-            print(f"[{NAME}] {line}", file=sys.stderr, flush=True)
+        report_exit(self, NAME, f"finished: {json.dumps(self.status())}",
+                    (self.pub_p, self.pub_q, self.pub_status))
 
 
 NODE_CLASS = TrajectoryNode  # what rrr-container builds (rrr_common.container)
