@@ -265,3 +265,51 @@ def test_fast_spin_serves_hot_and_other_subscriptions_and_timers():
         assert got["timer"] > 0
     finally:
         ctx.try_shutdown()
+
+
+# --- rrr-container: several nodes in one process ----------------------------------------------
+def test_container_splits_the_command_line_per_node():
+    from rrr_common.container import ContainerError, split_nodes
+    argv = ["--node", "plant_node", "--ros-args", "-p", "seed:=3",
+            "--node", "controller_node", "--ros-args", "--params-file", "c.yaml"]
+    assert split_nodes(argv) == [("plant_node", ["--ros-args", "-p", "seed:=3"]),
+                                 ("controller_node", ["--ros-args", "--params-file", "c.yaml"])]
+    assert split_nodes(["--node", "ik_node"]) == [("ik_node", [])]
+    for bad, message in ((["plant_node"], "the first argument must be --node EXE"),
+                         (["--node", "--ros-args"], "must be followed by an executable name"),
+                         (["--node", "ik_node", "--node"], "--node at the end")):
+        with pytest.raises(ContainerError, match=message):
+            split_nodes(bad)
+
+
+def test_container_names_an_unknown_or_non_node_executable():
+    from rrr_common.container import ContainerError, node_class
+    from rrr_sim.plant_node import PlantNode
+    assert node_class("plant_node") is PlantNode
+    with pytest.raises(ContainerError, match="no console script 'no_such_node'"):
+        node_class("no_such_node")
+    with pytest.raises(ContainerError, match="is not an RRR node module"):
+        node_class("rrr-bringup")   # a console script, but not a node
+
+
+def test_container_bad_parameter_exits_2_naming_the_node(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+    exe = Path(sys.executable).parent / "rrr-container"
+    p = subprocess.run([str(exe), "--node", "plant_node", "--ros-args", "-r", "__ns:=/ct_bad",
+                        "-p", "command_timeout:=-1.0", "--node", "ik_node", "--ros-args",
+                        "-r", "__ns:=/ct_bad"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert p.stderr.strip().splitlines()[-1].startswith("plant_node: parameter "
+                                                        "'command_timeout'"), p.stderr
+    assert "Traceback" not in p.stderr + p.stdout
+    q = subprocess.run([str(exe), "--node", "nope"], capture_output=True, text=True, timeout=60)
+    assert q.returncode == 2 and "no console script 'nope'" in q.stderr
+
+
+def test_drain_period_is_the_longest_asked_for():
+    from types import SimpleNamespace as NS
+    from rrr_common.node import drain_period
+    assert drain_period([NS(), NS(drain_period=None)]) == 0.01
+    assert drain_period([NS(drain_period=0.05), NS(), NS(drain_period=0.5)]) == 0.5
