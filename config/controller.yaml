@@ -13,6 +13,9 @@
     accel_std: [10.0, 10.0, 10.0]           # Kalman: unknown joint acceleration std [rad/s^2]
     encoder_resolution: [1.0e-5, 1.0e-5, 1.0e-5]  # [rad] per count
     delay_samples: 2              # command -> measurement delay of the loop [samples]
-    tau_max: []                   # [N·m] per joint ([] = robot.yaml's 60, 30, 15)
-    reference_timeout: 0.3        # [s] wall waiting for q_r[k]; keep below the plant's command_timeout (0.5)
+    tau_max: []                   # [N·m] per joint ([] = robot.yaml's 60, 30, 15; above those: an error, exit 2)
+    reference_timeout: 2.0        # [s] wall a sample waits for q_r[k], then the ref_timeout fault (/controller/status
+                                  # "fault"; holds the last reference at rest). Must be above every upstream wait
+                                  # (ik_node.seed_timeout, ik_node's 1 s match hold) and below plant_node.command_timeout
+                                  # (lock-step; bringup checks)
     status_period: 1.0            # [s] wall between /controller/status messages

@@ -8,7 +8,8 @@
     plant_config: ""          # plant core YAML merged over rrr_sim's plant.yaml ("" = none)
     load: ""                  # load case override: "" | no_rod | rod | rod_payload
     disable_effects: []       # effects to switch off, e.g. [delay, disturbance]
-    command_timeout: 0.5      # [s] wall: no /tau for the current sample -> zero torque
+    command_timeout: 3.0      # [s] wall: no /tau for the current sample -> zero torque (lock-step;
+                              # above controller_node.reference_timeout: bringup checks; real time: 0.5)
     start_timeout: 0.0        # [s] wall to wait for the first command (0 = forever)
     max_samples: 0            # stop after this many steps (0 = run until shut down)
     publish_true_state: true  # /sim/joint_states_true, /sim/tip_true

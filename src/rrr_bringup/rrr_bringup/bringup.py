@@ -92,7 +92,10 @@ def ensure_env(env: dict | None = None) -> dict:
 
 
 def parse_value(text: str):
-    """A --set value as YAML (1 -> int, 1.5 -> float, true, [1, 2], text)."""
+    """A --set value as YAML (1 -> int, 1.5 -> float, true, [1, 2], text); an empty value
+    is the empty string (YAML would read it as null, which no ROS parameter can hold)."""
+    if text.strip() == "":
+        return text
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError:
@@ -117,7 +120,11 @@ def parse_overrides(items) -> dict[str, dict]:
                              "(e.g. plant_node.seed=3)")
         key, value = item.split("=", 1)
         node, param = key.split(".", 1)
-        out.setdefault(node, {})[param] = parse_value(value)
+        v = parse_value(value)
+        if v is None:
+            raise GraphError(f"--set {item!r}: null is not a parameter value (write '' for "
+                             "an empty string)", returncode=EXIT_CONFIG)
+        out.setdefault(node, {})[param] = v
     return out
 
 
@@ -323,6 +330,7 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
         if missing:
             raise GraphError(f"no node(s) {missing} in the graph (nodes: {', '.join(by_name)})")
         nodes = [n for n in nodes if n.name in only]
+    check_waits(nodes, mode, src)
     processes = _load_processes(doc.get("processes"), list(by_name), [n.name for n in nodes],
                                 src) if compose is not False else {}
     ns = doc.get("namespace", "") if namespace is None else namespace
@@ -333,6 +341,59 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
                        startup_settle=float(doc.get("startup_settle", 0.5)),
                        stop_grace=float(doc.get("stop_grace", 5.0)), source=src,
                        processes=processes)
+
+
+def node_param(spec: NodeSpec, name: str):
+    """The value ``name`` (dotted) will have in node ``spec`` as far as the graph config
+    says: a ``params`` override, else the last params file that sets it (keys ``/**``,
+    ``/**/<node>``, ``<node>``, ``/<ns>/<node>``); None if neither does (the node's default)."""
+    if name in spec.params:
+        return spec.params[name]
+    found = None
+    for path in spec.params_files:
+        try:
+            doc = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError):
+            continue
+        for key, val in doc.items() if isinstance(doc, dict) else ():
+            last = str(key).rstrip("/").rsplit("/", 1)[-1]
+            if last not in ("**", "*", spec.name) or not isinstance(val, dict):
+                continue
+            cur = val.get("ros__parameters")
+            for part in name.split("."):
+                cur = cur.get(part) if isinstance(cur, dict) else None
+            if cur is None and isinstance(val.get("ros__parameters"), dict):
+                cur = val["ros__parameters"].get(name)  # written as a dotted key
+            if cur is not None:
+                found = cur
+    return found
+
+
+# Lock-step waits, inner to outer: an upstream wait must end before the one downstream of
+# it gives up, or the downstream node substitutes / aborts although the input was coming
+# (docs/architecture.md, "Timing"). (node, parameter) pairs, each wait < the next.
+LOCKSTEP_WAITS = (("ik_node", "seed_timeout"), ("controller_node", "reference_timeout"),
+                  ("plant_node", "command_timeout"))
+
+
+def check_waits(nodes: list[NodeSpec], mode: str, src: str) -> None:
+    """GraphError (exit code 2) if the lock-step waits of :data:`LOCKSTEP_WAITS` that the
+    config sets are not strictly increasing (real time: the plant does not wait)."""
+    if mode != "lockstep":
+        return
+    by_name = {n.name: n for n in nodes}
+    vals = []
+    for node, param in LOCKSTEP_WAITS:
+        if node in by_name:
+            v = node_param(by_name[node], param)
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0:
+                vals.append((f"{node}.{param}", float(v)))  # (v <= 0: the node refuses it)
+    for (na, a), (nb, b) in zip(vals, vals[1:]):
+        if not a < b:
+            raise GraphError(f"{src}: {na} = {a:g} s must be below {nb} = {b:g} s in lock-step "
+                             f"(the wait downstream would end first; order: "
+                             + " < ".join(f"{n}.{p}" for n, p in LOCKSTEP_WAITS) + ")",
+                             returncode=EXIT_CONFIG)
 
 
 def _rt_priority(nd: dict, src: str, i: int) -> int:
@@ -511,7 +572,12 @@ class Graph:
                  overrides=None, namespace: str | None = None, log_dir: str | Path | None = None,
                  echo: str = "all", env: dict | None = None, only: list[str] | None = None,
                  compose: bool | None = None):
-        self.cfg = load_config(config, mode, seed, overrides, namespace, only, compose)
+        try:
+            self.cfg = load_config(config, mode, seed, overrides, namespace, only, compose)
+        except GraphError as ex:  # a bad configuration, like a bad parameter: exit code 2
+            if ex.returncode is None:
+                ex.returncode = EXIT_CONFIG
+            raise
         self.specs = self.cfg.process_specs()
         self.process_of = {n.name: p.name for p in self.specs for n in p.nodes}
         self.env = ensure_env(dict(os.environ) if env is None else dict(env))

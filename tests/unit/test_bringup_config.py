@@ -1,0 +1,83 @@
+"""rrr_bringup's graph configuration without starting anything: --set values, the lock-step
+wait order across nodes, config errors with exit code 2."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from rrr_bringup.bringup import (EXIT_CONFIG, LOCKSTEP_WAITS, Graph, GraphError, check_waits,
+                                 load_config, node_param, parse_overrides, parse_value)
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _spec(cfg, name):
+    return next(n for n in cfg.nodes if n.name == name)
+
+
+def test_empty_set_value_is_the_empty_string_not_null():
+    assert parse_value("") == ""
+    assert parse_overrides(["trajectory_node.writing.text="]) == {
+        "trajectory_node": {"writing.text": ""}}
+    cfg = load_config(overrides=["trajectory_node.writing.text="])
+    assert node_param(_spec(cfg, "trajectory_node"), "writing.text") == ""
+
+
+@pytest.mark.parametrize("value", ["null", "~"])
+def test_null_set_value_is_refused_with_exit_code_2(value):
+    with pytest.raises(GraphError) as ei:
+        parse_overrides([f"trajectory_node.writing.text={value}"])
+    assert ei.value.returncode == EXIT_CONFIG and "writing.text" in str(ei.value)
+
+
+def test_node_param_reads_files_and_overrides():
+    cfg = load_config()
+    plant = _spec(cfg, "plant_node")
+    file_value = yaml.safe_load((ROOT / "config" / "plant.yaml").read_text())[
+        "/**/plant_node"]["ros__parameters"]["command_timeout"]
+    assert node_param(plant, "command_timeout") == file_value
+    cfg = load_config(overrides=["plant_node.command_timeout=7.5"])
+    assert node_param(_spec(cfg, "plant_node"), "command_timeout") == 7.5
+    assert node_param(plant, "no_such_parameter") is None
+
+
+def test_shipped_lockstep_waits_are_in_order():
+    cfg = load_config(mode="lockstep")
+    vals = [node_param(_spec(cfg, n), p) for n, p in LOCKSTEP_WAITS]
+    assert all(isinstance(v, (int, float)) for v in vals), vals
+    assert vals == sorted(vals) and len(set(vals)) == len(vals), vals
+
+
+@pytest.mark.parametrize("i", range(len(LOCKSTEP_WAITS) - 1))
+def test_a_wait_above_the_next_one_downstream_is_refused(i):
+    (na, pa), (nb, pb) = LOCKSTEP_WAITS[i], LOCKSTEP_WAITS[i + 1]
+    cfg = load_config(mode="lockstep")
+    above = float(node_param(_spec(cfg, nb), pb)) + 0.5
+    with pytest.raises(GraphError) as ei:
+        load_config(mode="lockstep", overrides=[f"{na}.{pa}={above}"])
+    msg = str(ei.value)
+    assert ei.value.returncode == EXIT_CONFIG
+    assert f"{na}.{pa}" in msg and f"{nb}.{pb}" in msg and "below" in msg, msg
+    # real time: nothing waits in lock-step, so no order is imposed
+    load_config(mode="realtime", overrides=[f"{na}.{pa}={above}"])
+
+
+def test_check_waits_ignores_values_the_node_itself_refuses():
+    cfg = load_config(mode="lockstep", overrides=["plant_node.command_timeout=-1.0"])
+    check_waits(cfg.nodes, "lockstep", "<test>")  # the plant refuses -1 with its own message
+
+
+def test_missing_config_is_exit_code_2(tmp_path):
+    with pytest.raises(GraphError) as ei:
+        Graph(tmp_path / "nope.yaml")
+    assert ei.value.returncode == EXIT_CONFIG and "not found" in str(ei.value)
+
+
+def test_rrr_trial_missing_config_exits_2(tmp_path, capsys):
+    from rrr_bringup import trial
+
+    code = trial.main(["--config", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "o")])
+    assert code == 2
+    assert "nope.yaml" in capsys.readouterr().err
