@@ -94,6 +94,7 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
                                      analyse=False)  # analysed below: homing goes on meanwhile
                 results.append((fb, r))
                 if not r.ok:
+                    runner.summarise(r, plots=False)
                     raise DemoError(f"trial {nm} {r.status}: {r.reason} (bag and summary in "
                                     f"{r.folder})")
                 print(f"[demo]     {nm}: recorded {r.n} samples at {r.meta['rate_hz']:.0f} "
@@ -153,6 +154,9 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     files: list[str] = []
+    from rrr_bringup.trial import exit_code_of, install_signal_handlers
+
+    install_signal_handlers()  # SIGTERM like Ctrl-C: the bag closed, the summary written
     try:
         files += _stage1(out, args.text, args.load)
         if not args.references_only:
@@ -164,9 +168,10 @@ def main(argv=None) -> int:
     except DemoError as ex:
         print(f"[demo] FAILED: {ex}", file=sys.stderr)
         return ex.code
-    except KeyboardInterrupt:
-        print("[demo] interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as ex:
+        print(f"[demo] interrupted ({ex or 'SIGINT'}); what was recorded is in {out}/trials/",
+              file=sys.stderr)
+        return exit_code_of(ex)
     print(f"[demo] done in {time.monotonic() - t0:.0f} s; outputs:")
     for f in files:
         print(f"[demo]   {f}")

@@ -39,6 +39,8 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import math
+import signal
 import sys
 import threading
 import time
@@ -70,11 +72,69 @@ DONE, FAILED = PHASE_INDEX["done"], PHASE_INDEX["failed"]
 
 STREAMS = (T.JOINT_STATES, T.TAU, T.P_R, T.Q_R, T.E, T.CONTROLLER_STATE, T.HOMING_SENSORS,
            T.JOINT_STATES_TRUE, T.TIP_TRUE)
-EVENTS = (T.TRIAL, T.SCHEDULE, T.HOMING_STATE, T.PLANT_STATUS, T.TRIAL_STATUS)
+EVENTS = (T.TRIAL, T.SCHEDULE, T.HOMING_STATE, T.PLANT_STATUS, T.TRIAL_STATUS,
+          T.CONTROLLER_STATUS)
+REQUIRED = (T.JOINT_STATES.name, T.TAU.name, T.Q_R.name, T.E.name)
+"""Streams a finished trial has every sample k0 … k0+n−1 of (else: incomplete, exit 1)."""
+MAX_JUMP = 1000
+"""A stream sample more than this many samples past the stream's latest is not taken as
+its progress (a foreign or corrupt message) until the stream confirms the jump."""
 _STREAM_NAMES = frozenset(t.name for t in STREAMS)
 OPTIONAL = {T.TIP_TRUE.name, T.JOINT_STATES_TRUE.name}  # only if the plant publishes them
 READER_DEPTH = 10000
 EXIT_OK, EXIT_ABORTED, EXIT_REFUSED = 0, 1, 2
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM (``timeout``, CI, ``docker stop``), raised in the main thread like Ctrl-C's
+    KeyboardInterrupt so every exit path closes the bag and writes the summary."""
+
+    def __init__(self, signum: int = signal.SIGTERM):
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+
+def _on_sigterm(signum, _frame):
+    raise Interrupted(signum)
+
+
+def install_signal_handlers() -> None:
+    """SIGTERM -> :class:`Interrupted` in the main thread (SIGINT stays KeyboardInterrupt).
+    Call before rclpy.init in a command's main()."""
+    signal.signal(signal.SIGTERM, _on_sigterm)
+
+
+def exit_code_of(ex: KeyboardInterrupt) -> int:
+    """128 + the signal number, as a shell reports a process that a signal ended."""
+    return 128 + (ex.signum if isinstance(ex, Interrupted) else signal.SIGINT)
+
+
+class signals_held:
+    """Context manager: SIGINT / SIGTERM that arrive inside are held and raised (as
+    KeyboardInterrupt / Interrupted) when it exits. Main thread only (elsewhere: no-op)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __enter__(self):
+        self.got: list[int] = []
+        self.saved = None
+        if threading.current_thread() is threading.main_thread():
+            self.saved = {s: signal.getsignal(s) for s in self.SIGNALS}
+            for s in self.SIGNALS:
+                signal.signal(s, lambda signum, _f: self.got.append(signum))
+        return self
+
+    def __exit__(self, *exc):
+        if self.saved is not None:
+            for s, h in self.saved.items():
+                signal.signal(s, h)
+        if self.got and exc[0] is None:
+            sig = self.got[0]
+            if sig == signal.SIGINT:
+                raise KeyboardInterrupt
+            if self.saved.get(sig) not in (signal.SIG_IGN, None):
+                raise Interrupted(sig)
+        return False
 
 
 class TrialError(RuntimeError):
@@ -97,7 +157,7 @@ class TrialSpec:
 @dataclass
 class TrialResult:
     spec: TrialSpec
-    status: str                   # finished | aborted | refused
+    status: str                   # finished | incomplete | aborted | refused | interrupted
     reason: str = ""
     trial_id: int = 0
     k0: int = -1
@@ -113,7 +173,8 @@ class TrialResult:
 
 
 class _Recording:
-    """The trial being recorded: window [k0, k_end) and a queue the callbacks fill."""
+    """The trial being recorded: window [k0, k_end) and a queue the callbacks fill;
+    ``have[stream]``: which samples of the window the bag holds (once n is known)."""
 
     def __init__(self, k0: int, n: int | None):
         self.k0 = k0
@@ -121,6 +182,79 @@ class _Recording:
         self.q: collections.deque = collections.deque()
         self.t_first = self.t_last = None   # wall time the first / last /e of the window came
         self.k_first = self.k_last = None
+        self.have: dict = {}
+        self.duplicates: collections.Counter = collections.Counter()
+
+    def set_length(self, n: int, streams) -> None:
+        import numpy as np
+
+        self.k_end = self.k0 + n
+        self.have = {s: np.zeros(n, dtype=bool) for s in streams}
+
+    def missing(self, streams=REQUIRED) -> dict[str, dict]:
+        """{stream: {"count": missing samples, "first_k": the first}} of the window."""
+        out = {}
+        for s in streams:
+            h = self.have.get(s)
+            if h is None or h.all():
+                continue
+            idx = (~h).nonzero()[0]
+            out[s] = {"count": int(idx.size), "first_k": int(self.k0 + idx[0])}
+        return out
+
+
+class _KGate:
+    """The progress (latest sample index) of one stream, safe from foreign messages: a k
+    that is not finite, behind the latest, or more than MAX_JUMP ahead of it is counted
+    and not taken, unless 3 consecutive samples confirm the jump (a plant that really
+    moved on). ``reject`` counts by reason."""
+
+    __slots__ = ("k", "reject", "_cand", "_run")
+
+    def __init__(self):
+        self.k = -1
+        self.reject: collections.Counter = collections.Counter()
+        self._cand = -1
+        self._run = 0
+
+    def take(self, k) -> bool:
+        """True if ``k`` is a sample of this stream's sequence (it may then be recorded)."""
+        if self.k < 0 or self.k <= k <= self.k + MAX_JUMP:
+            if k > self.k:
+                self.k = k
+            self._run = 0
+            return True
+        if k < self.k:
+            self.reject["behind"] += 1
+            return True  # no progress; recorded if in the window (the analysis sorts it)
+        # far ahead: a new sequence only if consecutive samples follow
+        if self._run and k == self._cand + 1:
+            self._run += 1
+        else:
+            self._run = 1
+        self._cand = k
+        if self._run >= 3:
+            self.k, self._run = k, 0
+            return True
+        self.reject["future"] += 1
+        return False
+
+
+def _k_or_none(kf, data):
+    """The sample index of a message, or None if it is not a readable integer."""
+    try:
+        k = kf(data)
+    except Exception:  # NaN or Inf k (ValueError, OverflowError), a short buffer
+        return None
+    return k if isinstance(k, int) else None
+
+
+def _values(data) -> tuple[float, ...]:
+    """data of an event Float64MultiArray; () if the bytes are not one."""
+    try:
+        return float64_array_values(data)
+    except Exception:
+        return ()
 
 
 def _json(data: bytes) -> dict:
@@ -181,6 +315,10 @@ class TrialRunner:
         self.log = self.node.get_logger()
         self._rec: _Recording | None = None
         self.k_seen: dict[str, int] = {}
+        self.gates: dict[str, _KGate] = {}
+        self.unreadable: collections.Counter = collections.Counter()  # stream: no k
+        self.results: list[TrialResult] = []   # every trial run_trial started, in order
+        self.controller_statuses: list[tuple[int, dict]] = []
         self._lock = threading.Lock()
         self._seq = 0
         self.homing_states: list[tuple[int, tuple, bytes]] = []   # (seq, values, raw)
@@ -195,15 +333,17 @@ class TrialRunner:
             kf = k_of_joint_state if t.type.__name__ == "JointState" else k_of_float64_array
             qos = QoSProfile(history=t.qos.history, depth=READER_DEPTH,
                              reliability=t.qos.reliability, durability=t.qos.durability)
+            self.k_seen[t.name] = -1
+            self.gates[t.name] = _KGate()
             sub = self.node.create_subscription(t.type, t.ros_name, self._stream_cb(t.name, kf),
                                                 qos, raw=True)
-            self.k_seen[t.name] = -1
             subs.append(sub)
             self.names[t.name] = sub.topic_name
         handlers = {T.TRIAL.name: self._on_trial, T.SCHEDULE.name: self._on_schedule,
                     T.HOMING_STATE.name: self._on_homing_state,
                     T.PLANT_STATUS.name: self._on_plant_status,
-                    T.TRIAL_STATUS.name: self._on_trial_status}
+                    T.TRIAL_STATUS.name: self._on_trial_status,
+                    T.CONTROLLER_STATUS.name: self._on_controller_status}
         for t in EVENTS:
             qos = QoSProfile(history=t.qos.history, depth=max(t.qos.depth, 16),
                              reliability=t.qos.reliability, durability=t.qos.durability)
@@ -242,11 +382,16 @@ class TrialRunner:
 
     def _stream_cb(self, name: str, kf):
         k_seen = self.k_seen
+        gate = self.gates[name]
 
         def cb(data):
-            k = kf(data)
-            if k > k_seen[name]:
-                k_seen[name] = k
+            k = _k_or_none(kf, data)
+            if k is None:
+                self.unreadable[name] += 1
+                return
+            if not gate.take(k):
+                return  # far ahead of the stream: not its sample (counted in the gate)
+            k_seen[name] = gate.k
             r = self._rec
             if r is not None and r.k0 <= k < r.k_end:
                 r.q.append((name, k, data))
@@ -260,22 +405,47 @@ class TrialRunner:
     def _record_event(self, name: str, k, data) -> None:
         r = self._rec
         if r is not None:
-            if k is None or not isinstance(k, (int, float)) or k != k:
+            if k is None or not isinstance(k, (int, float)) or not math.isfinite(k) \
+                    or abs(k) > 1e15:  # unreadable: stamped with the current sample
                 k = max(self.k_now, 0)
             r.q.append((name, int(max(k, 0)), data))
 
     def _on_trial(self, data) -> None:
-        v = float64_array_values(data)
+        v = _values(data)
         self._record_event(T.TRIAL.name, v[1] if len(v) > 1 else None, data)
 
     def _on_schedule(self, data) -> None:
-        v = float64_array_values(data)
+        v = _values(data)
         self._record_event(T.SCHEDULE.name, v[0] if v else None, data)
 
     def _on_homing_state(self, data) -> None:
-        v = float64_array_values(data)
-        self.homing_states.append((self._next_seq(), v, data))
+        v = _values(data)
+        if len(v) >= 2 and all(math.isfinite(x) for x in v[:2]):  # k and phase readable
+            self.homing_states.append((self._next_seq(), v, data))
+        else:
+            self.unreadable[T.HOMING_STATE.name] += 1
         self._record_event(T.HOMING_STATE.name, v[0] if v else None, data)
+
+    def _on_controller_status(self, data) -> None:
+        st = _json(data)
+        self.controller_statuses.append((self._next_seq(), st))
+        if len(self.controller_statuses) > 2000:
+            del self.controller_statuses[:1000]
+        k = st.get("k")
+        self._record_event(T.CONTROLLER_STATUS.name, k if isinstance(k, (int, float)) else None,
+                           data)
+
+    def controller_fault(self, trial_id: int, k0: int, k_last: int) -> dict | None:
+        """The latest fault /controller/status reports for this trial (its id, or a sample
+        in k0..k_last), or None."""
+        for _, st in reversed(list(self.controller_statuses)):
+            f = st.get("fault")
+            if not isinstance(f, dict):
+                continue
+            fid, fk = f.get("trial_id"), f.get("k")
+            if fid == trial_id or (isinstance(fk, (int, float)) and k0 <= fk <= k_last):
+                return f
+        return None
 
     def _on_plant_status(self, data) -> None:
         st = _json(data)
@@ -453,6 +623,7 @@ class TrialRunner:
         folder = Path(out) / name
         folder.mkdir(parents=True, exist_ok=True)
         res = TrialResult(spec, "aborted", trial_id=trial_id, folder=folder)
+        self.results.append(res)
         fb = FEEDBACK_IDS[spec.feedback]
         n_req = int(spec.n or 0)
 
@@ -467,8 +638,15 @@ class TrialRunner:
             self.wait_for_graph()
             after = self.handback_k if self.handback_k is not None else -1
             k_done, hstate, hraw = self.wait_homed(after)
-        except BaseException:
+        except BaseException as ex:  # nothing of the trial recorded: an empty, closed bag
             bag.close()
+            res.bag = bag_path
+            res.status = "interrupted" if isinstance(ex, KeyboardInterrupt) else "aborted"
+            res.reason = (f"{ex} before homing was done" if isinstance(ex, KeyboardInterrupt)
+                          else str(ex))
+            res.meta = {"name": name, "trial_id": trial_id, "trajectory": spec.trajectory,
+                        "feedback": spec.feedback, "status": res.status, "reason": res.reason}
+            self.summarise(res, plots=False)
             raise
         k0 = k_done + self.lead
         late_note = ""
@@ -524,7 +702,7 @@ class TrialRunner:
             if not n:
                 raise TrialError(f"trial {trial_id} accepted without a sample count n: "
                                  f"{json.dumps(st)}")
-            rec.k_end = k0 + n
+            rec.set_length(n, [t.name for t in self.streams])
             res.n = n
             meta["n"] = n
             meta["duration_s"] = n * T.Ts
@@ -542,7 +720,7 @@ class TrialRunner:
             if self.k_now >= k0:
                 raise TrialError(f"schedule entry [k0 {k0}, controller] published late, at "
                                  f"sample {self.k_now}")
-            status, reason = self._record(rec, bag, name, k0, n)
+            status, reason = self._record(rec, bag, name, k0, n, trial_id)
         except TrialError as ex:
             reason = reason or str(ex)
             res.reason = reason
@@ -557,8 +735,21 @@ class TrialRunner:
             if status == "refused":
                 raise TrialError(reason, EXIT_REFUSED) from None
             return res
-        except BaseException:  # Ctrl-C, a bug: the bag is closed (readable) all the same
-            self._close(rec, bag)
+        except BaseException as ex:  # Ctrl-C, SIGTERM, a bug: the bag is closed (readable)
+            self._close(rec, bag)  # and the summary written all the same, then re-raised
+            sig = isinstance(ex, KeyboardInterrupt)
+            res.status = "interrupted" if sig else "aborted"
+            res.reason = (f"{'SIGINT' if not isinstance(ex, Interrupted) else ex} at sample "
+                          f"{self.k_now}" if sig else f"{type(ex).__name__}: {ex}")
+            res.bag = bag_path
+            try:
+                self._publish_status(trial_id=trial_id, status="aborted", k0=k0, n=n,
+                                     reason=res.reason)
+            except Exception:  # the context may be gone with the signal
+                pass
+            res.meta = self._finish_meta(rec, meta, res.status, res.reason, t_wall0, k0, n,
+                                         wait=False)
+            self.summarise(res, plots=False)  # quick: a supervisor's grace period is short
             raise
         self._close(rec, bag)
         res.status, res.reason = status, reason
@@ -574,24 +765,38 @@ class TrialRunner:
         names = self.names
         w = bag.write
         k_end = rec.k_end
+        have = rec.have
+        k0 = rec.k0
         m = 0
         while q:
             base, k, data = q.popleft()
-            if k >= k_end and base in _STREAM_NAMES:
-                continue  # queued before n was known
+            if base in _STREAM_NAMES:
+                if k >= k_end:
+                    continue  # queued before n was known
+                h = have.get(base)
+                if h is not None:
+                    if h[k - k0]:
+                        rec.duplicates[base] += 1
+                    h[k - k0] = True
             w(names.get(base, base), k, data)
             m += 1
         return m
 
     def _close(self, rec: _Recording, bag: BagWriter) -> None:
-        self._rec = None
-        self._drain(rec, bag)
-        bag.close()
+        """Write what is queued and close the bag, with SIGINT/SIGTERM held back meanwhile
+        (delivered right after: a signal in the middle would leave a bag without its end)."""
+        with signals_held():
+            self._rec = None
+            self._drain(rec, bag)
+            bag.close()
 
-    def _record(self, rec: _Recording, bag: BagWriter, name: str, k0: int, n: int
-                ) -> tuple[str, str]:
+    def _record(self, rec: _Recording, bag: BagWriter, name: str, k0: int, n: int,
+                trial_id: int = -1) -> tuple[str, str]:
         """Record until every stream has sample k0+n−1 (or a fault); hand back to homing
-        ``margin`` samples before the end. Returns (status, reason)."""
+        ``margin`` samples before the end. Returns (status, reason): "finished" only if the
+        bag holds every sample of the REQUIRED streams, else "incomplete" naming the first
+        missing one; "aborted" at a fault (a dead node, no /e progress for fault_timeout,
+        a fault the controller reports for this trial, e.g. a reference that never came)."""
         k_last = k0 + n - 1
         e_name = T.E.name
         t_prog = time.monotonic()
@@ -608,6 +813,12 @@ class TrialRunner:
                 self._check(f"trial {name} at sample {self.k_now}")
             except TrialError as ex:
                 return "aborted", str(ex)
+            fault = self.controller_fault(trial_id, k0, k_last)
+            if fault is not None:
+                self._drain(rec, bag)
+                self._handback(handback, handed)
+                return "aborted", (f"controller_node fault at sample {fault.get('k')} "
+                                   f"({fault.get('kind', 'fault')}): {fault.get('text', '')}")
             ke = self.k_seen[e_name]
             if ke > k_prog:
                 k_prog, t_prog = ke, now
@@ -635,23 +846,35 @@ class TrialRunner:
                     t_end_e = now
                 present = [t.name for t in self.streams
                            if self.k_seen[t.name] >= k0 or t.name not in OPTIONAL]
-                if all(self.k_seen[p] >= k_last for p in present) or now - t_end_e > 1.0:
+                missing = rec.missing(present)
+                if not missing or now - t_end_e > 1.0:
                     self._drain(rec, bag)
+                    missing = rec.missing(present)
                     for h in self.hooks:
                         h("end", ke)
+                    done = n - max((m["count"] for m in missing.values()), default=0)
                     if self.progress:
-                        self._progress(name, n, n, now - t_rate, k_last - k_print, final=True)
-                    if not handed:
-                        sch = Float64MultiArray()
-                        sch.data = [float(handback), float(OWNER_HOMING)]
-                        self.pub_schedule.publish(sch)
-                        self.handback_k = handback
+                        self._progress(name, done, n, now - t_rate, k_last - k_print, final=True)
+                    self._handback(handback, handed)
+                    req = {s: m for s, m in missing.items() if s in REQUIRED}
+                    if req:
+                        return "incomplete", "the bag lacks samples of the trial: " + "; ".join(
+                            f"{s} {m['count']} of {n} (first k = {m['first_k']})"
+                            for s, m in req.items())
                     return "finished", ""
             if self.progress and now - t_print >= 0.5:
                 done = max(0, min(ke - k0 + 1, n))
                 self._progress(name, done, n, now - t_rate, max(ke, k0) - k_print)
                 t_print = now
             time.sleep(0.01)
+
+    def _handback(self, handback: int, handed: bool) -> None:
+        """The schedule entry [handback, homing], unless it went out already."""
+        if not handed:
+            sch = Float64MultiArray()
+            sch.data = [float(handback), float(OWNER_HOMING)]
+            self.pub_schedule.publish(sch)
+            self.handback_k = handback
 
     def _progress(self, name, done, n, dt, dk, final=False) -> None:
         rate = dk / dt if dt > 0 else 0.0
@@ -663,9 +886,19 @@ class TrialRunner:
             self._say(line)
 
     def _finish_meta(self, rec: _Recording, meta: dict, status: str, reason: str,
-                     t_wall0: float, k0: int, n: int) -> dict:
+                     t_wall0: float, k0: int, n: int, wait: bool = True) -> dict:
         wall = time.monotonic() - t_wall0
         meta = {**meta, "status": status, "reason": reason, "wall_time_s": round(wall, 3)}
+        if rec.have:
+            meta["runner_recorded"] = {s: int(h.sum()) for s, h in rec.have.items()}
+            meta["runner_missing"] = rec.missing(list(rec.have))
+        ignored = {s: dict(g.reject) for s, g in self.gates.items() if g.reject}
+        for s, c in self.unreadable.items():
+            ignored.setdefault(s, {})["unreadable"] = c
+        if ignored:  # since the runner started: foreign or corrupt messages on the streams
+            meta["runner_ignored"] = ignored
+        if rec.duplicates:
+            meta["runner_duplicates"] = dict(rec.duplicates)
         if rec.t_first is not None and rec.t_last is not None and rec.t_last > rec.t_first:
             meta["rate_hz"] = round((rec.k_last - rec.k_first) / (rec.t_last - rec.t_first), 1)
         else:
@@ -673,7 +906,7 @@ class TrialRunner:
         if n:
             deadline = time.monotonic() + 1.0
             pc = None
-            while time.monotonic() < deadline and status == "finished":
+            while wait and time.monotonic() < deadline and status == "finished":
                 pc = self._plant_counters(k0, k0 + n - 1)
                 if pc is not None:
                     break
@@ -693,6 +926,15 @@ class TrialRunner:
         except ValueError as ex:  # nothing (useful) recorded: a summary of what is known
             s = {**meta, "samples": 0, "analysis": str(ex), "bag": str(res.bag)}
             analysis.write_summary(res.folder, s)
+        if res.status == "finished" and s.get("complete") is False:
+            # the bag has every sample, but not every one is valid (NaN, wrong size)
+            res.status = "incomplete"
+            bad = {t: v for t, v in (s.get("streams") or {}).items()
+                   if t in (s.get("required") or REQUIRED) and v.get("missing")}
+            res.reason = "the bag lacks valid samples of the trial: " + "; ".join(
+                f"{t} {v['missing']} of {res.n} (first k = {v.get('first_missing')})"
+                for t, v in bad.items())
+            s = analysis.update_meta(res.folder, {"status": res.status, "reason": res.reason})
         res.summary = s
         return s
 
@@ -835,12 +1077,18 @@ def main(argv=None) -> int:
     out = Path(args.out or Path("out") / "trials" /
                f"{args.trajectory}-{time.strftime('%Y%m%d-%H%M%S')}")
     tcfg = _trial_defaults(args.config)
+    if tcfg is None:
+        print(f"rrr-trial: --config {args.config}: bringup config not found", file=sys.stderr)
+        return EXIT_REFUSED
     lead = args.lead if args.lead is not None else int(tcfg.get("lead", 500))
     margin = args.margin if args.margin is not None else int(tcfg.get("margin", 500))
     fault = args.fault_timeout if args.fault_timeout is not None else \
         float(tcfg.get("fault_timeout", 5.0))
     specs = [TrialSpec(args.trajectory, fbs[i % len(fbs)]) for i in range(args.trials)]
     graph = None
+    runner = None
+    results: list[TrialResult] = []
+    install_signal_handlers()
     try:
         n = args.n or 0
         if args.bringup:
@@ -851,8 +1099,9 @@ def main(argv=None) -> int:
             if graph.mode == "realtime" and args.lead is None:
                 lead = max(lead, 2000)
             n = n or plan_n(trajectory_params(graph))
-        with TrialRunner(graph, namespace=args.namespace, lead=lead, margin=margin,
-                         fault_timeout=fault, progress=not args.quiet) as runner:
+        runner = TrialRunner(graph, namespace=args.namespace, lead=lead, margin=margin,
+                             fault_timeout=fault, progress=not args.quiet)
+        with runner:
             if graph is not None:  # the runner listens before homing can finish
                 print(f"[trial] starting the graph ({graph.mode}, seed {graph.seed}): "
                       + graph.describe_processes(), flush=True)
@@ -874,9 +1123,19 @@ def main(argv=None) -> int:
     except GraphError as ex:
         print(f"rrr-trial: {ex}", file=sys.stderr)
         return EXIT_REFUSED if ex.returncode == 2 else EXIT_ABORTED
-    except KeyboardInterrupt:
-        print("rrr-trial: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as ex:  # SIGINT or SIGTERM: bags closed, summaries written
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one must not cut the clean-up
+        if graph is not None:
+            graph.stop()
+        started = runner.results if runner is not None else []
+        try:
+            summarise_all(started, out) if started else None
+        except Exception as sx:  # the summaries of each trial are written already
+            print(f"rrr-trial: summary of all trials: {sx}", file=sys.stderr)
+        print(f"rrr-trial: interrupted ({ex or 'SIGINT'}); "
+              + (f"bags and summaries in {out}/" if started else "no trial started"),
+              file=sys.stderr)
+        return exit_code_of(ex)
     finally:
         if graph is not None:
             graph.stop()
@@ -891,8 +1150,14 @@ def main(argv=None) -> int:
     return EXIT_OK
 
 
-def _trial_defaults(config) -> dict:
+def _trial_defaults(config) -> dict | None:
+    """The ``trial:`` block of the bringup config ({} if none); None if an explicitly
+    given config does not exist (exit 2, like every bad argument)."""
     path = Path(config) if config else repo_root() / "config" / "bringup.yaml"
+    if config and not path.exists() and not (repo_root() / path).exists():
+        return None
+    if not path.exists():
+        path = repo_root() / path
     try:
         doc = yaml.safe_load(path.read_text()) or {}
         return dict(doc.get("trial") or {})

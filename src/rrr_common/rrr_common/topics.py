@@ -122,6 +122,13 @@ CONTROLLER_STATE = Topic("/controller/state", Float64MultiArray, _qos.STREAM,
                          description="controller internals of sample k: Kalman estimates, "
                                      "outer-loop acceleration v, applied u_ilc", planned=True)
 
+CONTROLLER_STATUS = Topic("/controller/status", String, _qos.STATUS,
+                          description="JSON: controller_node counters (samples, rejected per "
+                                      "topic, saturated, waits, ...), ownership, trial, "
+                                      "callback timing, the latest fault of a trial; every "
+                                      "status_period, at a fault and at exit")
+
 ALL = (CLOCK, JOINT_STATES, HOMING_SENSORS, JOINT_STATES_TRUE, TIP_TRUE, PLANT_STATUS, TAU,
-       P_R, Q_R, E, U_ILC, SCHEDULE, TRIAL, TRIAL_STATUS, HOMING_STATE, CONTROLLER_STATE)
+       P_R, Q_R, E, U_ILC, SCHEDULE, TRIAL, TRIAL_STATUS, HOMING_STATE, CONTROLLER_STATE,
+       CONTROLLER_STATUS)
 BY_NAME = {t.name: t for t in ALL}

@@ -1,0 +1,194 @@
+"""A trial is right or visibly wrong (issue #8), over real DDS with the full graph:
+
+- SIGTERM to ``rrr-trial --bringup`` mid-trial (as ``timeout``, CI and ``docker stop`` send
+  it): exit code 143, the bag closed and readable, summary.json says interrupted with the
+  samples recorded so far, no node process left behind;
+- a reference stream that stalls mid-trial (ik_node stopped with SIGSTOP): the trial is
+  aborted, not reported finished; the runner names the missing reference;
+- a malformed /joint_states from a foreign publisher mid-trial (NaN, stamped far in the
+  future, once and repeated): the trial runs to its end, complete, and the runner counts
+  what it ignored.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from rrr_bringup import analysis
+from rrr_bringup.bringup import Graph
+from rrr_bringup.trial import TrialRunner, TrialSpec, plan_n, trajectory_params
+from rrr_common import topics as T
+
+ROOT = Path(__file__).resolve().parents[2]
+LOGS = ROOT / "out" / "test-logs"
+BIN = Path(sys.executable).parent
+CIRCLE = ["trajectory_node.type=circle", "trajectory_node.circle.n_circles=1",
+          "trajectory_node.circle.tf=1.5"]
+
+
+def _node_pids(ns: str) -> list[int]:
+    """PIDs of processes whose command line names the namespace ``ns`` (graph nodes)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if any(c == f"__ns:={ns}".encode() for c in cmd):
+            out.append(int(d.name))
+    return out
+
+
+def test_sigterm_mid_trial_closes_the_bag_and_writes_the_summary(request, ns, tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    out = tmp_path / "trials"
+    cmd = [str(BIN / "rrr-trial"), "--bringup", "--trajectory", "circle", "--namespace", ns,
+           "--out", str(out), "--log-dir", str(LOGS / request.node.name)]
+    for s in CIRCLE[1:]:
+        cmd += ["--set", s]
+    err_path = tmp_path / "stderr.txt"
+    err_file = open(err_path, "w")  # a file, not a pipe: a full pipe would block the runner
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err_file, text=True,
+                         cwd=ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    lines: list[str] = []
+    mid = threading.Event()
+
+    def read():
+        for ln in p.stdout:
+            lines.append(ln)
+            m = re.search(r": (\d+)/(\d+) samples", ln)
+            if m and 300 <= int(m.group(1)) < int(m.group(2)) - 300:
+                mid.set()
+    th = threading.Thread(target=read, daemon=True)
+    th.start()
+    try:
+        assert mid.wait(150), "the trial never got under way:\n" + "".join(lines[-20:])
+        p.send_signal(signal.SIGTERM)
+        rc = p.wait(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    err_file.close()
+    err = err_path.read_text()
+    assert rc == 128 + signal.SIGTERM, f"rc {rc}\n{err}\n" + "".join(lines[-10:])
+    assert "interrupted" in err and "SIGTERM" in err, err
+    folder = next(out.glob("01_*"))
+    s = json.loads((folder / "summary.json").read_text())
+    assert s["status"] == "interrupted" and "SIGTERM" in s["reason"], s
+    assert 0 < s["samples"] < s["n"], s
+    with AnyReader([folder / "bag"]) as r:   # closed: metadata and MCAP end are there
+        n_e = sum(1 for c, _, _ in r.messages() if c.topic == ns + T.E.name)
+    assert n_e == s["samples"] or n_e >= 300, (n_e, s["samples"])
+    assert json.loads((out / "summary.json").read_text())[0]["status"] == "interrupted"
+    end = time.monotonic() + 10
+    while _node_pids(ns) and time.monotonic() < end:
+        time.sleep(0.2)
+    assert not _node_pids(ns), "graph processes left behind"
+
+
+def _graph(request, ns, tag, extra=()):
+    return Graph(mode="lockstep", seed=3, overrides=[*CIRCLE, *extra], namespace=ns,
+                 log_dir=LOGS / request.node.name / tag, echo="none")
+
+
+def _run(request, ns, tmp_path, tag, during, extra=(), runner_kw=None):
+    g = _graph(request, ns, tag, extra)
+    n = plan_n(trajectory_params(g))
+    with g, TrialRunner(g, progress=False, **(runner_kw or {})) as runner:
+        g.start(wait=False)
+        box = {}
+        th = threading.Thread(target=lambda: box.update(
+            res=runner.run_trial(TrialSpec("circle", "pd", n=n), tmp_path / tag)))
+        th.start()
+        try:
+            during(g, runner)
+        finally:
+            th.join(timeout=120)
+        assert not th.is_alive(), "the trial did not end"
+        return box["res"], runner
+
+
+def _wait_e(runner, offset, timeout=90.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        k0 = getattr(runner._rec, "k0", None)
+        if k0 is not None and runner.k_seen[T.E.name] >= k0 + offset:
+            return k0
+        time.sleep(0.005)
+    pytest.fail(f"the trial never got {offset} samples in")
+
+
+def test_stalled_reference_aborts_the_trial(request, ns, tmp_path):
+    stopped = {}
+
+    def stop_ik(g, runner):
+        _wait_e(runner, 200)  # in the joint-space start-up: the IK samples come later
+        pid = g.proc("ik_node").proc.pid
+        os.kill(pid, signal.SIGSTOP)
+        stopped["pid"] = pid
+
+    try:
+        res, _ = _run(request, ns, tmp_path, "stall", stop_ik)
+    finally:
+        if "pid" in stopped:
+            try:
+                os.kill(stopped["pid"], signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+    assert res.status in ("aborted", "incomplete"), (res.status, res.reason)
+    assert not res.ok
+    assert "q_r" in res.reason, res.reason
+    s = res.summary
+    assert s["status"] == res.status and s["samples"] < res.n, s
+
+
+def test_foreign_malformed_joint_states_do_not_break_the_trial(request, ns, tmp_path):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = Node("intruder", namespace=ns, context=ctx, start_parameter_services=False)
+    pub = node.create_publisher(JointState, T.JOINT_STATES.ros_name, T.JOINT_STATES.qos)
+    sent = {}
+
+    def inject(g, runner):
+        k0 = _wait_e(runner, 600)
+        msg = JointState()
+        msg.name = list(T.JOINT_NAMES)
+        msg.position = [float("nan")] * 3
+        msg.velocity = [0.0] * 3
+        msg.effort = [0.0] * 3
+        k_far = k0 + 1_000_000
+        msg.header.stamp.sec, msg.header.stamp.nanosec = k_far // 1000, (k_far % 1000) * 10**6
+        for _ in range(50):
+            pub.publish(msg)
+            time.sleep(0.002)
+        sent["k"] = k_far
+
+    try:
+        res, runner = _run(request, ns, tmp_path, "inject", inject)
+    finally:
+        node.destroy_node()
+        ctx.try_shutdown()
+    assert sent, "nothing injected"
+    assert res.status == "finished", res.reason
+    ign = res.meta.get("runner_ignored", {}).get(T.JOINT_STATES.name, {})
+    assert ign.get("future", 0) >= 1, res.meta
+    assert res.summary["complete"] is True, res.summary
+    td = analysis.load_bag(res.bag, res.k0, res.n)
+    assert td.seen["/e"].all() and td.seen["/tau"].all()
