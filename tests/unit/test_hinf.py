@@ -1,5 +1,6 @@
 """H∞ joint controllers (SPEC §4.2): stored controllers, margins, re-derivation, sign, config errors."""
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -14,6 +15,11 @@ Ts = hinf.Ts
 @pytest.fixture(scope="module")
 def stored():
     return hinf.load_controllers()
+
+
+@pytest.fixture(scope="module")
+def results():
+    return hinf.load_results()
 
 
 @pytest.fixture(scope="module")
@@ -179,12 +185,74 @@ def test_stored_results_match_stored_matrices(stored):
 
 
 @pytest.mark.parametrize("joint", hinf.JOINTS)
-def test_rederive_reproduces_stored_frequency_response(stored, designs, joint):
+def test_rederive_reproduces_stored_design(stored, results, designs, joint):
+    # the properties a user relies on (order, gamma, stability, crossover, margins nominal
+    # and worst case, closed-loop S/T), within hinf.CHECK_TOLERANCES (their comment gives
+    # the spread measured over BLAS kernels) - not the realisation or the controller's FRF
     d = designs[joint]
-    assert hinf.frf_mismatch(stored[joint - 1], d.controller) < 1e-3
-    assert d.order == stored[joint - 1][0].shape[0]
+    items = hinf.compare_design(d, stored[joint - 1], results[joint])
+    assert {"order", "gamma", "gamma_opt", "fc_hz", "pm_deg", "gm_db", "modulus_margin"} <= {
+        it.name for it in items}
+    assert any(it.name.startswith("closed-loop S/T") for it in items)
+    assert (joint == 1) == any(it.name.startswith("worst_case.") for it in items)
+    bad = [str(it) for it in items if not it.ok]
+    assert not bad, f"joint {joint}: " + "; ".join(bad)
     assert d.gamma >= d.gamma_opt
-    assert d.gamma_achieved <= d.gamma * (1 + 1e-9)
+    # the central controller's bound holds up to the round-off slack of its low-frequency part
+    assert d.gamma_achieved <= d.gamma * (1 + hinf._NORM_SLACK)
+
+
+def _generalized_plant(joint, settings):
+    model, weights = settings[joint]
+    G = hinf.design_model(joint, model, flexible=model.synth_flex)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return hinf.generalized_plant(G, *hinf.make_weights(weights), weights.wd)
+
+
+@pytest.mark.parametrize("joint", [1, 2])
+def test_admissibility_is_monotone_around_gamma_opt(designs, settings, joint):
+    # the bisection's test must not flip at random just above gamma_opt (a strict
+    # norm < gamma test did, differently on each BLAS kernel, between gamma_opt and
+    # +3 %): above the stability edge every gamma is admissible, below none is
+    P = _generalized_plant(joint, settings)
+    g_opt = designs[joint].gamma_opt
+    for x in (-3e-2, -1e-2, -1e-3, -1e-4):
+        assert hinf._central(P, g_opt * (1 + x), 1, 1) is None, x
+    for x in np.geomspace(1e-5, 0.1, 25):
+        res = hinf._central(P, g_opt * (1 + x), 1, 1)
+        assert res is not None, x
+        assert res[1] < g_opt * (1 + x) * (1 + hinf._NORM_SLACK)
+
+
+@pytest.mark.parametrize("joint", hinf.JOINTS)
+def test_reduction_order_is_not_at_the_tolerance_edge(designs, joint):
+    # the chosen order's error is well inside reduce_tol and every lower order's well
+    # outside, so round-off of another machine cannot change the order
+    d = designs[joint]
+    tol = d.weights.reduce_tol
+    orders = [o for o, _ in d.reduce_errors]
+    assert orders == list(range(1, d.order + 1))
+    *lower, (order, err) = d.reduce_errors
+    assert order == d.order and err < tol / 2
+    for o, e in lower:
+        assert e is None or e > 2 * tol, (o, e)
+
+
+def test_check_flags_a_small_design_change(stored, results, designs, settings):
+    # the tolerances are tight enough to see a material change: gamma 0.05 % higher, or
+    # a loop gain 1 % higher, is flagged by several properties
+    m, w = settings[2]
+    d = hinf.synthesize(2, dataclasses.replace(w, gamma_rel=w.gamma_rel * 1.0005), m)
+    bad = {it.name for it in hinf.compare_design(d, stored[1], results[2]) if not it.ok}
+    assert {"gamma", "pm_deg"} <= bad and any(n.startswith("closed-loop S/T") for n in bad)
+    for j in (1, 2):
+        A, B, C, D = stored[j - 1]
+        louder = (A, B, 1.01 * C, 1.01 * D)
+        bad = {it.name for it in hinf.compare_design(designs[j], louder, results[j]) if not it.ok}
+        assert "gm_db" in bad and any(n.startswith("closed-loop S/T") for n in bad), (j, bad)
+    # and the same design passes (the test of the comparison itself)
+    assert all(it.ok for it in hinf.compare_design(designs[2], stored[1], results[2]))
 
 
 @pytest.mark.parametrize("joint", hinf.JOINTS)
@@ -342,16 +410,22 @@ def test_bad_settings_name_the_key(tmp_path):
 
 # ----------------------------------------------------------------------------- the command
 
-def test_cli_writes_a_loadable_config(tmp_path, stored, capsys):
+def test_cli_writes_a_loadable_config(tmp_path, designs, capsys):
     out = tmp_path / "hinf_out.yaml"
     assert hinf_design.main(["--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "gamma" in text and "PM[deg]" in text and "worst of 15 postures" in text
-    fresh = hinf.load_controllers(out)
-    for a, b in zip(fresh, stored):
-        assert hinf.frf_mismatch(a, b) < 1e-3
-    # --check against the file just written: matches
+    fresh, fresh_results = hinf.load_controllers(out), hinf.load_results(out)
+    for j in hinf.JOINTS:  # the written design is the synthesised one (and so the stored one)
+        items = hinf.compare_design(designs[j], fresh[j - 1], fresh_results[j])
+        assert all(it.ok for it in items), [str(it) for it in items if not it.ok]
+        assert fresh_results[j]["order"] == fresh[j - 1][0].shape[0]
+    # --check against the file just written: matches, says so per joint
     assert hinf_design.main(["--config", str(out), "--check"]) == 0
+    text = capsys.readouterr().out
+    for j in hinf.JOINTS:
+        assert f"check joint {j}: " in text and "DIFFERS" not in text
+    assert "check MIMO, stored controllers: 0/576" in text
 
 
 def test_cli_check_detects_a_changed_controller(tmp_path, capsys):
@@ -362,7 +436,11 @@ def test_cli_check_detects_a_changed_controller(tmp_path, capsys):
     path = tmp_path / "changed.yaml"
     path.write_text(yaml.safe_dump(data))
     assert hinf_design.main(["--config", str(path), "--check"]) == 3
-    assert "joint 3" in capsys.readouterr().out
+    cap = capsys.readouterr()
+    differs = [line for line in cap.out.splitlines() if line.endswith("DIFFERS")]
+    assert differs and all(line.startswith("check joint 3: ") for line in differs)
+    assert any("closed-loop S/T" in line for line in differs)
+    assert "differs from the re-derived one" in cap.err and "joint 3" in cap.err
 
 
 def test_cli_synthesis_failure_exit_1(tmp_path, capsys):

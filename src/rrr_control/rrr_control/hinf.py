@@ -9,11 +9,13 @@ in joint 1, the torsional base mode. Per joint this module
    Padé approximation of the delay, times (joint 1) the two-mass flexibility;
 2. synthesises a mixed-sensitivity H∞ controller (:func:`synthesize`): W1 on S, W2 on
    KS, W3 on T (python-control's ``augw`` structure) plus an input-disturbance channel
-   of weight ``wd`` (it also bounds the plant-input sensitivity G·S; see below), with
-   slycot's SB10AD for the optimal γ and SB10FD for the central controller at
-   γ = gamma_rel·γ_opt;
+   of weight ``wd`` (it also bounds the plant-input sensitivity G·S; see below): γ_opt
+   by bisection as the smallest γ whose slycot SB10FD central controller stabilises the
+   loop (:func:`_central`; a test that is sharp on every machine), then SB10FD's central
+   controller at γ = gamma_rel·γ_opt;
 3. reduces it by balanced truncation (``control.balred``) to the lowest order whose
-   discrete frequency response stays within ``reduce_tol`` of the full one;
+   discrete frequency response stays within ``reduce_tol`` of the full one (the errors
+   of the orders tried are kept, so that tests can check the choice has margin);
 4. discretises it with Tustin at Ts = 1 ms, and evaluates the DISCRETE loop
    L = P_d K_d with P_d = ZOH(1/s² · flex) · z^-2 (the two-sample delay, exact), which
    is what the margins refer to.
@@ -29,7 +31,9 @@ L = P K, S = 1/(1 + L) — exactly what :class:`rrr_control.feedback.DiscreteSIS
 
 The stored controllers live in ``config/hinf.yaml`` (per joint: the settings used, the
 results and the discrete A, B, C, D). :func:`load_controllers` returns them for
-``DiscreteSISO``; ``rrr-hinf-design`` (:mod:`rrr_control.hinf_design`) re-derives them.
+``DiscreteSISO``; ``rrr-hinf-design`` (:mod:`rrr_control.hinf_design`) re-derives them,
+and :func:`compare_design` compares a re-derived design with a stored one by its loop
+properties within :data:`CHECK_TOLERANCES` (``--check``, the tests).
 """
 from __future__ import annotations
 
@@ -555,6 +559,8 @@ class HinfDesign:
     gamma: the γ bound of the central controller (gamma_rel·gamma_opt); gamma_opt:
     the optimal γ; gamma_achieved: ‖T_zw‖∞ with the full-order continuous controller;
     order_full/order: before/after reduction; K_full/K_reduced: continuous controllers;
+    reduce_errors: (order, relative FRF error or None) of the truncations tried, see
+    :func:`reduce_controller`;
     metrics: :func:`loop_metrics` of the nominal discrete loop with the delay; robust:
     :func:`worst_case` over the posture family (joint 1) or None.
     """
@@ -575,6 +581,7 @@ class HinfDesign:
     robust: dict | None
     K_full: Any = None
     K_reduced: Any = None
+    reduce_errors: list = field(default_factory=list)
 
     @property
     def controller(self):
@@ -605,11 +612,33 @@ def _closed_loop(P, K, nmeas: int, ncon: int):
     return Acl, Bcl, Ccl, Dcl
 
 
-def _central(P, gamma: float, nmeas: int, ncon: int):
-    """SB10FD's central controller at gamma, or None if gamma is not achieved by it.
+#: relative slack of the ‖T_zw‖∞ < γ part of the admissibility test (:func:`_central`).
+#: The central controller's gain below ~0.1 rad/s is set by near-cancelling pole/zero
+#: pairs at W1's slow poles (ω_i·1e-3 and the double pole ω_b·√a_s), and W1·G·S·wd at DC
+#: is one of the two active peaks of T_zw. Round-off there differs between BLAS kernels and
+#: moves the achieved norm: measured over the OpenBLAS kernels Haswell, Sandybridge,
+#: Nehalem, Prescott and 100 γ from γ_opt to +10 %, ‖T_zw‖∞ exceeded γ by up to 5.2e-3
+#: (relative), at isolated γ and mostly within 3e-4 of γ_opt, where the true gap is ~0. A
+#: strict norm < γ therefore flipped at random just above γ_opt and the bisection ended
+#: anywhere in a band of ±0.4 % (docs/hinf.md). 2e-2 is 4x the measured excess; the slack
+#: only guards against a stabilising controller that misses γ grossly.
+_NORM_SLACK = 2e-2
+#: relative resolution of the γ_opt bisection. The stability test is exact to ~1e-6
+#: relative around γ_opt (measured: right on all four kernels at ±1e-6, wrong on some at
+#: ±1e-7), so γ_opt is reproducible to ~2e-6 even if a bisection step falls inside that band.
+_GAMMA_RTOL = 1e-6
 
-    Admissible here means: SB10FD solves, the closed loop is internally stable and its
-    H-infinity norm is below gamma (SB10FD alone does not check all of that).
+
+def _central(P, gamma: float, nmeas: int, ncon: int):
+    """SB10FD's central controller at gamma: (K, ‖T_zw‖∞), or None if not admissible.
+
+    Admissible here means: SB10FD solves, the closed loop is internally stable, and its
+    H-infinity norm is below gamma·(1 + _NORM_SLACK). The decisive part is stability: as
+    γ falls through γ_opt, a pole of the central controller runs through infinity (the
+    coupling condition ρ(X∞Y∞) < γ² fails) and the closed loop gets a pole at +2·10³ rad/s
+    (γ_opt − 1 %) to +10⁹ rad/s (γ_opt − 1e-7), a transition that is the same on every
+    machine to ~1e-6 relative (see _GAMMA_RTOL). The norm test alone is not: it reaches
+    equality at γ_opt, and the achieved norm carries round-off (see _NORM_SLACK).
     """
     from slycot import sb10fd
 
@@ -620,10 +649,10 @@ def _central(P, gamma: float, nmeas: int, ncon: int):
         return None
     K = _ct().ss(Ak, Bk, Ck, Dk)
     Acl, Bcl, Ccl, Dcl = _closed_loop(P, K, nmeas, ncon)
-    if np.max(np.linalg.eigvals(Acl).real) >= 0:
+    if not np.all(np.isfinite(Acl)) or np.max(np.linalg.eigvals(Acl).real) >= 0:
         return None
     norm = _hinf_norm(Acl, Bcl, Ccl, Dcl)
-    return (K, norm) if norm < gamma else None
+    return (K, norm) if norm < gamma * (1.0 + _NORM_SLACK) else None
 
 
 def _hinf_norm(A, B, C, D) -> float:
@@ -633,8 +662,12 @@ def _hinf_norm(A, B, C, D) -> float:
     return float(ab13dd("C", "I", "N", "D", n, m, p, A, np.eye(n), B, C, D)[0])
 
 
-def _hinf_central(P, nmeas: int, ncon: int, gamma_rel: float, rtol: float = 1e-4):
-    """(K, gamma, gamma_opt, achieved norm): bisection for γ_opt, central controller at γ."""
+def _hinf_central(P, nmeas: int, ncon: int, gamma_rel: float, rtol: float = _GAMMA_RTOL):
+    """(K, gamma, gamma_opt, achieved norm): bisection for γ_opt, central controller at γ.
+
+    γ_opt is the smallest γ (to ``rtol``) at which :func:`_central` is admissible, i.e.
+    the central controller stabilises. The controller is SB10FD's at γ = gamma_rel·γ_opt.
+    """
     hi = 1.0
     while _central(P, hi, nmeas, ncon) is None:
         hi *= 2.0
@@ -655,8 +688,16 @@ def _hinf_central(P, nmeas: int, ncon: int, gamma_rel: float, rtol: float = 1e-4
     return res[0], gamma, gamma_opt, res[1]
 
 
-def reduce_controller(K, tol: float):
-    """Lowest-order balanced truncation of K whose discrete FRF is within ``tol`` of K's."""
+def reduce_controller(K, tol: float, *, errors: list | None = None):
+    """Lowest-order balanced truncation of K whose discrete FRF is within ``tol`` of K's.
+
+    The error is the maximum relative deviation of the Tustin discretisations on 800
+    points, 0.01 Hz .. Nyquist. ``errors`` (optional list) receives (order, error) of every
+    order tried, lowest first, up to the chosen one (error None: balred failed or the
+    truncation is unstable); :func:`synthesize` keeps them in ``HinfDesign.reduce_errors``
+    and the tests check that the chosen order is not at the edge of ``tol``, so that
+    another machine's round-off cannot flip the choice.
+    """
     ct = _ct()
     if tol <= 0 or K.nstates <= 1:
         return K
@@ -668,10 +709,14 @@ def reduce_controller(K, tol: float):
                 warnings.simplefilter("ignore")
                 Kr = ct.balred(K, order)
         except Exception:
+            Kr = None
+        if Kr is None or np.any(Kr.poles().real >= 0):
+            if errors is not None:
+                errors.append((order, None))
             continue
-        if np.any(Kr.poles().real >= 0):
-            continue
-        err = np.max(np.abs(dfreq(ct.c2d(Kr, Ts, "tustin"), f) - ref) / np.abs(ref))
+        err = float(np.max(np.abs(dfreq(ct.c2d(Kr, Ts, "tustin"), f) - ref) / np.abs(ref)))
+        if errors is not None:
+            errors.append((order, err))
         if err < tol:
             return Kr
     return K
@@ -710,7 +755,8 @@ def synthesize(joint: int, weights: Weights | dict | None = None,
         pole = K.poles()[np.argmax(K.poles().real)]
         raise HinfError(f"joint {joint}: the H-infinity controller is unstable (pole {pole:.4g});"
                         " balanced reduction and Tustin need a stable controller")
-    Kr = reduce_controller(K, weights.reduce_tol)
+    reduce_errors: list = []
+    Kr = reduce_controller(K, weights.reduce_tol, errors=reduce_errors)
     Kd = ct.c2d(Kr, Ts, "tustin")
     nominal, robust = analyse(joint, Kd, model)
     return HinfDesign(joint=joint, model=model, weights=weights,
@@ -718,7 +764,8 @@ def synthesize(joint: int, weights: Weights | dict | None = None,
                       C=np.asarray(Kd.C, float).reshape(-1), D=float(np.asarray(Kd.D).item()),
                       gamma=float(gamma), gamma_opt=float(gamma_opt),
                       gamma_achieved=gamma_achieved, order_full=K.nstates, order=Kr.nstates,
-                      metrics=nominal, robust=robust, K_full=K, K_reduced=Kr)
+                      metrics=nominal, robust=robust, K_full=K, K_reduced=Kr,
+                      reduce_errors=reduce_errors)
 
 
 def check_design(d: HinfDesign) -> list[str]:
@@ -916,7 +963,10 @@ def design_all(settings: dict[int, tuple[Model, Weights]] | None = None) -> list
 
 
 def frf_mismatch(ctl_a, ctl_b, f_hz: np.ndarray | None = None) -> float:
-    """Max relative difference of two discrete (A, B, C, D) controllers' frequency responses."""
+    """Max relative difference of two discrete (A, B, C, D) controllers' frequency responses.
+
+    A diagnostic, not a re-derivation check: the controllers' own FRF carries the
+    synthesis' round-off (see :data:`CHECK_TOLERANCES`, :func:`compare_design`)."""
     ct = _ct()
     f = freq_grid(800) if f_hz is None else f_hz
     resp = []
@@ -924,3 +974,162 @@ def frf_mismatch(ctl_a, ctl_b, f_hz: np.ndarray | None = None) -> float:
         n = np.atleast_2d(A).shape[0]
         resp.append(dfreq(ct.ss(A, np.reshape(B, (n, 1)), np.reshape(C, (1, n)), [[D]], Ts), f))
     return float(np.max(np.abs(resp[0] - resp[1]) / np.abs(resp[1])))
+
+
+# --------------------------------------------------------------------------- re-derivation check
+
+#: How far a re-derived design may be from the stored one (``rrr-hinf-design --check`` and
+#: tests/unit/test_hinf.py). Not compared: the controller's realisation (A, B, C, D) or its
+#: FRF, which carry the synthesis' round-off at very low frequency (see _NORM_SLACK) and
+#: say little about the loop. Compared: what a user relies on, see :func:`compare_design`.
+#:
+#: Measured spread of the re-derivation, OpenBLAS kernels Haswell (this machine's default),
+#: Sandybridge, Nehalem, Prescott, 1 and 2 threads, against the packaged hinf.yaml
+#: (docs/hinf.md, "Re-deriving"): γ and γ_opt bit-identical; fc 5e-8 relative; PM 4e-7°;
+#: GM 1.6e-6 dB; modulus margin 1.2e-8; closed-loop S/T 5.7e-5 (joints 2, 3), 6.3e-7
+#: (joint 1); order identical. Worse case than measured: a bisection step inside the noise
+#: band of the stability test moves γ_opt by up to ~2e-6 relative, which moves the worst-case
+#: PM by ~1e-3°, the modulus margins by ~1.2e-5 and S/T by ~4e-5. Each tolerance is at least
+#: 8x that and 35x the measured spread; together they still flag gamma_rel 1.05 -> 1.0505
+#: (γ +0.05 %: S/T 9e-3, worst-case PM 0.2°) and a loop gain of +1 % (S/T 1.5e-2, GM
+#: 0.09 dB), both tested.
+CHECK_TOLERANCES = {
+    "gamma": 1e-4,           # relative, γ and γ_opt
+    "fc_hz": 1e-4,           # relative, first gain crossover
+    "pm_deg": 0.01,          # absolute [deg], nominal and worst case over the family
+    "gm_db": 0.01,           # absolute [dB], gain increase and decrease, nominal and worst case
+    "modulus_margin": 1e-4,  # absolute, 1/max|S|, nominal and worst case
+    "closed_loop": 2e-3,     # max relative change of S or T, see closed_loop_mismatch
+}
+
+
+@dataclass
+class CheckItem:
+    """One property compared by :func:`compare_design`.
+
+    For a difference: ``diff`` = |derived − stored| (divided by |stored| if ``relative``),
+    ``ok`` when it is within ``tol``. For a bound (``bound``): ``diff`` is the value that
+    must stay within ``tol`` (the spectral radius: below 1; the closed-loop S/T mismatch,
+    which has no stored value: ``stored`` None).
+    """
+
+    name: str
+    stored: float | None
+    derived: float
+    diff: float
+    tol: float
+    ok: bool
+    relative: bool = False
+    bound: bool = False
+
+    def __str__(self) -> str:
+        flag = "" if self.ok else " DIFFERS"
+        if self.stored is None:
+            return f"{self.name}: {self.diff:.2g} (tolerance {self.tol:g}){flag}"
+        if self.bound:
+            return (f"{self.name}: stored {self.stored:.6g}, re-derived {self.derived:.6g} "
+                    f"(both must be below {self.tol:g}){flag}")
+        kind = "relative " if self.relative else ""
+        return (f"{self.name}: stored {self.stored:.6g}, re-derived {self.derived:.6g}, "
+                f"{kind}difference {self.diff:.2g} (tolerance {self.tol:g}){flag}")
+
+
+def _plant_frfs(joint: int, model: Model, n_grid: int = _N_GRID) -> list[np.ndarray]:
+    """Discrete plant FRFs on ``freq_grid(n_grid)``: nominal, then the posture family."""
+    out = []
+    for kw in [{}] + family(joint, model):
+        flex = None
+        if model.flex_hz is not None:
+            flex = (model.flex_hz, model.flex_ratio, model.flex_zeta, kw.get("ratio"),
+                    kw.get("damping_scale", 1.0))
+        out.append(_plant_frf(flex, model.delay_samples, n_grid))
+    return out
+
+
+def _ctl_ss(ctl):
+    A, B, C, D = ctl
+    n = np.atleast_2d(A).shape[0]
+    return _ct().ss(np.atleast_2d(A), np.reshape(B, (n, 1)), np.reshape(C, (1, n)),
+                    [[float(D)]], Ts)
+
+
+def closed_loop_mismatch(joint: int, ctl_a, ctl_b, model: Model | None = None) -> float:
+    """How far controller a's closed loops are from controller b's (both (A, B, C, D)).
+
+    Max over the nominal plant and the posture family and over 0.01 Hz .. Nyquist of
+    |S_a − S_b| / min(|S_b|, |T_b|). As S + T = 1, |ΔS| = |ΔT|, so this is the relative
+    change of S where |S| < |T| (below the crossover: disturbance rejection, tracking) and
+    of T where |T| < |S| (above: noise, roll-off over the torsion mode).
+    """
+    model, _ = _settings_for(joint, model)
+    f = freq_grid()
+    Ka, Kb = dfreq(_ctl_ss(ctl_a), f), dfreq(_ctl_ss(ctl_b), f)
+    worst = 0.0
+    for Pf in _plant_frfs(joint, model, f.size):
+        Sa, Sb = 1.0 / (1.0 + Pf * Ka), 1.0 / (1.0 + Pf * Kb)
+        rel = np.abs(Sa - Sb) / np.minimum(np.abs(Sb), np.abs(1.0 - Sb))
+        worst = max(worst, float(np.max(rel)))
+    return worst
+
+
+def _item(name, stored, derived, tol, relative=False) -> CheckItem:
+    stored, derived = float(stored), float(derived)
+    if stored == derived:  # also both inf (no phase crossover)
+        diff = 0.0
+    elif not (math.isfinite(stored) and math.isfinite(derived)):
+        diff = math.inf
+    else:
+        diff = abs(derived - stored) / (abs(stored) if relative else 1.0)
+    return CheckItem(name, stored, derived, diff, tol, bool(diff <= tol), relative)
+
+
+def compare_design(d: HinfDesign, stored_ctl, stored_result: dict | None = None,
+                   tolerances: dict | None = None) -> list[CheckItem]:
+    """Compare a re-derived design with a stored controller (A, B, C, D) and its stored
+    ``result`` block (for γ; None or {} skips γ), property by property.
+
+    Items: the order (equal); γ and γ_opt (relative); stability of the stored controller's
+    nominal and family loops; first gain crossover (relative); phase margin, gain margins
+    up and down, modulus margin (absolute), nominal and, for joint 1, the worst case over
+    the posture family; the closed-loop S/T mismatch (:func:`closed_loop_mismatch`).
+    Tolerances: ``tolerances`` over :data:`CHECK_TOLERANCES`. The margins of the stored
+    controller are computed from its matrices here, not read from the result block.
+    """
+    tol = {**CHECK_TOLERANCES, **(tolerances or {})}
+    j = d.joint
+    stored_order = np.atleast_2d(stored_ctl[0]).shape[0]
+    items = [CheckItem("order", stored_order, d.order, abs(d.order - stored_order), 0,
+                       d.order == stored_order)]
+    res = stored_result or {}
+    for key in ("gamma", "gamma_opt"):
+        if _is_num(res.get(key)):
+            items.append(_item(key, res[key], getattr(d, key), tol["gamma"], relative=True))
+    nominal, robust = analyse(j, _ctl_ss(stored_ctl), d.model)
+    rho = max(nominal["rho"], robust["rho"] if robust else 0.0)
+    rho_d = max(d.metrics["rho"], d.robust["rho"] if d.robust else 0.0)
+    items.append(CheckItem("spectral radius (closed loop, nominal and family)", rho, rho_d,
+                           max(rho, rho_d), 1.0, rho < 1.0 and rho_d < 1.0, bound=True))
+    items.append(_item("fc_hz", nominal["fc_hz"], d.metrics["fc_hz"], tol["fc_hz"],
+                       relative=True))
+    for key, tkey in (("pm_deg", "pm_deg"), ("gm_db", "gm_db"), ("gm_low_db", "gm_db"),
+                      ("modulus_margin", "modulus_margin")):
+        items.append(_item(key, nominal[key], d.metrics[key], tol[tkey]))
+    if robust is not None and d.robust is not None:
+        for key, tkey in (("pm_deg", "pm_deg"), ("gm_db", "gm_db"),
+                          ("modulus_margin", "modulus_margin")):
+            items.append(_item(f"worst_case.{key}", robust[key], d.robust[key], tol[tkey]))
+    cl = closed_loop_mismatch(j, d.controller, stored_ctl, d.model)
+    items.append(CheckItem("closed-loop S/T (max relative change of S or T)", None, cl, cl,
+                           tol["closed_loop"], cl <= tol["closed_loop"], bound=True))
+    return items
+
+
+def load_results(path=None) -> dict[int, dict]:
+    """Per joint the stored ``result`` block of hinf.yaml ({} where a joint has none)."""
+    path, data = _read_yaml(path)
+    out = {}
+    for j in JOINTS:
+        entry = data.get(f"joint{j}")
+        res = entry.get("result") if isinstance(entry, dict) else None
+        out[j] = res if isinstance(res, dict) else {}
+    return out

@@ -8,14 +8,20 @@ packaged config/hinf.yaml; joints or keys it lacks take the defaults of
 and the margins of the discrete loop with the two-sample delay (and the source's PD on
 the same loops for comparison), and writes the YAML to ``--out`` (default
 out/hinf.yaml) or, with ``--write-config``, over the packaged file. ``--check`` writes
-nothing and compares the re-derived controllers with the ones stored in the config.
+nothing and compares the re-derived design with the one stored in the config, by the
+properties a user relies on (:func:`rrr_control.hinf.compare_design`: order, γ, stability,
+crossover, margins, closed-loop S/T, within :data:`rrr_control.hinf.CHECK_TOLERANCES`),
+and runs the MIMO check below on the stored controllers too. The controllers' matrices
+and FRFs are not compared: round-off of another machine changes them without changing
+the loop.
 
 A MIMO check on rrr_sim's linearised arm (all couplings and the torsion mode, 576
 postures) follows the table; the three controllers must keep every posture stable.
 
 Exit codes: 0 ok; 1 synthesis failed or a loop is unstable (message names the joint and
 the reason, or the MIMO check); 2 bad arguments or unreadable/invalid config; 3 ``--check`` found a stored
-controller that differs from the re-derived one.
+design that differs from the re-derived one beyond a tolerance, or a stored controller
+that leaves a posture of the MIMO check unstable.
 """
 from __future__ import annotations
 
@@ -24,9 +30,6 @@ import math
 import sys
 import time
 from pathlib import Path
-
-#: relative frequency-response difference above which --check reports a mismatch
-CHECK_TOL = 1e-3
 
 
 def _fmt(v, spec):
@@ -97,6 +100,48 @@ def plant_check_report(controllers) -> tuple[str, int | None]:
             "postures (0, q2, q3) [deg], 15 deg grid):\n" + "\n".join(rows)), nominal_bad
 
 
+def _check(prog: str, config, designs) -> int:
+    """--check: the stored design against the re-derived one (exit 0, 2 or 3)."""
+    from rrr_control import hinf
+
+    try:
+        stored = hinf.load_controllers(config)
+        results = hinf.load_results(config)
+    except hinf.HinfError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 2
+    bad = []
+    for d, ctl in zip(designs, stored):
+        items = hinf.compare_design(d, ctl, results[d.joint])
+        differ = [it for it in items if not it.ok]
+        if not differ:
+            closest = max((it for it in items if it.tol > 0 and not it.name.startswith("spectral")),
+                          key=lambda it: it.diff / it.tol)
+            print(f"check joint {d.joint}: all {len(items)} properties of the stored design "
+                  f"within tolerance (closest to its tolerance: {closest})")
+        else:
+            print(f"check joint {d.joint}: {len(differ)} of {len(items)} properties of the stored "
+                  "design out of tolerance:")
+        for it in differ:
+            print(f"check joint {d.joint}: {it}")
+            bad.append(f"joint {d.joint} {it.name.split(' (')[0]}")
+    try:
+        mimo = hinf.plant_check(stored)
+    except hinf.HinfError as exc:
+        print(f"check MIMO, stored controllers: skipped: {exc}")
+    else:
+        print(f"check MIMO, stored controllers: {mimo['unstable']}/{mimo['n']} postures "
+              f"unstable (worst radius {mimo['rho']:.4f} at {mimo['posture_deg']})")
+        if mimo["unstable"]:
+            bad.append(f"stored controllers: {mimo['unstable']} unstable postures")
+    if bad:
+        print(f"{prog}: the stored design differs from the re-derived one ({', '.join(bad)}; "
+              "tolerances: rrr_control.hinf.CHECK_TOLERANCES); re-run with --write-config",
+              file=sys.stderr)
+        return 3
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="rrr-hinf-design", description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", type=Path, default=None,
@@ -151,23 +196,7 @@ def main(argv=None) -> int:
         return 1
 
     if args.check:
-        try:
-            stored = hinf.load_controllers(args.config)
-        except hinf.HinfError as exc:
-            print(f"{prog}: {exc}", file=sys.stderr)
-            return 2
-        worst = 0.0
-        for d, ctl in zip(designs, stored):
-            mismatch = hinf.frf_mismatch(ctl, d.controller)
-            worst = max(worst, mismatch)
-            status = "ok" if mismatch < CHECK_TOL else "DIFFERS"
-            print(f"check joint {d.joint}: stored vs re-derived frequency response, max relative "
-                  f"difference {mismatch:.2e} ({status})")
-        if worst >= CHECK_TOL:
-            print(f"{prog}: stored controllers differ from the re-derived ones (tolerance "
-                  f"{CHECK_TOL:g}); re-run with --write-config", file=sys.stderr)
-            return 3
-        return 0
+        return _check(prog, args.config, designs)
 
     out = hinf.default_config_path() if args.write_config else (args.out or Path("out/hinf.yaml"))
     try:
