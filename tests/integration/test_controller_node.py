@@ -8,9 +8,14 @@ angles (encoder.offset = home), so the homing offset is zero.
 
 Checked: the controller answers every sample for > 2 s of sim time (no plant timeouts),
 the error is small and equals, to round-off, the same loop computed offline with
-ControllerCore (the node adds nothing but transport); a NaN in /q_r is rejected and the
-loop goes on; a bad parameter exits 2 naming it; without a homing offset the controller
-refuses to drive (clear error, publishes nothing).
+ControllerCore (the node adds nothing but transport); a NaN in /q_r is rejected, the
+sample waits for its reference and then reports the ref_timeout fault (no other
+reference stands in); a /q_r stream that stops mid-trial is reported on
+/controller/status as a fault within reference_timeout + 0.5 s, and the arm is held at
+rest; a bad parameter (also tau_max above the motor limits) exits 2 naming it; without a
+homing offset the controller refuses to drive (clear error, publishes nothing); bad and
+foreign /joint_states (NaN, 1e6 samples ahead, wrong size, past) are rejected by the
+sample gate before they change anything and get no answer (in process).
 """
 from __future__ import annotations
 
@@ -61,8 +66,13 @@ def trajectory(n: int = N_TRAJ) -> np.ndarray:
 class Feeder:
     """Homing state, schedule, trial (latched) and /q_r paced by /joint_states."""
 
-    def __init__(self, ns: str, refs: np.ndarray, lead: int = LEAD, nan_at: int = -1):
+    def __init__(self, ns: str, refs: np.ndarray, lead: int = LEAD, nan_at: int = -1,
+                 stop_at: int | None = None):
+        """``stop_at``: publish no reference from this sample on (the stream stalls)."""
         self.refs, self.lead, self.nan_at = refs, lead, nan_at
+        self.stop_at = stop_at
+        self.t_js: dict[int, float] = {}       # wall time the first /joint_states k came
+        self.statuses: list[tuple[float, dict]] = []  # (wall time, /controller/status)
         self.ctx = Context()
         rclpy.init(context=self.ctx)
         self.node = Node("trial_feeder", namespace=ns, context=self.ctx,
@@ -81,7 +91,11 @@ class Feeder:
         self.lock = threading.Lock()
         self.sub = self.node.create_subscription(T.JOINT_STATES.type, T.JOINT_STATES.ros_name,
                                                  self._on_js, T.JOINT_STATES.qos)
-        self.node.hot_subscriptions = [self.sub]
+        self.sub_status = self.node.create_subscription(
+            CONTROLLER_STATUS.type, CONTROLLER_STATUS.ros_name,
+            lambda m: self.statuses.append((time.monotonic(), json.loads(m.data))),
+            Q.with_depth(CONTROLLER_STATUS.qos, 100))
+        self.node.hot_subscriptions = [self.sub, self.sub_status]
         self.thread = threading.Thread(target=spin, args=(self.node,), daemon=True)
         self.thread.start()
 
@@ -133,6 +147,8 @@ class Feeder:
     def publish_upto(self, j: int) -> None:
         with self.lock:
             j = min(j, len(self.refs) - 1)
+            if self.stop_at is not None:
+                j = min(j, self.stop_at - 1)
             for k in range(self.sent + 1, j + 1):
                 msg = self.q_r.pack(k, self.refs[k])
                 if k == self.nan_at:
@@ -142,8 +158,10 @@ class Feeder:
             self.sent = max(self.sent, j)
 
     def _on_js(self, msg) -> None:
+        k = stamp_to_k(msg.header.stamp)
+        self.t_js.setdefault(k, time.monotonic())
         if self.armed:  # not before the controller listens (/q_r is VOLATILE)
-            self.publish_upto(stamp_to_k(msg.header.stamp) + self.lead)
+            self.publish_upto(k + self.lead)
 
     def close(self) -> None:
         self.node.exit_code = 0
@@ -163,13 +181,13 @@ RECORDED = [T.E, T.TAU, T.CONTROLLER_STATE, CONTROLLER_STATUS]
 
 
 def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DONE, 0, 0, 0),
-              plant=None, timeout=120.0, plant_first=True, trial_n=N_TRAJ):
+              plant=None, timeout=120.0, plant_first=True, trial_n=N_TRAJ, stop_at=None):
     """``plant_first``: the plant starts first (it republishes sample 0 until a command
     comes, so the feeder can match its /joint_states before the loop runs: it paces /q_r
     on them); else the controller and the feeder's setup first (a plant that starts on
     its start_timeout without any command)."""
     refs = trajectory()
-    feeder = Feeder(nodes.ns, refs, nan_at=nan_at)
+    feeder = Feeder(nodes.ns, refs, nan_at=nan_at, stop_at=stop_at)
     plant_params = {"max_samples": n, "seed": 0, "plant_config": str(plant_config(nodes.dir)),
                     **(plant or {})}
     try:
@@ -198,7 +216,8 @@ def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DON
             "tau": [np.array(m.data) for m in rec.messages(T.TAU)],
             "state": {int(m.data[0]): np.array(m.data[1:]) for m in
                       rec.messages(T.CONTROLLER_STATE)},
-            "status": [json.loads(m.data) for m in rec.messages(CONTROLLER_STATUS)]}
+            "status": [json.loads(m.data) for m in rec.messages(CONTROLLER_STATUS)],
+            "feeder": feeder}
 
 
 def offline_errors(refs: np.ndarray, n: int, feedback: int = 0) -> np.ndarray:
@@ -245,8 +264,9 @@ def test_controller_tracks_the_plant_in_lockstep(nodes, feedback):
     ps = r["plant"].status()
     assert ps["samples"] == N and ps["timeouts"] == 0 and ps["rejected"] == 0, ps
     s = final_status(r["controller"])
-    assert s["samples"] == N + 1 and s["rejected"] == 0, s  # samples 0..N
+    assert s["samples"] == N + 1 and s["rejected_total"] == 0, s  # samples 0..N
     assert s["ref_missing"] == 0 and s["ref_timeouts"] == 0 and s["segments"] == 1
+    assert s["fault"] is None and s["faults"] == 0
     # the plant publishes samples 0..N (N steps): every one is answered
     assert sorted(r["e"]) == list(range(N + 1)), "an /e sample is missing"
     assert sorted(r["state"]) == list(range(N + 1))
@@ -268,20 +288,69 @@ def test_controller_tracks_the_plant_in_lockstep(nodes, feedback):
           f"publishing {t['compute']}")
 
 
-def test_nan_reference_is_rejected_and_the_loop_goes_on(nodes):
-    k_bad = 700
-    r = run_trial(nodes, n=1500, nan_at=k_bad)
+def _fault_checks(r, k_fault, timeout, n):
+    """The ref_timeout fault at k_fault: published at once, within timeout + 0.5 s of the
+    sample's arrival (and not before the timeout), kept in every later status; the plant
+    never timed out; /e complete (held at rest from k_fault on)."""
+    feeder = r["feeder"]
     ps = r["plant"].status()
-    assert ps["samples"] == 1500 and ps["timeouts"] == 0 and ps["rejected"] == 0, ps
+    assert ps["samples"] == n and ps["timeouts"] == 0 and ps["rejected"] == 0, ps
+    t_wait = feeder.t_js[k_fault]  # the sample that waits for its reference
+    faults = [(t, st) for t, st in feeder.statuses if st.get("fault")]
+    assert faults, [st for _, st in feeder.statuses]
+    t_fault, first = faults[0]
+    f = first["fault"]
+    assert f["kind"] == "ref_timeout" and f["k"] == k_fault and f["trial_id"] == 1, f
+    assert f"no q_r for sample {k_fault} within reference_timeout {timeout:g} s" in f["text"]
+    print(f"\nfault at sample {k_fault} reported {t_fault - t_wait:.3f} s after the sample came "
+          f"(reference_timeout {timeout:g} s)")
+    assert timeout - 0.1 <= t_fault - t_wait <= timeout + 0.5, (t_fault - t_wait, f)
+    assert first["faults"] == 1 and first["held"]
+    later = [st for t, st in feeder.statuses if t > t_fault]
+    assert later and all(st["fault"] == f for st in later), later[-1]
     s = final_status(r["controller"])
-    assert s["rejected_by_topic"][nodes.ns + "/q_r"] == 1 and s["rejected"] == 1
-    assert s["ref_missing"] == 1 and s["ref_timeouts"] == 0 and not s["held"]
+    assert s["fault"] == f and s["faults"] == 1 and s["ref_timeouts"] == 1 and s["held"]
+    assert sorted(r["e"]) == list(range(n + 1)), "an /e sample is missing"
+    return f, s
+
+
+def test_nan_reference_is_rejected_then_the_sample_waits_and_faults(nodes):
+    """No other reference stands in for a rejected one: the sample waits for it (up to
+    reference_timeout) and then the fault tells the runner to abort."""
+    k_bad, n, timeout = 700, 1500, 1.0
+    r = run_trial(nodes, n=n, nan_at=k_bad, controller={"reference_timeout": timeout},
+                  plant={"command_timeout": 5.0})
+    f, s = _fault_checks(r, k_bad, timeout, n)
+    assert s["rejected"]["q_r"] == {"nan": 1, "size": 0, "index": 0, "past": 0, "future": 0}
+    assert s["rejected_total"] == 1 and s["ref_missing"] == 1
+    assert f"its /q_r was rejected: {nodes.ns}/q_r: data[2] (q2) is NaN" in f["text"]
     log = r["controller"].log()
     assert f"rejected {nodes.ns}/q_r: data[2] (q2) is NaN" in log
-    assert f"q_r for sample {k_bad} was rejected: using the previous reference" in log
-    assert sorted(r["e"]) == list(range(1501))
-    E = np.array([r["e"][k] for k in range(1501)])
+    assert f"q_r for sample {k_bad} is lost (its /q_r was rejected" in log
+    # tracking up to the NaN, then held at the reference of k_bad - 1 (at rest)
+    E = np.array([r["e"][k] for k in range(k_bad)])
     assert np.all(np.sqrt((E**2).mean(axis=0)) < 3e-3)
+
+
+def test_stalled_reference_stream_is_a_fault_within_reference_timeout(nodes):
+    """/q_r stops mid-trial (as with ik_node stopped): /controller/status reports the
+    ref_timeout fault within reference_timeout (the shipped 2 s) + 0.5 s."""
+    stop_at, n = 1200, 1600
+    timeout = yaml.safe_load(CONFIG.read_text())["/**/controller_node"]["ros__parameters"][
+        "reference_timeout"]
+    assert timeout == 2.0
+    r = run_trial(nodes, n=n, stop_at=stop_at, plant={"command_timeout": 5.0})
+    f, s = _fault_checks(r, stop_at, timeout, n)
+    assert f"no reference arrived after sample {stop_at - 1}" in f["text"], f
+    assert s["rejected_total"] == 0 and s["ref_missing"] == 0
+    assert "must be aborted" in f["text"] and "trial 1" in f["text"]
+    # held at rest at the last reference position from the fault on
+    refs = r["refs"]
+    e_end = r["e"][n]
+    q_end = refs[stop_at - 1, :3] - e_end  # the arm's angle at the end
+    assert np.all(np.abs(refs[stop_at - 1, :3] - q_end) < 0.05)
+    st = r["state"]
+    assert np.all(np.abs(st[n][3:6]) < 0.05), st[n]  # at rest (qd_hat)
 
 
 def test_without_homing_offset_the_controller_refuses_to_drive(nodes):
@@ -308,6 +377,10 @@ def test_without_homing_offset_the_controller_refuses_to_drive(nodes):
     ({"model_params": "/nonexistent/p.yaml"}, "parameter 'model_params' = "
                                               "'/nonexistent/p.yaml'"),
     ({"refrence_timeout": 1.0}, "parameter 'refrence_timeout' is unknown to this node"),
+    ({"tau_max": [60.0, 45.0, 15.0]}, "parameter 'tau_max' of joint 2 (joint2) must not exceed "
+                                      "its motor limit 30 N·m (robot description "),
+    ({"tau_max": [60.0, 30.0, 15.5]}, "parameter 'tau_max' of joint 3 (joint3) must not exceed "
+                                      "its motor limit 15 N·m"),
 ])
 def test_bad_parameter_exits_2_naming_it(nodes, params, message):
     c = nodes.start("controller_node", params, config=str(CONFIG))
@@ -319,9 +392,10 @@ def test_bad_parameter_exits_2_naming_it(nodes, params, message):
     assert log.strip().splitlines()[-1].startswith("controller_node: ")
 
 
-def test_bad_joint_state_gets_the_previous_torque_in_process(ns):
-    """The node's handling of a bad /joint_states sample, its callback driven in-process
-    (the default rclpy context, this test's namespace)."""
+def test_bad_or_foreign_joint_states_are_rejected_first_and_get_no_answer_in_process(ns):
+    """The node's /joint_states path, its callback driven in-process (the default rclpy
+    context, this test's namespace): the sample gate rejects and counts before anything
+    changes; a rejected sample gets no /tau (not the previous torque)."""
     from rclpy.serialization import serialize_message
     from rrr_common.msgs import JointStatePacker
     from rrr_control.controller_node import ControllerNode
@@ -334,24 +408,50 @@ def test_bad_joint_state_gets_the_previous_torque_in_process(ns):
         core.set_homing(0, cc.DONE, np.zeros(3))
         core.add_schedule(0, cc.CONTROLLER)
         refs = trajectory()
-        for k in range(5):
+        for k in range(10):
             core.put_reference(k, refs[k])
-        pk = JointStatePacker()
-        node._on_js(serialize_message(pk.pack(0, HOME + 1e-3)))
-        node._on_js(serialize_message(pk.pack(1, HOME + 1e-3)))
-        tau1 = np.array(node.tau_raw.read(node.tau_bytes))
-        assert tau1[0] == 1 and core.n["samples"] == 2
-        node._on_js(serialize_message(pk.pack(2, [np.nan, 0.0, 0.0])))
-        tau2 = np.array(node.tau_raw.read(node.tau_bytes))
-        assert tau2[0] == 2 and np.array_equal(tau2[1:], tau1[1:]), "not the previous torque"
-        assert node.rejected[node.n_js] == 1 and core.n["bad_samples"] == 1
-        node._on_js(serialize_message(pk.pack(3, HOME + 1e-3)))
-        assert core.n["samples"] == 3 and core.n["gaps"] == 0
-        # a stamp off the 1 ms grid: k unreadable, nothing published, counted
-        off = pk.pack(4, HOME)
-        off.header.stamp.nanosec += 1
+        sent = []
+        node.pub_tau.publish = lambda b: sent.append(node.tau_raw.read(b)[0])
+
+        def js(k, q=HOME + 1e-3, n=None):
+            m = JointStatePacker().pack(k, q)
+            if n is not None:
+                m.position = list(m.position)[:n]
+            return serialize_message(m)
+
+        def counts():
+            return node.status()["rejected"]["joint_states"]
+
+        node._on_js(js(0))
+        node._on_js(js(1))
+        assert sent == [0, 1] and core.n["samples"] == 2 and core.k_last == 1
+        state = (core.k_last, core.n["samples"], core.tau.copy(), core.ct.est.q.copy())
+        far = 4654 + 1_000_000
+
+        def unchanged():
+            assert (core.k_last, core.n["samples"]) == state[:2]
+            np.testing.assert_array_equal(core.tau, state[2])
+            np.testing.assert_array_equal(core.ct.est.q, state[3])
+            assert sent == [0, 1], sent
+        # the tester's message: NaN, stamped 1e6 samples ahead; once, then 50 times
+        for _ in range(51):
+            node._on_js(js(far, [np.nan] * 3))
+        unchanged()
+        node._on_js(js(2, [0.0, np.nan, 0.0]))   # NaN in the current sample: no answer
+        node._on_js(js(far))                     # finite, far ahead
+        node._on_js(js(2, n=2))                  # wrong size
+        node._on_js(js(0))                       # the past
+        off = JointStatePacker().pack(2, HOME)
+        off.header.stamp.nanosec += 1            # off the 1 ms grid
         node._on_js(serialize_message(off))
-        assert node.rejected[node.n_js] == 2 and core.k_last == 3
+        unchanged()
+        assert counts() == {"nan": 52, "size": 1, "index": 1, "names": 0, "past": 1,
+                            "future": 1}, counts()
+        assert node.status()["rejected_total"] == 56 and core.n["gaps"] == 0
+        # and the stream goes on where it was
+        node._on_js(js(2))
+        assert sent == [0, 1, 2] and core.k_last == 2 and core.n["gaps"] == 0
+        assert node.status()["joint_states_gate"]["k"] == 2
     finally:
         if node is not None:
             node.destroy_node()

@@ -5,9 +5,11 @@
 - the schedule: without own_at_start nothing is published until [0, 1] arrives; an
   entry handing the arm to nobody stops /tau at its k_from (/homing/state stays done);
   gaining ownership again restarts homing, which finds the same offset;
-- a NaN in /joint_states or /homing_sensors is rejected (error naming topic and field)
-  and that sample is answered with the previous torque (a fake plant in this process);
-- a bad parameter exits with code 2 naming it.
+- a NaN in /joint_states or /homing_sensors, and foreign messages (NaN stamped 1e6
+  samples ahead, repeated; far-future, past, wrong-size ones) are rejected by the sample
+  gate (error naming topic and field, counted per reason) before they change anything:
+  that sample gets no /tau, the sample index does not move (a fake plant in this process);
+- a bad parameter (also tau_max above the motor limits) exits with code 2 naming it.
 """
 from __future__ import annotations
 
@@ -129,7 +131,7 @@ def test_plant_and_homing_reach_done_in_lockstep_and_calibrate(nodes, tmp_path):
         assert np.all(np.abs(wrap(true[k] - HOME)) < 1e-5), (k, wrap(true[k] - HOME))
     assert "phase done at sample" in h.log()
     h.stop()
-    assert h.status()["owned"] == n + 1 and h.status()["rejected"] == 0, h.status()
+    assert h.status()["owned"] == n + 1 and h.status()["rejected_total"] == 0, h.status()
 
 
 def test_schedule_hands_over_and_regaining_ownership_restarts(nodes):
@@ -178,10 +180,14 @@ def test_schedule_hands_over_and_regaining_ownership_restarts(nodes):
 
 class FakePlant:
     """Lock-step plant stand-in: publishes /joint_states and /homing_sensors of sample k,
-    waits for /tau k, then k+1; ``nan_js``/``nan_hs``: samples with a NaN field."""
+    waits for /tau k, then k+1; ``nan_js``/``nan_hs``: samples with a NaN field, which
+    must get no /tau (the plant steps on after ``skip_wait`` s, as after its timeout);
+    ``inject``: {k: fn(fake)} called before sample k is published (foreign messages)."""
 
-    def __init__(self, ns: str, nan_js: int, nan_hs: int):
+    def __init__(self, ns: str, nan_js: int, nan_hs: int, inject=None, skip_wait: float = 0.5):
         self.nan_js, self.nan_hs = nan_js, nan_hs
+        self.inject = inject or {}
+        self.skip_wait = skip_wait
         self.ctx = Context()
         rclpy.init(context=self.ctx)
         self.node = Node("fake_plant", namespace=ns, context=self.ctx,
@@ -192,6 +198,7 @@ class FakePlant:
         self.pub_hs = mk(T.HOMING_SENSORS.type, T.HOMING_SENSORS.ros_name, T.HOMING_SENSORS.qos)
         self.js, self.hs = JointStatePacker(), ArrayPacker(T.HOMING_SENSORS)
         self.tau: dict[int, np.ndarray] = {}
+        self.tau_ks: list[int] = []
         self.event = threading.Event()
         self.sub = self.node.create_subscription(T.TAU.type, T.TAU.ros_name, self._on_tau,
                                                  T.TAU.qos)
@@ -200,6 +207,7 @@ class FakePlant:
         self.thread.start()
 
     def _on_tau(self, msg) -> None:
+        self.tau_ks.append(int(msg.data[0]))
         self.tau.setdefault(int(msg.data[0]), np.array(msg.data[1:]))
         self.event.set()
 
@@ -209,6 +217,8 @@ class FakePlant:
             assert time.monotonic() < end, "homing_node never appeared"
             time.sleep(0.02)
         for k in range(n):
+            if k in self.inject:
+                self.inject[k](self)
             q = np.array([0.1 + 1e-3 * k, 0.2, 0.3])  # a drifting arm: the torque changes
             msg = self.js.pack(k, q, np.zeros(3), np.zeros(3))
             if k == self.nan_js:
@@ -216,13 +226,19 @@ class FakePlant:
             hs = self.hs.pack(k, np.zeros(3), np.zeros(3), np.full(3, np.nan))
             if k == self.nan_hs:
                 hs.data[2] = float("nan")  # sensor2
-            for _ in range(50):  # until /tau k (re-send like the plant does at the start)
-                self.event.clear()
+            if k in (self.nan_js, self.nan_hs):
                 self.pub_js.publish(msg)
                 self.pub_hs.publish(hs)
-                if self.event.wait(0.2) and k in self.tau:
-                    break
-            assert k in self.tau, f"no /tau for sample {k}"
+                time.sleep(self.skip_wait)  # no answer may come; then on, as after a timeout
+                assert k not in self.tau, f"sample {k} (rejected) was answered"
+            else:
+                for _ in range(50):  # until /tau k (re-send like the plant does at the start)
+                    self.event.clear()
+                    self.pub_js.publish(msg)
+                    self.pub_hs.publish(hs)
+                    if self.event.wait(0.2) and k in self.tau:
+                        break
+                assert k in self.tau, f"no /tau for sample {k}"
             msg.position[1] = 0.2
 
     def close(self) -> None:
@@ -232,25 +248,58 @@ class FakePlant:
         self.ctx.try_shutdown()
 
 
-def test_nan_inputs_are_rejected_and_answered_with_the_previous_torque(nodes):
+FAR = 1_000_000
+
+
+def _inject_foreign(fake: "FakePlant") -> None:
+    """Before sample 40: the tester's NaN /joint_states 1e6 samples ahead, 50 times; a
+    finite one as far ahead; one from the past; /homing_sensors far ahead and wrong-size."""
+    js = JointStatePacker()
+    bad = js.pack(40 + FAR, [float("nan")] * 3, np.zeros(3), np.zeros(3))
+    for _ in range(50):
+        fake.pub_js.publish(bad)
+        time.sleep(0.002)
+    fake.pub_js.publish(JointStatePacker().pack(40 + FAR, [0.1, 0.2, 0.3], np.zeros(3),
+                                                np.zeros(3)))
+    fake.pub_js.publish(JointStatePacker().pack(10, [0.1, 0.2, 0.3], np.zeros(3), np.zeros(3)))
+    hs = ArrayPacker(T.HOMING_SENSORS)
+    fake.pub_hs.publish(hs.pack(40 + FAR, np.ones(3), np.ones(3), np.zeros(3)))
+    short = T.HOMING_SENSORS.type()
+    short.data = [40.0, 1.0, 1.0, 1.0, 0.0]
+    fake.pub_hs.publish(short)
+    time.sleep(0.2)
+
+
+def test_bad_and_foreign_inputs_are_rejected_first_and_get_no_answer(nodes):
     h = nodes.start("homing_node")
-    fake = FakePlant(nodes.ns, nan_js=30, nan_hs=60)
+    fake = FakePlant(nodes.ns, nan_js=30, nan_hs=60, inject={40: _inject_foreign})
     try:
         fake.run(80)
     finally:
         fake.close()
     tau = fake.tau
-    np.testing.assert_array_equal(tau[30], tau[29])
-    np.testing.assert_array_equal(tau[60], tau[59])
-    assert not np.array_equal(tau[31], tau[30])  # and then it goes on computing
+    # no answer for the rejected samples, nor for any injected k; all others answered
+    assert set(tau) == set(range(80)) - {30, 60}, sorted(set(range(80)) - set(tau))
+    assert max(fake.tau_ks) == 79 and min(fake.tau_ks) == 0
+    assert not np.array_equal(tau[31], tau[29])  # and then it goes on computing
     assert all(np.all(np.isfinite(t)) for t in tau.values())
     time.sleep(0.3)
     log = h.log()
-    assert f"rejected message (sample 30): {nodes.ns}/joint_states: position[1] (joint2) is NaN" \
-        in log, log[-2000:]
-    assert f"rejected message (sample 60): {nodes.ns}/homing_sensors: data[2] (sensor2) is NaN" \
-        in log, log[-2000:]
+    assert (f"rejected {nodes.ns}/joint_states: position[1] (joint2) is NaN (sample 30); "
+            "rejected: not answered") in log, log[-2000:]
+    assert (f"rejected {nodes.ns}/homing_sensors: data[2] (sensor2) is NaN (sample 60); "
+            "rejected: not answered") in log, log[-2000:]
+    assert f"rejected {nodes.ns}/homing_sensors: data[0] (k) = {40 + FAR} is {FAR + 1} " \
+           "samples ahead of the stream (latest sample 39" in log
     h.stop()
+    st = h.status()
+    assert st["k"] == 79 and st["samples"] == 78, st  # the sample index never moved
+    assert st["rejected"]["joint_states"] == {"nan": 51, "size": 0, "index": 0, "names": 0,
+                                              "past": 1, "future": 1}, st["rejected"]
+    assert st["rejected"]["homing_sensors"] == {"nan": 1, "size": 1, "index": 0, "names": 0,
+                                                "past": 0, "future": 1}, st["rejected"]
+    assert st["rejected_total"] == 56 and st["gates"]["joint_states"]["resyncs"] == 0
+    assert st["gaps"] == 2  # after 30 and after 60 (no sample there)
 
 
 @pytest.mark.parametrize("params, message", [
@@ -261,6 +310,8 @@ def test_nan_inputs_are_rejected_and_answered_with_the_previous_torque(nodes):
     ({"own_at_start": "yes"}, "parameter 'own_at_start' must be a boolean"),
     ({"load": "anvil"}, "parameter 'load' must be one of"),
     ({"kpp": 1.0}, "parameter 'kpp' is unknown to this node"),
+    ({"tau_max": [60.0, 30.0, 20.0]}, "parameter 'tau_max' of joint 3 (joint3) must not exceed "
+                                      "its motor limit 15 N·m (robot description "),
 ])
 def test_bad_parameter_exits_2_naming_it(nodes, params, message):
     h = nodes.start("homing_node", params)

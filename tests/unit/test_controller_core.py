@@ -8,7 +8,7 @@ import pytest
 
 from rrr_control import controller_core as cc
 from rrr_control.computed_torque import ComputedTorque
-from rrr_control.controller_core import (ANSWER, HOLD_TORQUE, NOT_OWNER, NOTHING, REFUSED,
+from rrr_control.controller_core import (ANSWER, NOT_OWNER, NOTHING, REFUSED,
                                          REORDER_MARGIN, REPEAT, STALE, WAIT, ControllerCore,
                                          ControllerError, RefBuffer, Schedule, Trial,
                                          make_trial, parse_u_ilc)
@@ -178,44 +178,110 @@ def test_answers_each_owned_sample_and_waits_for_its_reference(reg):
     np.testing.assert_allclose(core.e, 0.0, atol=1e-12)
 
 
-def test_reference_timeout_holds_last_reference_at_rest(reg):
+def test_reference_timeout_holds_last_reference_at_rest_and_is_a_fault(reg):
     core = _owned(reg)
     y = HOME - OFFSET
     q1 = HOME + np.array([0.01, 0.02, 0.03])
     core.put_reference(100, _ref(q1, (1, 1, 1), (5, 5, 5)))
     assert core.measurement(100, y) == ANSWER
+    assert core.fault is None and not core.fault_new and core.n["faults"] == 0
     assert core.measurement(101, y, now=10.0) == WAIT
+    assert core.check_timeout(10.29) == NOTHING
+    assert core.fault is None
     assert core.check_timeout(10.31) == ANSWER
     assert core.held and core.n["ref_timeouts"] == 1
     ev = _levels(core, "ref_timeout")
     assert ev[0][0] == "error" and "no q_r for sample 101 within reference_timeout 0.3 s" \
         in ev[0][2]
     np.testing.assert_array_equal(core.ref_used, _ref(q1))  # position held, at rest
-    # later samples: held at once, no more waiting, even if references come back
+    # a fault, for the trial runner: kind, sample, trial, the error line
+    assert core.fault_new and core.n["faults"] == 1
+    assert core.fault == {"kind": "ref_timeout", "k": 101, "trial_id": 1, "text": ev[0][2]}
+    assert "no reference arrived after sample 100" in ev[0][2]
+    assert "trial 1 (samples 100..149, pd) must be aborted" in ev[0][2]
+    core.fault_new = False
+    # later samples: held at once, no more waiting, even if references come back; the
+    # fault stays for the rest of the trial
     core.put_reference(102, _ref(HOME))
     assert core.measurement(102, y) == ANSWER
     np.testing.assert_array_equal(core.ref_used, _ref(q1))
+    assert core.fault["k"] == 101 and not core.fault_new
+    for k in range(103, 160):  # to the trial's end and beyond: still the same fault
+        assert core.measurement(k, y) == ANSWER
+    assert core.fault["k"] == 101 and core.n["faults"] == 1
+    # the next trial's segment clears it (not the count)
+    core.set_trial(Trial(2, 200, 10, 0))
+    core.put_reference(200, _ref(HOME))
+    assert core.measurement(200, y) == ANSWER and core.seg_trial.trial_id == 2
+    assert core.fault is None and core.n["faults"] == 1 and not core.held
 
 
-def test_lost_reference_is_replaced_by_the_previous_one(reg):
+def test_fault_outside_a_trial_has_no_trial_id(reg):
+    core = _core(reg, timeout=0.3)
+    core.set_homing(0, cc.DONE, OFFSET)
+    core.add_schedule(0, cc.CONTROLLER)  # owning, no /trial: references are needed
+    assert core.measurement(0, HOME - OFFSET, now=1.0) == WAIT
+    assert core.check_timeout(1.5) == ANSWER
+    assert core.fault["trial_id"] is None and core.fault["k"] == 0
+    assert "no reference arrived at all" in core.fault["text"]
+    assert "no trial running" in core.fault["text"]
+
+
+def test_default_reference_timeout_is_2_s(reg):
+    est = JointKalman(Ts, 1e-5, 10.0, delay=2)
+    pd = PD()
+    core = ControllerCore(ComputedTorque(reg, reg.base_params(), pd, est, DESC.tau_max), {0: pd})
+    assert core.reference_timeout == cc.REFERENCE_TIMEOUT == 2.0
+
+
+def test_lost_reference_is_not_substituted_the_sample_waits_then_faults(reg):
     core = _owned(reg)
     y = HOME - OFFSET
     r100 = _ref(HOME + 0.01, (0.5, 0, 0))
     core.put_reference(100, r100)
     assert core.measurement(100, y) == ANSWER
-    # rejected (NaN) message for 101 while waiting for it: resolved at once
-    assert core.measurement(101, y) == WAIT
-    assert core.reference_rejected(101) == ANSWER
-    np.testing.assert_array_equal(core.ref_used, r100)
-    assert core.n["ref_missing"] == 1 and "was rejected" in _levels(core, "ref_missing")[0][2]
-    # rejected before it was needed
-    core.reference_rejected(102)
-    assert core.measurement(102, y) == ANSWER and core.n["ref_missing"] == 2
-    # never arrived, but references REORDER_MARGIN later did: lost
-    assert core.measurement(103, y) == WAIT
-    assert core.put_reference(103 + REORDER_MARGIN - 1, _ref(HOME)) == NOTHING
-    assert core.put_reference(103 + REORDER_MARGIN, _ref(HOME)) == ANSWER
-    assert core.n["ref_missing"] == 3 and not core.held
+    tau100 = core.tau.copy()
+    # rejected (NaN) message for 101 while waiting for it: known lost, still waiting
+    assert core.measurement(101, y, now=1.0) == WAIT
+    assert core.reference_rejected(101, "/q_r: data[2] (q2) is NaN") == NOTHING
+    assert core.pending_k == 101 and core.n["ref_missing"] == 1
+    ev = _levels(core, "ref_missing")
+    assert ev[0][0] == "warn" and "q_r for sample 101 is lost (its /q_r was rejected: " \
+        "/q_r: data[2] (q2) is NaN)" in ev[0][2] and "no other reference stands in" in ev[0][2]
+    assert core.check_timeout(1.29) == NOTHING and core.fault is None
+    # a valid one for 101 after all (a re-sent message): answered with it
+    r101 = _ref(HOME + 0.02)
+    assert core.put_reference(101, r101) == ANSWER
+    np.testing.assert_array_equal(core.ref_used, r101)
+    # rejected before it was needed: the sample waits all the same
+    core.reference_rejected(102, "/q_r: data[1] (q1) is NaN")
+    assert core.measurement(102, y, now=2.0) == WAIT and core.n["ref_missing"] == 2
+    assert core.check_timeout(2.31) == ANSWER  # reference_timeout 0.3 s
+    assert core.held and core.fault["kind"] == "ref_timeout" and core.fault["k"] == 102
+    assert "its /q_r was rejected: /q_r: data[1] (q1) is NaN" in core.fault["text"]
+    np.testing.assert_array_equal(core.ref_used, _ref(r101[:3]))  # held at rest
+    assert not np.array_equal(core.ref_used, r100)
+    # never arrived, but references REORDER_MARGIN later did: lost, waits, then a fault
+    core = _owned(reg)
+    core.put_reference(100, r100)
+    assert core.measurement(100, y) == ANSWER
+    np.testing.assert_array_equal(core.tau, tau100)
+    assert core.measurement(101, y, now=5.0) == WAIT
+    assert core.put_reference(101 + REORDER_MARGIN - 1, _ref(HOME)) == NOTHING
+    assert core.n["ref_missing"] == 0
+    assert core.put_reference(101 + REORDER_MARGIN, _ref(HOME)) == NOTHING
+    assert core.n["ref_missing"] == 1 and core.pending_k == 101 and not core.held
+    assert "references up to sample 121 did" in _levels(core, "ref_missing")[0][2]
+    assert core.check_timeout(5.31) == ANSWER and core.held
+    assert "it did not arrive, references up to sample 121 did" in core.fault["text"]
+    np.testing.assert_array_equal(core.ref_used, _ref(r100[:3]))
+    # already known lost when the sample comes: warned at once
+    core = _owned(reg)
+    for k in (100, 100 + REORDER_MARGIN + 1):
+        core.put_reference(k, r100)
+    assert core.measurement(100, y) == ANSWER
+    assert core.measurement(101, y, now=1.0) == WAIT and core.n["ref_missing"] == 1
+    assert core.measurement(101, y, now=1.1) == WAIT and core.n["ref_missing"] == 1
 
 
 def test_after_the_trial_holds_the_final_reference_at_rest(reg):
@@ -310,22 +376,41 @@ def test_homing_state_change_while_owning_keeps_the_latched_offset(reg):
     np.testing.assert_allclose(core.e, 0.0, atol=1e-12)
 
 
-def test_bad_sample_gets_the_previous_torque_and_the_plant_moving_on_abandons(reg):
+def test_the_core_has_no_substitute_for_a_bad_sample(reg):
+    """Bad /joint_states never reach the core (the node's sample gate rejects them, no
+    answer): no previous-torque answer exists any more."""
+    assert not hasattr(cc, "HOLD_TORQUE") and not hasattr(ControllerCore, "bad_measurement")
+    assert "bad_samples" not in cc.COUNTERS and "faults" in cc.COUNTERS
+
+
+def test_the_plant_moving_on_abandons_and_the_wait_goes_on(reg):
     core = _owned(reg)
     y = HOME - OFFSET
-    assert core.bad_measurement(100) == NOTHING  # not driving yet: nothing to hold
     core.put_reference(100, _ref(HOME + 0.002))
     assert core.measurement(100, y) == ANSWER
-    tau = core.tau.copy()
-    assert core.bad_measurement(101) == HOLD_TORQUE
-    np.testing.assert_array_equal(core.tau, tau)
-    assert core.bad_measurement(None) == NOTHING and core.n["bad_samples"] == 3
-    core.put_reference(102, _ref(HOME))
-    assert core.measurement(102, y) == ANSWER and core.n["gaps"] == 0
-    assert core.measurement(103, y) == WAIT
-    core.put_reference(104, _ref(HOME))
-    assert core.measurement(104, y) == ANSWER  # the plant went on without 103
-    assert core.n["abandoned"] == 1 and "sample 103 abandoned" in _levels(core, "abandoned")[0][2]
+    core.put_reference(101, _ref(HOME))
+    assert core.measurement(101, y) == ANSWER and core.n["gaps"] == 0
+    assert core.measurement(102, y, now=1.0) == WAIT
+    core.put_reference(103, _ref(HOME))
+    assert core.measurement(103, y, now=1.2) == ANSWER  # the plant went on without 102
+    assert core.n["abandoned"] == 1 and "sample 102 abandoned" in _levels(core, "abandoned")[0][2]
+    # the references stall and the plant keeps moving on (its own timeout; real time:
+    # every tick): the wait is timed from the first sample that waited, not restarted
+    assert core.measurement(104, y, now=2.0) == WAIT
+    for i, k in enumerate(range(105, 110)):
+        assert core.measurement(k, y, now=2.05 + 0.05 * i) == WAIT
+        assert core.check_timeout(2.06 + 0.05 * i) == NOTHING
+    assert core.n["abandoned"] == 6
+    assert core.check_timeout(2.31) == ANSWER and core.fault["k"] == 109
+    assert "waiting since sample 104" in core.fault["text"] and core.held
+    # a new wait after an answered sample starts its own clock
+    core = _owned(reg)
+    core.put_reference(100, _ref(HOME))
+    assert core.measurement(100, y) == ANSWER
+    assert core.measurement(101, y, now=1.0) == WAIT
+    core.put_reference(101, _ref(HOME))  # resolves it
+    assert core.measurement(102, y, now=5.0) == WAIT
+    assert core.check_timeout(5.29) == NOTHING and core.check_timeout(5.31) == ANSWER
 
 
 def test_late_schedule_entry_is_reported(reg):

@@ -232,6 +232,9 @@ class RawJointState:
         self.n_bytes = len(tpl)
         self._stamp = struct.Struct(self.e + "iI")
         self._q = struct.Struct(self.e + "3d")
+        # stamp and the 9 values in one unpack (the counts between them are checked above)
+        self._all = struct.Struct(f"{self.e}iI{self.pos - 12}x3d{self.vel - self.pos - 24}x"
+                                  f"3d{self.eff - self.vel - 24}x3d")
         self._buf = bytearray(tpl)
 
     def pack(self, k: int, q, qd, tau) -> bytes:
@@ -252,9 +255,7 @@ class RawJointState:
 
     def read_all(self, raw: bytes):
         if len(raw) == self.n_bytes and _same(raw, self.template, self._check_all):
-            u = self._q.unpack_from
-            return (self._stamp.unpack_from(raw, 4) + u(raw, self.pos) + u(raw, self.vel)
-                    + u(raw, self.eff))
+            return self._all.unpack_from(raw, 4)
         return None
 
 

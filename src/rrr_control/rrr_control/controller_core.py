@@ -23,24 +23,46 @@ Decisions (documented here once, the node's docstring points here):
   sample tries again. A /homing/state that changes during a segment does not change the
   latched offset (logged): the encoders keep their calibration.
 - Reference. q_r[k] from the buffer. Not there yet: wait (the sample is *pending*;
-  lock-step: the plant waits too) until it arrives, or until it is known lost, or for
-  ``reference_timeout`` wall seconds. Known lost = its /q_r message was rejected (NaN,
-  ...) or a reference ``REORDER_MARGIN`` or more samples later has arrived (references
-  are published in order): then the previous reference (all 9 values) stands in for this
-  one sample, and the loop goes on. Timeout: the last reference position is held at rest
-  (qd = qdd = 0) for the rest of the segment ("held"), an error names the sample.
+  lock-step: the plant waits too) until it arrives, bounded by ``reference_timeout``
+  wall seconds (default 2 s: above every upstream wait, ik_node's ``seed_timeout`` and
+  its 1 s match hold, and below the plant's lock-step ``command_timeout``). The wait is
+  timed from the first sample that waited: if the plant moves on meanwhile (its own
+  timeout; real time: every tick) the newer sample waits on the same clock, so a stalled
+  reference stream always ends in the timeout. A reference known to be lost (its /q_r
+  message was rejected, or a reference ``REORDER_MARGIN`` or more samples later has
+  arrived: references are published in order) is *not* replaced by another one: the
+  sample keeps waiting (a warning names the cause at once, counted ``ref_missing``), and
+  the timeout's fault names it. Substituting a neighbouring reference would hide a
+  broken input behind a plausible-looking trial (issue #8: a late input makes the loop
+  wait, bounded, then abort clearly; never a silent substitute).
+- Reference timeout: a *fault*. The pending sample and the rest of the segment are
+  answered with the last reference position held at rest (qd = qdd = 0, no u_ilc: a
+  safe torque; "held"), an error names the sample and the cause, and :attr:`fault` is
+  set (see "Faults"): the trial runner aborts the trial.
   After the trial's last sample (k0 + n - 1) the final reference position is held at
   rest; before its k0 (ownership given early) the angle where ownership began is held.
 - u_ilc[k - k0] is applied (an acceleration, added to q̈_r + w, SPEC §4.1) only inside
   the trial and only if the /u_ilc message's k0 and length match the trial; otherwise
   zero, logged once per trial.
-- A bad /joint_states sample (NaN, wrong size) whose k is readable, in an owned segment:
-  the previous torque of the segment (zero at its start) is published for it so that
-  lock-step does not stall, the Kalman filter predicts without a measurement; /e and
-  /controller/state are not published for that sample (a gap in /e marks it).
+- Bad or foreign /joint_states messages never reach the core: the node's sample gate
+  (``rrr_common.samples.SampleGate``) rejects and counts them first (NaN, wrong size, a k
+  off the grid, behind the stream or beyond its window). A rejected sample gets no
+  answer at all (no /tau, no /e): publishing the previous torque for it would be a
+  silent substitute; a plant that really sends garbage times out (its
+  ``command_timeout``, zero torque, counted and logged by the plant) and steps on, and
+  the controller sees the next sample as a gap (counted ``gaps``).
 - Duplicates (the plant republishes sample 0 until a first command arrives) are answered
   with the same command; older samples are ignored (``stale``); if the plant moves on
-  while a sample is pending (its command timed out), the pending sample is abandoned.
+  while a sample is pending (its command timed out), the pending sample is abandoned
+  (counted, error) and the wait goes on with the new one (above).
+
+Faults (:attr:`ControllerCore.fault`, the node's /controller/status ``fault``): the
+latest fault of the current trial, a dict ``{"kind": "ref_timeout", "k": <sample>,
+"trial_id": <id of the trial being driven, or None>, "text": <the error line>}``;
+``n["faults"]`` counts every fault. :attr:`fault_new` is set when one is raised (the
+node publishes its status at once and clears it). The fault stays until the controller
+starts driving another trial (a segment of another trial id), so every later status of
+that trial carries it.
 """
 from __future__ import annotations
 
@@ -62,7 +84,10 @@ FEEDBACK_IDS = {v: k for k, v in FEEDBACK_NAMES.items()}
 DONE = PHASE_INDEX["done"]
 
 REORDER_MARGIN = 20
-"""A missing q_r[k] counts as lost once a reference this many samples later has arrived."""
+"""A missing q_r[k] counts as lost once a reference this many samples later has arrived
+(then a warning names it; the sample still waits, module docstring "Reference")."""
+REFERENCE_TIMEOUT = 2.0
+"""Default wall seconds a sample waits for its reference before the ref_timeout fault."""
 
 # results of ControllerCore.measurement / reference_arrived / ... (what the node publishes)
 NOT_OWNER = 0   # nothing
@@ -71,11 +96,10 @@ WAIT = 2        # nothing yet: the reference is pending
 REFUSED = 3     # nothing: owned, but no valid homing offset
 REPEAT = 4      # the same messages as for the last sample again (duplicate k)
 STALE = 5       # nothing: older than the last sample
-HOLD_TORQUE = 6  # /tau only: core.tau (the previous torque) for this (bad) sample
 NOTHING = 7     # nothing to publish (a reference arrived that nobody waited for)
 
 COUNTERS = ("samples", "refs", "saturated", "waits", "ref_missing", "ref_timeouts", "refused",
-            "stale", "abandoned", "gaps", "bad_samples", "late_schedule", "segments")
+            "stale", "abandoned", "gaps", "late_schedule", "segments", "faults")
 
 
 class ControllerError(ValueError):
@@ -250,7 +274,7 @@ class ControllerCore:
     """
 
     def __init__(self, ct: ComputedTorque, feedbacks: dict, default_feedback: int = 0,
-                 reference_timeout: float = 0.3, capacity: int = 1 << 15):
+                 reference_timeout: float = REFERENCE_TIMEOUT, capacity: int = 1 << 15):
         if default_feedback not in feedbacks:
             raise ControllerError(f"default feedback {default_feedback} has no controller")
         if not reference_timeout > 0:
@@ -283,8 +307,14 @@ class ControllerCore:
         self._before_logged = False
         self.pending_k = -1
         self.pending_y = np.zeros(3)
-        self.pending_t = 0.0
-        self._lost: set[int] = set()
+        self.pending_t = 0.0          # wall time the current wait began (module docstring)
+        self._wait_since: float | None = None
+        self.pending_t_k = -1         # the sample at which the current wait began
+        self._lost: dict[int, str] = {}   # sample -> why its /q_r was rejected
+        self._lost_min = 1 << 62          # the smallest sample in _lost
+        self._lost_noted = -1         # the pending sample whose loss was reported
+        self.fault: dict | None = None  # latest fault of the current trial (module docstring)
+        self.fault_new = False        # a fault was raised since the node last looked
         self.hold_row = np.zeros(9)   # [q_hold, 0, 0]: held at rest
         self.last_ref = np.zeros(9)   # the reference of the previous answered sample
         self._q = np.zeros(3)
@@ -388,18 +418,44 @@ class ControllerCore:
         self.refs.put(k, row)
         self.n["refs"] += 1
         pk = self.pending_k
-        if pk >= 0 and (k == pk or k >= pk + REORDER_MARGIN):
-            return self._resolve_pending()
+        if pk >= 0:
+            if k == pk:
+                return self._resolve_pending()
+            if k >= pk + REORDER_MARGIN:
+                self._note_lost(pk)
         return NOTHING
 
-    def reference_rejected(self, k: int | None) -> int:
-        """A /q_r message for sample k was rejected (its reference is lost)."""
-        if k is None or k < self.k_last:
-            return NOTHING
-        self._lost.add(k)
+    def reference_rejected(self, k: int | None, why: str = "") -> int:
+        """A /q_r message for sample k was rejected (``why``): its reference is lost. The
+        sample still waits for it (module docstring "Reference"); this names the cause."""
+        if k is None or k < self.k_last or k >= max(self.k_last, 0) + self.refs.capacity:
+            return NOTHING  # past, or too far ahead to be a reference of this stream
+        self._lost[k] = why or "rejected"
+        self._lost_min = min(self._lost_min, k)
         if k == self.pending_k:
-            return self._resolve_pending()
+            self._note_lost(k)
         return NOTHING
+
+    def _lost_cause(self, k: int) -> str | None:
+        """Why q_r[k] is known lost, or None (not known: it may still come)."""
+        if k in self._lost:
+            return f"its /q_r was rejected: {self._lost[k]}"
+        if self.refs.k_max >= k + REORDER_MARGIN:
+            return (f"it did not arrive, references up to sample {self.refs.k_max} did "
+                    "(references come in order)")
+        return None
+
+    def _note_lost(self, k: int) -> None:
+        if self._lost_noted == k:
+            return
+        cause = self._lost_cause(k)
+        if cause is None:
+            return
+        self._lost_noted = k
+        self.n["ref_missing"] += 1
+        self._event("warn", "ref_missing", f"q_r for sample {k} is lost ({cause}): waiting for "
+                    f"it up to reference_timeout {self.reference_timeout:g} s, then a fault; no "
+                    "other reference stands in for it")
 
     def _resolve_pending(self) -> int:
         k = self.pending_k
@@ -407,25 +463,43 @@ class ControllerCore:
         if ref is None:  # not resolved (cannot happen from the callers; keep waiting)
             return NOTHING
         self.pending_k = -1
+        self._wait_since = None
         self._compute(k, self.pending_y, ref)
         return ANSWER
 
     def check_timeout(self, now: float) -> int:
-        """Called periodically: a pending sample older than reference_timeout is answered
-        with the last reference position held at rest (for the rest of the segment)."""
+        """Called periodically: a pending sample whose wait began reference_timeout or more
+        ago is answered with the last reference position held at rest, for the rest of the
+        segment, and raises the ``ref_timeout`` fault."""
         k = self.pending_k
         if k < 0 or now - self.pending_t < self.reference_timeout:
             return NOTHING
         self.n["ref_timeouts"] += 1
         self._hold(self.last_ref[:3])
         self.held = True
-        self._event("error", "ref_timeout", f"no q_r for sample {k} within reference_timeout "
-                    f"{self.reference_timeout:g} s: holding the last reference position "
-                    f"{np.array2string(self.hold_row[:3], precision=5)} at rest for the rest of "
-                    "this ownership")
+        waited = now - self.pending_t
+        cause = self._lost_cause(k) or (
+            f"no reference arrived after sample {self.refs.k_max}" if self.refs.k_max >= 0
+            else "no reference arrived at all")
+        since = "" if self.pending_t_k == k else f" (waiting since sample {self.pending_t_k})"
+        st = self.seg_trial
+        self._fault("ref_timeout", k, f"no q_r for sample {k} within reference_timeout "
+                    f"{self.reference_timeout:g} s{since}, {waited:.2f} s ({cause}): holding the "
+                    f"last reference position {np.array2string(self.hold_row[:3], precision=5)} "
+                    f"at rest for the rest of this ownership; "
+                    + (f"{st} must be aborted" if st is not None else "no trial running"))
         self.pending_k = -1
+        self._wait_since = None
         self._compute(k, self.pending_y, self.hold_row)
         return ANSWER
+
+    def _fault(self, kind: str, k: int, text: str) -> None:
+        st = self.seg_trial
+        self.fault = {"kind": kind, "k": int(k),
+                      "trial_id": None if st is None else st.trial_id, "text": text}
+        self.fault_new = True
+        self.n["faults"] += 1
+        self._event("error", kind, text)
 
     def _hold(self, q) -> None:
         self.hold_row[:3] = q
@@ -454,14 +528,6 @@ class ControllerCore:
                 self._event("warn", "before_trial", f"owning sample {k} before {self.trial} "
                             "starts: holding the angle where ownership began")
             return self.hold_row
-        if k in self._lost or self.refs.k_max >= k + REORDER_MARGIN:
-            self.n["ref_missing"] += 1
-            why = "was rejected" if k in self._lost else (
-                f"did not arrive (references up to sample {self.refs.k_max} did)")
-            self._event("error", "ref_missing", f"q_r for sample {k} {why}: using the previous "
-                        "reference for this sample")
-            self._lost.discard(k)
-            return self.last_ref
         return None
 
     # -------------------------------------------------------------------- samples
@@ -489,9 +555,11 @@ class ControllerCore:
         self.k_last = k
         self._answered = False
         self.refs.advance(k)
-        if self._lost:
-            self._lost = {j for j in self._lost if j >= k}
+        if k > self._lost_min:  # forget the rejections of past samples
+            self._lost = {j: w for j, w in self._lost.items() if j >= k}
+            self._lost_min = min(self._lost, default=1 << 62)
         if self.schedule.owner(k) != CONTROLLER:
+            self._wait_since = None
             if self.owning:
                 self.owning = False
                 self._event("info", "ownership", f"ownership ended at sample {k} (owner now "
@@ -511,37 +579,29 @@ class ControllerCore:
         if ref is None:
             self.pending_k = k
             self.pending_y[:] = y
-            self.pending_t = now
+            if self._wait_since is None:  # a new wait (else: the plant moved on meanwhile)
+                self._wait_since = now
+                self.pending_t_k = k
+            self.pending_t = self._wait_since
             self.n["waits"] += 1
+            self._note_lost(k)
             return WAIT
+        self._wait_since = None
         self._compute(k, y, ref)
         return ANSWER
 
-    def bad_measurement(self, k: int | None) -> int:
-        """A rejected /joint_states message whose sample index is k (None: unreadable)."""
-        self.n["bad_samples"] += 1
-        if k is None or k <= self.k_last or not self.owning \
-                or self.schedule.owner(k) != CONTROLLER:
-            return NOTHING
-        if self.pending_k >= 0:
-            self.n["abandoned"] += 1
-            self._event("error", "abandoned", f"sample {self.pending_k} abandoned: the plant "
-                        f"moved on to sample {k} before q_r[{self.pending_k}] arrived")
-            self.pending_k = -1
-        self.k_last = k
-        self.refs.advance(k)
-        est = self.ct.est
-        if est.q is not None:  # predict without a measurement (residual ~0), same input
-            est.update(est.q + est.Ts * est.qd)
-            est.push(self.v)
-        self._answered = True
-        return HOLD_TORQUE
+    def _clear_fault(self, tr: Trial | None) -> None:
+        """A segment of another trial begins: the previous trial's fault is history."""
+        f = self.fault
+        if f is not None and tr is not None and f["trial_id"] != tr.trial_id:
+            self.fault = None
 
     def _adopt_trial(self, tr: Trial, k: int) -> None:
         """A trial that began before sample k while the controller already drove the arm
         (its /trial came late): follow it from k without a restart (no filter reset in
         motion), keeping the feedback law in use."""
         self.seg_trial = tr
+        self._clear_fault(tr)
         self._after_end = False
         if tr.feedback != self.seg_feedback:
             self._event("warn", "feedback", f"{tr} adopted at sample {k}, after its k0: keeping "
@@ -563,6 +623,8 @@ class ControllerCore:
         self.n["segments"] += 1
         tr = self.trial
         self.seg_trial = tr if (tr is not None and tr.k0 <= k <= tr.last) else None
+        self._clear_fault(self.seg_trial)
+        self._wait_since = None
         fb = self.seg_trial.feedback if self.seg_trial is not None else self.default_feedback
         if fb not in self.feedbacks:
             self._event("error", "feedback", f"feedback {FEEDBACK_NAMES.get(fb, fb)} is not "

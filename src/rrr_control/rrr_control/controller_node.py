@@ -23,9 +23,33 @@ published as bytes (``rrr_common.raw.RawJointState``, ``RawArray``: the same mes
 without rclpy's per-message conversion, which was most of the callback's cost).
 The per-sample callback does no logging: the core queues events, logged after the
 answer is published (warnings and errors throttled per kind, 1 s). Malformed messages on any topic are
-rejected (counted per topic in ``rejected``, throttled error naming topic and field)
-and never reach a torque. Wall-clock timers (steady clock, so ``use_sim_time`` changes
-nothing: the node is sample-indexed) check the reference timeout and publish the status.
+rejected (counted per topic and reason in ``rejected``, throttled error naming topic and
+field) and never reach a torque. /joint_states goes through a sample gate first
+(``rrr_common.samples.SampleGate``, window ``JS_MAX_JUMP``): a message that does not
+belong to the plant's sample stream (NaN, wrong size, k off the grid, behind the stream,
+or beyond its window, e.g. a foreign one stamped 1e6 samples ahead) is rejected and
+counted before it can change anything, and gets no answer (no /tau: the plant's own
+``command_timeout`` deals with a plant that really sends garbage). /q_r is checked as
+well: k within [the current sample, the current sample + ``Q_R_WINDOW``). Wall-clock
+timers (steady clock, so ``use_sim_time`` changes nothing: the node is sample-indexed)
+check the reference timeout and publish the status. ``tau_max`` above the motor limits of
+the robot description is a parameter error (exit 2).
+
+/controller/status (JSON; every ``status_period``, at once when a fault is raised, and at
+exit) — the fields for faults and rejections (the others: counters of
+``controller_core.COUNTERS``, ownership, trial, timing):
+
+- ``"fault"``: null, or the latest fault of the current trial, kept in every later status
+  until the controller drives another trial: ``{"kind": "ref_timeout", "k": <sample>,
+  "trial_id": <int or null>, "text": "no q_r for sample ... within reference_timeout
+  ..."}``; ``"faults"``: faults since start (controller_core docstring, "Faults").
+- ``"rejected"``: per topic (its relative name) and reason, every key always present:
+  ``{"joint_states": {"nan": n, "size": n, "index": n, "names": n, "past": n, "future": n},
+  "q_r": {"nan": n, "size": n, "index": n, "past": n, "future": n}, "homing/state":
+  {"malformed": n}, "schedule": {...}, "trial": {...}, "u_ilc": {...}, "trial/status":
+  {...}}`` (reasons: ``rrr_common.samples.REASONS``); ``"rejected_total"``: their sum.
+- ``"joint_states_gate"``: ``{"k": <latest accepted sample>, "accepted": n,
+  "duplicates": n, "resyncs": n}``.
 """
 from __future__ import annotations
 
@@ -47,9 +71,10 @@ from rrr_common.msgs import MessageError, unpack_array, unpack_joint_state
 from rrr_common.node import publisher, report_exit, run, subscription
 from rrr_common.raw import RawArray, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
+from rrr_common.samples import REJECT, RESYNCED, SampleGate, reason_of
 
 from rrr_control.computed_torque import ComputedTorque, load_model_params
-from rrr_control.controller_core import (ANSWER, FEEDBACK_IDS, HOLD_TORQUE, REPEAT,
+from rrr_control.controller_core import (ANSWER, FEEDBACK_IDS, REFERENCE_TIMEOUT, REPEAT,
                                          ControllerCore, ControllerError, make_trial,
                                          parse_u_ilc)
 from rrr_control.estimator import JointKalman
@@ -62,11 +87,7 @@ except ImportError:  # pragma: no cover
 
 NAME = "controller_node"
 
-CONTROLLER_STATUS = T.Topic(
-    "/controller/status", String, Q.STATUS,
-    description="JSON: controller_node counters (samples, rejected per topic, saturated, "
-                "waits, ...), ownership, trial, callback timing; every status_period and "
-                "at exit")
+CONTROLLER_STATUS = T.CONTROLLER_STATUS  # (rrr_common.topics: its one home)
 
 Q_R_DEPTH = 2000
 """Reader history of /q_r: references come up to ``lead`` (default 500) samples ahead,
@@ -76,6 +97,15 @@ WRITER_DEPTH = 2000
 lag up to this many samples without losing any (lock-step runs at 2-3 kHz)."""
 SCHEDULE_DEPTH = 16
 """Reader history of /schedule (a late joiner gets as many entries as the writer keeps)."""
+JS_MAX_JUMP = 100
+"""/joint_states sample gate window [samples] (rrr_common.samples: the plant's stream
+advances by one; a larger jump is followed after 3 consecutive samples)."""
+Q_R_WINDOW = 1 << 14
+"""A /q_r k at or beyond the current sample + this is rejected (``future``): references
+come at most ``lead`` (500) samples ahead; half the reference ring (RefBuffer capacity
+2^15), so a foreign far-future reference can neither take a slot a real one needs nor
+pretend that later references have arrived."""
+Q_R_REASONS = ("nan", "size", "index", "past", "future")
 LOG_THROTTLE = 1.0   # [s] wall between log lines of one kind
 TIMING_RING = 1 << 16  # callback durations kept for the percentiles in the status
 
@@ -108,8 +138,11 @@ PARAMS = (
           ("must be [] or 3 numbers > 0",
            lambda v: len(v) == 0 or (len(v) == 3 and all(x > 0 for x in v))),
           type=Parameter.Type.DOUBLE_ARRAY),
-    Param("reference_timeout", 0.3, "wall seconds to wait for q_r[k] before holding the last "
-          "reference at rest (keep it below the plant's command_timeout)", greater_than(0.0)),
+    Param("reference_timeout", REFERENCE_TIMEOUT, "wall seconds a sample waits for its "
+          "q_r[k] before the ref_timeout fault (then the last reference position is held at "
+          "rest for the rest of the ownership). Must be above every upstream wait (ik_node's "
+          "seed_timeout and its 1 s match hold) and below the plant's command_timeout",
+          greater_than(0.0)),
     Param("status_period", 1.0, "wall seconds between /controller/status messages",
           greater_than(0.0)),
 )
@@ -122,6 +155,17 @@ def _load_hinf(path: str):
         return DiscreteSISO(ctrls)
     except (ValueError, OSError, KeyError, TypeError) as ex:
         raise ParameterError("hinf_config", f"= {path!r}: {ex}") from None
+
+
+def check_tau_max(tau_max, desc) -> None:
+    """ParameterError if a ``tau_max`` entry exceeds the motor limit of its joint in the
+    robot description (``desc.tau_max``, robot.yaml): the saturation must protect the
+    motors, a larger value would be accepted silently and never clip."""
+    for j, (v, lim) in enumerate(zip(tau_max, desc.tau_max), start=1):
+        if v > lim:
+            raise ParameterError("tau_max", f"of joint {j} ({desc.joints[j - 1]}) must not "
+                                 f"exceed its motor limit {float(lim):g} N·m (robot "
+                                 f"description {desc.source}), got {v!r}")
 
 
 class ControllerNode(Node):
@@ -139,12 +183,12 @@ class ControllerNode(Node):
         except ValueError as ex:
             raise ParameterError("model_params", f"= {p.model_params!r}: {ex}") from None
         tau_max = np.array(p.tau_max) if p.tau_max else desc.tau_max
+        check_tau_max(p.tau_max, desc)
         est = JointKalman(T.Ts, p.encoder_resolution, p.accel_std, delay=p.delay_samples)
         feedbacks = {0: PD(p.kp, p.kd), 1: _load_hinf(p.hinf_config)}
         self.ct = ComputedTorque(reg, params, feedbacks[FEEDBACK_IDS[p.feedback]], est, tau_max)
         self.core = ControllerCore(self.ct, feedbacks, FEEDBACK_IDS[p.feedback],
                                    p.reference_timeout)
-        self.rejected = {}
         self._last_log: dict[str, float] = {}
         self._suppressed: dict[str, int] = {}
         self.exit_code = None
@@ -188,8 +232,16 @@ class ControllerNode(Node):
         self.hot_subscriptions = subs  # rrr_common.node fast path, in this order
         (self.n_homing, self.n_schedule, self.n_trial, self.n_u_ilc, self.n_trial_status,
          self.n_q_r, self.n_js) = (s.topic_name for s in subs)
-        for s in subs:
-            self.rejected[s.topic_name] = 0
+        # rejections per topic (relative name) and reason (module docstring)
+        self.js_gate = SampleGate(self.n_js, JS_MAX_JUMP)
+        self.q_r_rejected = dict.fromkeys(Q_R_REASONS, 0)
+        self.rejected = {T.JOINT_STATES.ros_name: self.js_gate.rejected,
+                         T.Q_R.ros_name: self.q_r_rejected}
+        for t in (T.HOMING_STATE, T.SCHEDULE, T.TRIAL, T.U_ILC, T.TRIAL_STATUS):
+            self.rejected[t.ros_name] = {"malformed": 0}
+        self._key = {self.n_homing: T.HOMING_STATE.ros_name,
+                     self.n_schedule: T.SCHEDULE.ros_name, self.n_trial: T.TRIAL.ros_name,
+                     self.n_u_ilc: T.U_ILC.ros_name, self.n_trial_status: T.TRIAL_STATUS.ros_name}
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(0.02, p.reference_timeout / 5), self._on_check, clock=steady)
         self.create_timer(p.status_period, self._publish_status, clock=steady)
@@ -227,9 +279,23 @@ class ControllerNode(Node):
             self._say(level, key, text)
 
     def _reject(self, name: str, ex: Exception, what: str = "") -> None:
-        self.rejected[name] += 1
+        """A malformed message on a slow topic (``name``: its resolved name)."""
+        self.rejected[self._key[name]]["malformed"] += 1
         text = str(ex) if isinstance(ex, MessageError) else f"{name}: {ex}"
         self._say("error", "reject:" + name, f"rejected {text}{what}")
+
+    def _js_rejected(self) -> None:
+        g = self.js_gate
+        self._say("error", "reject:js:" + g.reason, f"rejected {g.text()}: not answered "
+                  "(no /tau for it)")
+
+    def _q_r_rejected(self, reason: str, text: str, k=None) -> None:
+        """``k``: the reference of sample k is lost (a sample waiting for it names the
+        cause); None for a foreign or useless message."""
+        self.q_r_rejected[reason] += 1
+        if k is not None:
+            self.core.reference_rejected(k, text)
+        self._say("error", "reject:q_r:" + reason, f"rejected {text}")
 
     # --- per-sample path ----------------------------------------------------------------
     def _answer(self, t0: float, c0: float) -> None:
@@ -254,33 +320,34 @@ class ControllerNode(Node):
         t0 = time.perf_counter()
         c0 = time.thread_time()
         core = self.core
-        r = self.js_raw.read(raw)
+        r = self.js_raw.read_all(raw)
         y = self._y
-        try:
-            if r is not None and r[1] % 1_000_000 == 0 and r[0] >= 0 \
-                    and r[2] - r[2] == 0.0 and r[3] - r[3] == 0.0 and r[4] - r[4] == 0.0:
-                k = r[0] * 1000 + r[1] // 1_000_000  # on the grid, finite positions
-                y[0], y[1], y[2] = r[2], r[3], r[4]
-            else:  # another layout or a bad value: full validation (names the problem)
+        if r is not None and r[1] % 1_000_000 == 0 and r[0] >= 0 and (
+                r[2] + r[3] + r[4] + r[5] + r[6] + r[7] + r[8] + r[9] + r[10]) * 0.0 == 0.0:
+            # the plant's layout, on the grid, every value finite (a NaN or inf anywhere
+            # makes the sum times zero NaN)
+            k = r[0] * 1000 + r[1] // 1_000_000
+            y[0], y[1], y[2] = r[2], r[3], r[4]
+        else:  # another layout or a bad value: full validation (names the problem)
+            try:
                 msg = deserialize_message(raw, T.JOINT_STATES.type)
                 k, q, _, _ = unpack_joint_state(msg, self.n_js)
-                y[:] = q
-        except MessageError as ex:
-            if core.bad_measurement(ex.k) == HOLD_TORQUE:
-                self.tau_bytes = self.tau_raw.pack(ex.k, *core.tau.tolist())
-                self.pub_tau.publish(self.tau_bytes)
-                what = f"; sample {ex.k}: published the previous torque, no /e for it"
-            else:
-                what = ""
-            self._reject(self.n_js, ex, what)
-            if core.events:
-                self._drain()
+            except MessageError as ex:
+                self.js_gate.reject_error(ex)
+                self._js_rejected()
+                return
+            y[:] = q
+        v = self.js_gate.admit(k)  # before anything changes: is it a sample of the stream?
+        if v == REJECT:
+            self._js_rejected()
             return
         r = core.measurement(k, y, time.monotonic())
         if r == ANSWER:
             self._answer(t0, c0)
         elif r == REPEAT:
             self.pub_tau.publish(self.tau_bytes)  # the same command again (duplicate k)
+        if v == RESYNCED:
+            self._say("warn", "resync:js", self.js_gate.resync_text())
         if core.events:
             self._drain()
 
@@ -289,30 +356,49 @@ class ControllerNode(Node):
         c0 = time.thread_time()
         core = self.core
         d = self.q_r_raw.read(raw)
-        try:
-            if d is not None and all(v - v == 0.0 for v in d) and 0 <= d[0] < 9.0e15 \
-                    and d[0] == int(d[0]):
-                r = core.put_reference(int(d[0]), d[1:])
-            else:  # another layout or a bad value: full validation (names the problem)
+        r = 0
+        if d is not None and all(v - v == 0.0 for v in d) and 0 <= d[0] < 9.0e15 \
+                and d[0] == int(d[0]):
+            k, row = int(d[0]), d[1:]
+        else:  # another layout or a bad value: full validation (names the problem)
+            try:
                 msg = deserialize_message(raw, T.Q_R.type)
                 k, row = unpack_array(msg, T.Q_R, name=self.n_q_r)
-                r = core.put_reference(k, row)
-        except MessageError as ex:
-            r = core.reference_rejected(ex.k)
-            self._reject(self.n_q_r, ex)
-        except ControllerError as ex:
-            r = 0
-            self._reject(self.n_q_r, ex)
+            except MessageError as ex:
+                self._q_r_rejected(reason_of(ex.field, str(ex)), str(ex), ex.k)
+                k = None
+        if k is not None:
+            base = max(core.k_last, 0)
+            if k < core.refs.k_floor:
+                self._q_r_rejected("past", f"{self.n_q_r}: data[0] (k) = {k} is behind the "
+                                   f"current sample {core.k_last} (not used)")
+            elif k >= base + Q_R_WINDOW:
+                self._q_r_rejected("future", f"{self.n_q_r}: data[0] (k) = {k} is {k - base} "
+                                   f"samples ahead of the current sample {core.k_last} (window "
+                                   f"{Q_R_WINDOW})")
+            else:
+                try:
+                    r = core.put_reference(k, row)
+                except ControllerError as ex:  # (the window keeps the ring from filling)
+                    self._q_r_rejected("future", f"{self.n_q_r}: {ex}", k)
         if r == ANSWER:
             self._answer(t0, c0)
+            self._after_answer()
         if core.events:
             self._drain()
 
     def _on_check(self) -> None:
         if self.core.check_timeout(time.monotonic()) == ANSWER:
             self._answer(time.perf_counter(), time.thread_time())
+            self._after_answer()
         if self.core.events:
             self._drain()
+
+    def _after_answer(self) -> None:
+        """A fault raised with this answer: /controller/status at once (after /tau)."""
+        if self.core.fault_new:
+            self.core.fault_new = False
+            self._publish_status()
 
     # --- slow inputs --------------------------------------------------------------------
     def _on_homing(self, msg) -> None:
@@ -392,8 +478,10 @@ class ControllerNode(Node):
             "feedback": int(core.seg_feedback), "held": core.held,
             "offset_valid": core.offset_valid, "pending": int(core.pending_k),
             "q_r_max": int(core.refs.k_max),
-            **core.n, "rejected": sum(self.rejected.values()),
-            "rejected_by_topic": dict(self.rejected),
+            **core.n, "fault": None if core.fault is None else dict(core.fault),
+            "rejected": {t: dict(c) for t, c in self.rejected.items()},
+            "rejected_total": sum(sum(c.values()) for c in self.rejected.values()),
+            "joint_states_gate": self.js_gate.summary(),
             "timing_us": timing, "timed_samples": int(self.n_timed),
         }
 
@@ -404,7 +492,13 @@ class ControllerNode(Node):
         return s
 
     def on_exit(self) -> None:
-        s = self._publish_status() if self.context.ok() else self.status()
+        s = self.status()
+        if self.context.ok():
+            try:
+                self.status_msg.data = json.dumps(s)
+                self.pub_status.publish(self.status_msg)
+            except Exception:  # noqa: BLE001 - a signal shut the context down meanwhile
+                pass
         report_exit(self, NAME, f"finished at sample {s['k']}: {json.dumps(s)}")
 
 

@@ -20,18 +20,29 @@ as long as it owns /tau, and losing ownership then changes nothing else: /homing
 stays ``done`` with the offset (the encoders keep counting, the calibration stays valid),
 so a controller taking over at k0 reads a valid offset whatever the message order.
 
-A malformed message (NaN/inf, wrong size, names) is rejected and counted, with an error
-naming topic and field (throttled per topic, 1 s); no torque is computed from it: for that
-sample the previous torque (zero before any) is published so lock-step goes on, and the
-state machine does not step. A Z-pulse whose flag was in a rejected message is still
-found from the change of the latched angle (see Homing.step). A schedule entry that
-arrives after its k_from is a fault (error logged; it applies from the next sample).
+Every /joint_states and /homing_sensors message goes through a sample gate first
+(``rrr_common.samples.SampleGate``, one per topic, window ``MAX_JUMP``), before anything
+changes: a malformed one (NaN/inf, wrong size, names, k off the grid) or one that does
+not belong to the plant's sample stream (behind it, or beyond its window: e.g. a foreign
+message stamped 1e6 samples ahead) is rejected and counted per topic and reason, with an
+error naming topic, field and k (throttled per topic and reason, 1 s). A rejected
+sample gets no answer (no /tau: publishing the previous torque for it would be a silent
+substitute; a plant that really sends garbage times out, visibly, and steps on), the
+state machine does not step and the sample index does not move. A Z-pulse whose flag
+was in a rejected message is still found from the change of the latched angle (see
+Homing.step). A schedule entry that arrives after its k_from is a fault (error logged;
+it applies from the next sample). ``tau_max`` above the motor limits of the robot
+description is a parameter error (exit 2).
 A sample index seen again (the plant republishes sample 0 until it gets a command) is
 answered again with the same torque. The two inputs of a sample are paired by k (their
 arrival order across topics is not guaranteed); deep reader histories let the node lag
 behind a fast lock-step loop while it does not own /tau; a sample missed anyway restarts
 the Kalman filter (counted as ``gaps``). Counters and the mean callback time are logged at
-exit as ``finished at sample N: {json}``.
+exit as ``finished at sample N: {json}``; its rejection fields: ``"rejected":
+{"joint_states": {"nan": n, "size": n, "index": n, "names": n, "past": n, "future": n},
+"homing_sensors": {...the same reasons...}, "schedule": {"malformed": n}}``,
+``"rejected_total"``: their sum, ``"gates": {"joint_states": {"k", "accepted",
+"duplicates", "resyncs"}, "homing_sensors": {...}}``.
 """
 from __future__ import annotations
 
@@ -52,6 +63,7 @@ from rrr_common.msgs import (ArrayPacker, CommandPacker, MessageError, stamp_to_
 from rrr_common.node import publisher, report_exit, run, subscription
 from rrr_common.raw import RawArray, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, length, one_of
+from rrr_common.samples import REJECT, RESYNCED, SampleGate
 
 from rrr_control.estimator import EstimatorError, JointKalman
 from rrr_control.homing import (DESCRIPTIONS, LOADS, PHASE_INDEX, PHASES, Homing,
@@ -65,6 +77,7 @@ TAU_WRITER_DEPTH = 2000  # writer history of /tau (as controller_node's)
 PAIR_BUFFER = 64      # samples an input waits for its partner on the other topic
 READER_DEPTH = 2000   # reader history of /joint_states, /homing_sensors
 THROTTLE = 1.0        # [s] between errors of one kind
+MAX_JUMP = 100        # sample gate window [samples] (rrr_common.samples)
 _Z_LATCH = ("z_latch1", "z_latch2", "z_latch3")
 
 
@@ -105,6 +118,13 @@ class HomingNode(Node):
             cfg = HomingConfig.from_dict(values).for_load(p.load)
         except HomingError as ex:
             raise ParameterError(ex.name, ex.problem) from None
+        from rrr_kinematics.description import load_description
+        desc = load_description()
+        for j, (v, lim) in enumerate(zip(cfg.tau_max, desc.tau_max), start=1):
+            if v > lim:  # the limit must protect the motors: never silently above them
+                raise ParameterError("tau_max", f"of joint {j} ({desc.joints[j - 1]}) must not "
+                                     f"exceed its motor limit {float(lim):g} N·m (robot "
+                                     f"description {desc.source}), got {float(v)!r}")
         try:
             self.kf = JointKalman(T.Ts, cfg.resolution, p.accel_std, delay=2, use_input=False)
         except EstimatorError as ex:
@@ -130,7 +150,7 @@ class HomingNode(Node):
         self.sensor = np.zeros(3, dtype=bool)
         self.z_pulse = np.zeros(3, dtype=bool)
         self.z_latch = np.full(3, math.nan)
-        self.n = {"samples": 0, "owned": 0, "rejected": 0, "repeated": 0, "late_schedule": 0,
+        self.n = {"samples": 0, "owned": 0, "repeated": 0, "late_schedule": 0,
                   "restarts": 0, "gaps": 0}
         self._t_err: dict[str, float] = {}
         self.cb_time = 0.0                     # [s] total time in the per-sample path
@@ -156,6 +176,9 @@ class HomingNode(Node):
                 subscription(self, T.SCHEDULE, self._on_schedule,
                              Q.with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH))]
         self.n_js, self.n_hs, self.n_sched = (s.topic_name for s in subs)
+        self.js_gate = SampleGate(self.n_js, MAX_JUMP)
+        self.hs_gate = SampleGate(self.n_hs, MAX_JUMP, k_field="data[0]")
+        self.sched_rejected = 0
         self.hot_subscriptions = subs  # rrr_common.node fast path
         self.log.info(f"ready: own_at_start {p.own_at_start}, load {p.load or 'as given'}; "
                       f"search gains kp {cfg.kp.tolist()}"
@@ -180,8 +203,9 @@ class HomingNode(Node):
         if r is not None and r[1] % 1_000_000 == 0 and r[0] >= 0:
             s = sum(r[2:])  # a NaN or inf anywhere makes s - s NaN
             if s - s == 0.0:
-                self._arrive(self._js, self._hs, r[0] * 1000 + r[1] // 1_000_000,
-                             np.array(r[2:5]), True)
+                k = r[0] * 1000 + r[1] // 1_000_000
+                if self._admit(self.js_gate, k):
+                    self._arrive(self._js, self._hs, k, np.array(r[2:5]), True)
                 self.cb_time += time.perf_counter() - t0
                 return
         self._on_joint_states_msg(deserialize_message(raw, T.JOINT_STATES.type), t0)
@@ -195,15 +219,14 @@ class HomingNode(Node):
                 s = pos[0] + pos[1] + pos[2] + sum(vel) + sum(eff)
                 if s - s == 0.0:
                     k = stamp_to_k(msg.header.stamp, self.n_js)
-                    self._arrive(self._js, self._hs, k, np.array(pos, dtype=float), True)
+                    if self._admit(self.js_gate, k):
+                        self._arrive(self._js, self._hs, k, np.array(pos, dtype=float), True)
                     self.cb_time += time.perf_counter() - t0
                     return
             unpack_joint_state(msg, self.n_js)  # names the bad field (raises)
             raise MessageError(self.n_js, "message", "is malformed")  # pragma: no cover
         except MessageError as ex:
-            self._reject(self.n_js, ex)
-            if ex.k is not None:
-                self._arrive(self._js, self._hs, ex.k, None, True)
+            self._reject(self.js_gate, ex)
         self.cb_time += time.perf_counter() - t0
 
     def _on_homing_sensors(self, raw: bytes) -> None:
@@ -214,7 +237,8 @@ class HomingNode(Node):
             k = d[0]
             if s - s == 0.0 and 0 <= k < 9.0e15 and k == int(k) and not any(
                     math.isinf(x) for x in d[7:]):
-                self._arrive(self._hs, self._js, int(k), np.array(d[1:]), False)
+                if self._admit(self.hs_gate, int(k)):
+                    self._arrive(self._hs, self._js, int(k), np.array(d[1:]), False)
                 self.cb_time += time.perf_counter() - t0
                 return
         msg = deserialize_message(raw, T.HOMING_SENSORS.type)
@@ -224,12 +248,22 @@ class HomingNode(Node):
                 if math.isinf(v[i]):
                     raise MessageError(self.n_hs, f"data[{i + 1}] ({_Z_LATCH[i - 6]})",
                                        "is infinite", k=k)
-            self._arrive(self._hs, self._js, k, v, False)
+            if self._admit(self.hs_gate, k):
+                self._arrive(self._hs, self._js, k, v, False)
         except MessageError as ex:
-            self._reject(self.n_hs, ex)
-            if ex.k is not None:
-                self._arrive(self._hs, self._js, ex.k, None, False)
+            self._reject(self.hs_gate, ex)
         self.cb_time += time.perf_counter() - t0
+
+    def _admit(self, gate: SampleGate, k: int) -> bool:
+        """Is sample k one of the stream's (before anything changes)? Logs a rejection."""
+        v = gate.admit(k)
+        if v == REJECT:
+            self._error(gate.topic + gate.reason, f"rejected {gate.text()}: not answered, "
+                        "no state change")
+            return False
+        if v == RESYNCED:
+            self.log.warning(gate.resync_text())
+        return True
 
     def _arrive(self, mine: dict, other: dict, k: int, value, is_js: bool) -> None:
         """One input of sample k (None: rejected); process k once both are in. Inputs are
@@ -255,7 +289,8 @@ class HomingNode(Node):
                 raise MessageError(self.n_sched, "data[1] (owner)", f"= {owner!r} is not one "
                                    f"of {list(OWNERS)} (none, homing, controller)", k=k_from)
         except MessageError as ex:
-            self._reject(self.n_sched, ex)
+            self.sched_rejected += 1
+            self._error(self.n_sched, f"rejected {ex}; schedule unchanged")
             return
         owner = int(owner)
         i = bisect.bisect_right(self.sched_k, k_from)
@@ -275,10 +310,16 @@ class HomingNode(Node):
         if j > 0:
             del self.sched_k[:j], self.sched_owner[:j]
 
-    def _reject(self, name: str, ex: MessageError) -> None:
-        self.n["rejected"] += 1
-        at = f" (sample {ex.k})" if ex.k is not None else ""
-        self._error(name, f"rejected message{at}: {ex}; no torque is computed from it")
+    def _reject(self, gate: SampleGate, ex: MessageError) -> None:
+        """A malformed /joint_states or /homing_sensors: counted, logged, nothing else."""
+        gate.reject_error(ex)
+        self._error(gate.topic + gate.reason, f"rejected {gate.text()}: not answered, no "
+                    "state change")
+
+    def rejected(self) -> dict:
+        return {T.JOINT_STATES.ros_name: self.js_gate.counts(),
+                T.HOMING_SENSORS.ros_name: self.hs_gate.counts(),
+                T.SCHEDULE.ros_name: {"malformed": self.sched_rejected}}
 
     # --- the per-sample path -------------------------------------------------------------
     def _sample(self, k: int, q, v) -> None:
@@ -360,8 +401,12 @@ class HomingNode(Node):
 
     def on_exit(self) -> None:
         n = max(self.n["samples"], 1)
+        rej = self.rejected()
         st = {"node": NAME, "k": self.k_last, "phase": self.phase_published,
-              "owning": self.owning, **self.n,
+              "owning": self.owning, **self.n, "rejected": rej,
+              "rejected_total": sum(sum(c.values()) for c in rej.values()),
+              "gates": {T.JOINT_STATES.ros_name: self.js_gate.summary(),
+                        T.HOMING_SENSORS.ros_name: self.hs_gate.summary()},
               "mean_callback_us": round(self.cb_time / n * 1e6, 1)}
         report_exit(self, NAME, f"finished at sample {self.k_last}: {json.dumps(st)}")
 
