@@ -75,6 +75,7 @@ def test_sigterm_mid_trial_closes_the_bag_and_writes_the_summary(request, ns, tm
     th.start()
     try:
         assert mid.wait(150), "the trial never got under way:\n" + "".join(lines[-20:])
+        assert _node_pids(ns), "the graph's processes are not seen (the check would be void)"
         p.send_signal(signal.SIGTERM)
         rc = p.wait(timeout=60)
     finally:

@@ -8,44 +8,44 @@ import signal
 import numpy as np
 import pytest
 
-from rrr_bringup.trial import (MAX_JUMP, REQUIRED, Interrupted, _KGate, _Recording,
+from rrr_bringup.trial import (MAX_JUMP, REQUIRED, Interrupted, _Recording, _take,
                                exit_code_of, signals_held)
+from rrr_common.samples import RESYNC, SampleGate
 
 
-def test_gate_follows_its_stream():
-    g = _KGate()
-    for k in range(100, 200):
-        assert g.take(k)
-    assert g.k == 199 and not g.reject
-    assert g.take(199) and g.k == 199          # a duplicate: no progress, not foreign
-    assert g.take(150) and g.k == 199          # behind: recorded (in window), no progress
-    assert g.reject["behind"] == 1
+def _gate():
+    return SampleGate("/joint_states", max_jump=MAX_JUMP)
+
+
+def test_runner_takes_its_stream_and_late_samples():
+    g = _gate()
+    assert all(_take(g, k) for k in range(100, 200))
+    assert g.k_last == 199 and g.total() == 0
+    assert _take(g, 199) and g.k_last == 199      # a duplicate: no progress, not foreign
+    assert _take(g, 150) and g.k_last == 199      # behind: recorded (in window), no progress
 
 
 @pytest.mark.parametrize("repeat", [1, 50])
-def test_one_far_future_sample_never_moves_the_stream(repeat):
-    g = _KGate()
+def test_one_far_future_sample_never_moves_the_runners_view(repeat):
+    g = _gate()
     for k in range(0, 10):
-        g.take(k)
+        _take(g, k)
     for _ in range(repeat):
-        assert not g.take(1_000_000)             # the same foreign message again and again
-    assert g.k == 9 and g.reject["future"] == repeat
-    assert g.take(10) and g.k == 10
+        assert not _take(g, 1_000_000)           # the same foreign message again and again
+    assert g.k_last == 9 and g.rejected["future"] == repeat
+    assert _take(g, 10) and g.k_last == 10
+    assert not _take(g, -5)                      # not a sample index at all
 
 
 def test_a_genuine_jump_is_taken_once_the_stream_confirms_it():
-    g = _KGate()
-    g.take(5)
+    g = _gate()
+    _take(g, 5)
     far = 5 + MAX_JUMP + 100
-    assert not g.take(far) and not g.take(far + 1)
-    assert g.take(far + 2) and g.k == far + 2   # three consecutive samples: a real jump
-    assert g.take(far + 3) and g.k == far + 3
-
-
-def test_jump_within_the_window_is_progress():
-    g = _KGate()
-    g.take(0)
-    assert g.take(MAX_JUMP) and g.k == MAX_JUMP
+    for i in range(RESYNC - 1):
+        assert not _take(g, far + i) and g.k_last == 5
+    last = far + RESYNC - 1
+    assert _take(g, last) and g.k_last == last    # RESYNC consecutive samples: a real jump
+    assert _take(g, last + MAX_JUMP) and g.k_last == last + MAX_JUMP  # window: progress
 
 
 def test_recording_missing_names_count_and_first_sample():

@@ -61,6 +61,7 @@ from rrr_bringup.recorder import (BagWriter, float64_array_values, k_of_float64_
                                   k_of_joint_state)
 from rrr_common import topics as T
 from rrr_common.node import spin
+from rrr_common.samples import REJECT, SampleGate
 
 FEEDBACK_IDS = {"pd": 0, "hinf": 1}
 OWNER_HOMING, OWNER_CONTROLLER = 1, 2
@@ -77,8 +78,10 @@ EVENTS = (T.TRIAL, T.SCHEDULE, T.HOMING_STATE, T.PLANT_STATUS, T.TRIAL_STATUS,
 REQUIRED = (T.JOINT_STATES.name, T.TAU.name, T.Q_R.name, T.E.name)
 """Streams a finished trial has every sample k0 … k0+n−1 of (else: incomplete, exit 1)."""
 MAX_JUMP = 1000
-"""A stream sample more than this many samples past the stream's latest is not taken as
-its progress (a foreign or corrupt message) until the stream confirms the jump."""
+"""The runner's window for its stream gates (rrr_common.samples.SampleGate): a sample
+more than this many samples past the stream's latest is not taken as its progress (a
+foreign or corrupt message) until RESYNC consecutive samples confirm the jump. Wider
+than the nodes' (100): the runner only watches, and a busy runner may lag a burst."""
 _STREAM_NAMES = frozenset(t.name for t in STREAMS)
 OPTIONAL = {T.TIP_TRUE.name, T.JOINT_STATES_TRUE.name}  # only if the plant publishes them
 READER_DEPTH = 10000
@@ -203,41 +206,13 @@ class _Recording:
         return out
 
 
-class _KGate:
-    """The progress (latest sample index) of one stream, safe from foreign messages: a k
-    that is not finite, behind the latest, or more than MAX_JUMP ahead of it is counted
-    and not taken, unless 3 consecutive samples confirm the jump (a plant that really
-    moved on). ``reject`` counts by reason."""
-
-    __slots__ = ("k", "reject", "_cand", "_run")
-
-    def __init__(self):
-        self.k = -1
-        self.reject: collections.Counter = collections.Counter()
-        self._cand = -1
-        self._run = 0
-
-    def take(self, k) -> bool:
-        """True if ``k`` is a sample of this stream's sequence (it may then be recorded)."""
-        if self.k < 0 or self.k <= k <= self.k + MAX_JUMP:
-            if k > self.k:
-                self.k = k
-            self._run = 0
-            return True
-        if k < self.k:
-            self.reject["behind"] += 1
-            return True  # no progress; recorded if in the window (the analysis sorts it)
-        # far ahead: a new sequence only if consecutive samples follow
-        if self._run and k == self._cand + 1:
-            self._run += 1
-        else:
-            self._run = 1
-        self._cand = k
-        if self._run >= 3:
-            self.k, self._run = k, 0
-            return True
-        self.reject["future"] += 1
-        return False
+def _take(gate: SampleGate, k: int) -> bool:
+    """Whether a stream message of sample ``k`` is the stream's own (record it if it lies
+    in the trial's window): its gate accepts it (new, duplicate, a confirmed jump), or it
+    is only behind the stream's latest sample. A k far ahead (a foreign or corrupt
+    message), negative or unreadable is not: counted by the gate, not recorded, and it
+    does not move the stream's progress."""
+    return gate.admit(k) != REJECT or gate.reason == "past"
 
 
 def _k_or_none(kf, data):
@@ -315,7 +290,7 @@ class TrialRunner:
         self.log = self.node.get_logger()
         self._rec: _Recording | None = None
         self.k_seen: dict[str, int] = {}
-        self.gates: dict[str, _KGate] = {}
+        self.gates: dict[str, SampleGate] = {}
         self.unreadable: collections.Counter = collections.Counter()  # stream: no k
         self.results: list[TrialResult] = []   # every trial run_trial started, in order
         self.controller_statuses: list[tuple[int, dict]] = []
@@ -334,7 +309,7 @@ class TrialRunner:
             qos = QoSProfile(history=t.qos.history, depth=READER_DEPTH,
                              reliability=t.qos.reliability, durability=t.qos.durability)
             self.k_seen[t.name] = -1
-            self.gates[t.name] = _KGate()
+            self.gates[t.name] = SampleGate(t.name, max_jump=MAX_JUMP)
             sub = self.node.create_subscription(t.type, t.ros_name, self._stream_cb(t.name, kf),
                                                 qos, raw=True)
             subs.append(sub)
@@ -389,9 +364,9 @@ class TrialRunner:
             if k is None:
                 self.unreadable[name] += 1
                 return
-            if not gate.take(k):
+            if not _take(gate, k):
                 return  # far ahead of the stream: not its sample (counted in the gate)
-            k_seen[name] = gate.k
+            k_seen[name] = gate.k_last
             r = self._rec
             if r is not None and r.k0 <= k < r.k_end:
                 r.q.append((name, k, data))
@@ -892,7 +867,8 @@ class TrialRunner:
         if rec.have:
             meta["runner_recorded"] = {s: int(h.sum()) for s, h in rec.have.items()}
             meta["runner_missing"] = rec.missing(list(rec.have))
-        ignored = {s: dict(g.reject) for s, g in self.gates.items() if g.reject}
+        ignored = {s: {r: c for r, c in g.rejected.items() if c}
+                   for s, g in self.gates.items() if g.total()}
         for s, c in self.unreadable.items():
             ignored.setdefault(s, {})["unreadable"] = c
         if ignored:  # since the runner started: foreign or corrupt messages on the streams
