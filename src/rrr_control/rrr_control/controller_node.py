@@ -244,7 +244,7 @@ class ControllerNode(Node):
                      self.n_u_ilc: T.U_ILC.ros_name, self.n_trial_status: T.TRIAL_STATUS.ros_name}
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(0.02, p.reference_timeout / 5), self._on_check, clock=steady)
-        self.create_timer(p.status_period, self._publish_status, clock=steady)
+        self.create_timer(p.status_period, lambda: self._publish_status("period"), clock=steady)
         self.t_start = time.monotonic()
         self.log.info(f"ready: feedback {p.feedback} (PD kp {p.kp}, kd {p.kd}; H-inf orders "
                       f"{feedbacks[1].orders}), model "
@@ -398,7 +398,7 @@ class ControllerNode(Node):
         """A fault raised with this answer: /controller/status at once (after /tau)."""
         if self.core.fault_new:
             self.core.fault_new = False
-            self._publish_status()
+            self._publish_status("fault")
 
     # --- slow inputs --------------------------------------------------------------------
     def _on_homing(self, msg) -> None:
@@ -458,7 +458,9 @@ class ControllerNode(Node):
             self._drain()
 
     # --- status -------------------------------------------------------------------------
-    def status(self) -> dict:
+    def status(self, cause: str = "period") -> dict:
+        """The /controller/status JSON; ``cause``: why it is published (period | fault |
+        exit)."""
         core = self.core
         n = min(self.n_timed, TIMING_RING)
         timing = {}
@@ -472,7 +474,7 @@ class ControllerNode(Node):
                                "max": round(float(a.max()), 1)}
         tr = core.seg_trial if core.owning else core.trial
         return {
-            "node": NAME, "k": int(core.k_last), "owning": core.owning,
+            "node": NAME, "cause": cause, "k": int(core.k_last), "owning": core.owning,
             "trial": None if tr is None else {"id": tr.trial_id, "k0": tr.k0, "n": tr.n,
                                               "feedback": tr.feedback},
             "feedback": int(core.seg_feedback), "held": core.held,
@@ -485,14 +487,14 @@ class ControllerNode(Node):
             "timing_us": timing, "timed_samples": int(self.n_timed),
         }
 
-    def _publish_status(self) -> dict:
-        s = self.status()
+    def _publish_status(self, cause: str = "period") -> dict:
+        s = self.status(cause)
         self.status_msg.data = json.dumps(s)
         self.pub_status.publish(self.status_msg)
         return s
 
     def on_exit(self) -> None:
-        s = self.status()
+        s = self.status("exit")
         if self.context.ok():
             try:
                 self.status_msg.data = json.dumps(s)
