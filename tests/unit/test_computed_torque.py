@@ -43,9 +43,31 @@ def _closed_loop(reg, p_model, n=1500, res=1e-5, delay=0):
     return np.array(errs)
 
 
+COUNT = 1e-5  # encoder resolution of _closed_loop (res) [rad]
+
+
 def test_exact_model_tracks_closely(reg):
-    e = _closed_loop(reg, reg.base_params())
-    assert np.max(np.abs(e[200:])) < 2e-4
+    e = np.abs(_closed_loop(reg, reg.base_params()))
+    t = np.arange(len(e)) * Ts
+    settled = t >= 0.2  # start transient: ~6 closed-loop time constants 1/sqrt(kp) = 32 ms
+    # All joints reverse at t = 0.5 s and 1.5 s (qd_r ~ cos(pi t)). Away from them (>= 0.2 s,
+    # the reversal transient has decayed to < 1 count) the exact model linearises the loop:
+    # what is left is encoder quantisation, e = q_r - y holds up to 0.5 count of it directly
+    # and the estimator turns it into a little tracking noise. Measured 1.3-1.7 counts over
+    # 160 runs with the start moved by 0.01-0.1 count or the model parameters by 1e-6..1e-5
+    # relative (each run bit-identical on the OpenBLAS kernels Haswell, Sandybridge, Nehalem,
+    # Prescott and with 2 CPU hogs): bound 5 counts, 3x the worst. The whole model 1 % off
+    # gives ~40 counts; any one nonzero base parameter 10 % off, 5.5-505 counts.
+    away = settled & (np.minimum(np.abs(t - 0.5), np.abs(t - 1.5)) >= 0.2)
+    assert e[away].max() < 5 * COUNT, e[away].max() / COUNT
+    # At a reversal the model's Coulomb term f_c sign(qd_hat) has the wrong sign for the 0-4
+    # samples in which the speed estimate (about +-1 count/ms of quantisation noise) and the
+    # true speed differ in sign: torque kicks of up to 2 f_c whose (critically damped)
+    # response peaks ~30 ms later. Which samples flip, and so whether the kicks of the three
+    # joints add up or cancel, is decided by single encoder counts: the runs above gave
+    # 3.2, 6.5-7.0 or 18.4 counts (one flipped count moves it between these). Bound 60
+    # counts, 3.3x the worst seen; the whole model 3 % off gives > 120 counts, 10 % > 370.
+    assert e[settled].max() < 60 * COUNT, e[settled].max() / COUNT
 
 
 def test_wrong_model_tracks_worse(reg):

@@ -16,6 +16,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 ROS_PACKAGES = {"rrr_common", "rrr_bringup"}
+# Wall-clock limit of the import checker [s]: only there to end a hung run with a message;
+# ~30x the slowest run measured under load (see modules_importing_rclpy).
+CHECKER_TIMEOUT = 300
 
 # Imports each module in turn (in a fresh interpreter); after each import, records whether
 # rclpy is now loaded, so the first module that pulls it in (itself or through its imports)
@@ -57,8 +60,16 @@ def core_modules(src: Path = ROOT / "src") -> list[str]:
 def modules_importing_rclpy(names: list[str], extra_path: list[str] = ()) -> tuple[list, dict]:
     env_path = [str(p) for p in extra_path]
     code = "import sys; sys.path[:0] = %r\n" % env_path + CHECKER
-    proc = subprocess.run([sys.executable, "-c", code, *names], capture_output=True, text=True,
-                          timeout=300, cwd=ROOT)
+    # CHECKER_TIMEOUT is a hang guard, not a speed requirement: the import of all core modules
+    # took 0.8-1.7 s on a 2-core VM busy with other test runs (load ~3) and 1.7-8.9 s with 2
+    # more CPU hogs next to it.
+    try:
+        proc = subprocess.run([sys.executable, "-c", code, *names], capture_output=True,
+                              text=True, timeout=CHECKER_TIMEOUT, cwd=ROOT)
+    except subprocess.TimeoutExpired as exc:
+        err = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else exc.stderr
+        pytest.fail(f"import checker still running after {CHECKER_TIMEOUT} s (a module that "
+                    f"blocks or waits at import?); its stderr so far:\n{err or ''}")
     assert proc.returncode == 0, f"import checker crashed:\n{proc.stderr}"
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     offenders = [n for n, r in result.items() if r["rclpy"]]

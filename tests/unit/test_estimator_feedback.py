@@ -37,20 +37,63 @@ def test_gain_is_stable_observer():
     assert np.all(np.abs(eig) < 1)
 
 
+def _quantisation_error_response(accel_std, res=1e-5, n=4000):
+    """Speed-error response of the estimator's model to its measurement error, derived here
+    independently of rrr_control.estimator: the steady-state Kalman gain L of the double
+    integrator (process noise G accel_std, G = [Ts²/2, Ts]; measurement noise res²/12) by
+    iterating the Riccati recursion, and F = (I - L C) A. With the input known exactly, the
+    posterior error obeys e[k] = F e[k-1] + L v[k], v[k] = y[k] - q[k] the quantisation
+    error. Returns (F, L, l1): l1 = sum_j |(F^j L)_qd|, so |qd error| <= res/2 * l1."""
+    A = np.array([[1.0, Ts], [0.0, 1.0]])
+    G = np.array([Ts * Ts / 2, Ts])
+    Qn, R = np.outer(G, G) * accel_std**2, res**2 / 12
+    P = np.diag([res**2, 1.0])  # prior covariance; converges within a few hundred steps
+    for _ in range(2000):
+        K = P[:, 0] / (P[0, 0] + R)
+        P = A @ (P - np.outer(K, P[0])) @ A.T + Qn
+    L = P[:, 0] / (P[0, 0] + R)
+    F = (np.eye(2) - np.outer(L, [1.0, 0.0])) @ A
+    h, l1 = L.copy(), 0.0
+    for _ in range(n):
+        l1 += abs(h[1])
+        h = F @ h
+    return F, L, l1
+
+
 @pytest.mark.parametrize("delay", [0, 2])
 def test_speed_estimate_with_known_delayed_input(delay):
+    res = 1e-5
     f = np.array([1.0, 2.0, 3.0])
     a_fn = lambda k: -(2 * np.pi * f) ** 2 * 0.1 * np.sin(2 * np.pi * f * k * Ts)  # noqa: E731
-    Y, Q, QD, A = _simulate(a_fn, 4000, delay)
-    kf = JointKalman(Ts, 1e-5, 5.0, delay=delay, use_input=True)
+    Y, Q, QD, A = _simulate(a_fn, 4000, delay, res)
+    kf = JointKalman(Ts, res, 5.0, delay=delay, use_input=True)
     est = np.array([kf.update(Y[k], A[k])[1].copy() for k in range(len(Y))])
-    err = est[500:] - QD[500:]
-    # speed amplitude is up to 1.9 rad/s; estimate within a small fraction of it
-    assert np.max(np.abs(err)) < 0.01
-    # the input model matters: ignoring the input gives a clearly worse estimate
-    kf2 = JointKalman(Ts, 1e-5, 5.0, delay=delay, use_input=False)
+    err = est - QD
+    F, L, l1 = _quantisation_error_response(5.0, res)
+    # With the delayed input known exactly, the quantisation error v = Y - Q is the only
+    # error source, and the estimate's error is its response through e = F e + L v (start:
+    # q_hat = y, qd_hat = qd = 0). Any wrong delay, input or gain shows: 1 sample of delay
+    # off gives 5e-4, the input 1 % off 2.4e-4, accel_std 2 % off 1.2e-4 rad/s. What is left
+    # is round-off: 1.2e-12 on the OpenBLAS kernels Haswell, Sandybridge, Nehalem, Prescott
+    # (the gain derived here agrees with solve_discrete_are's to 3e-11 relative). Tolerance
+    # 1e-8 rad/s: 1e4x that, and 1e4x below the smallest of those regressions.
+    v = Y - Q
+    e = np.stack([v[0], np.zeros(3)])
+    pred = [e[1]]
+    for k in range(1, len(Y)):
+        e = F @ e + np.outer(L, v[k])
+        pred.append(e[1])
+    np.testing.assert_allclose(err, np.array(pred), rtol=0, atol=1e-8)
+    # hence the closed-form bound for any quantisation pattern (|v| <= res/2): 7.4e-3 rad/s,
+    # 0.4 % of the speed amplitude of up to 1.9 rad/s (measured 6.4e-3..6.9e-3 over start
+    # offsets within one count; the bound does not depend on which counts flip)
+    bound = res / 2 * l1
+    assert np.max(np.abs(err[500:])) <= bound * (1 + 1e-6)
+    # the input model matters: ignoring the input leaves a lag error that quantisation alone
+    # cannot produce (measured 2.9e-2..3.0e-2 rad/s, 3.9-4.1x the bound)
+    kf2 = JointKalman(Ts, res, 5.0, delay=delay, use_input=False)
     est2 = np.array([kf2.update(Y[k])[1].copy() for k in range(len(Y))])
-    assert np.max(np.abs(est2[500:] - QD[500:])) > 2 * np.max(np.abs(err))
+    assert np.max(np.abs(est2[500:] - QD[500:])) > 2 * bound
 
 
 def test_position_estimate_within_quantisation():

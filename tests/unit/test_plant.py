@@ -551,7 +551,18 @@ def _pd_run(substeps, n=2000):
 
 def test_one_substep_is_accurate_in_closed_loop():
     ref, one = _pd_run(16), _pd_run(1)
-    assert np.abs(ref - one).max() < 1e-4  # ~ 10 encoder counts; measured ~4e-5
+    count = 1e-5  # encoder resolution (plant.yaml; test_packaged_config_loads_and_round_trips)
+    # Requirement: the default 1 substep per sample stays within 10 encoder counts of a
+    # 16-substep run through friction reversals and stick/slip under PD tracking. The
+    # difference is integration error, not amplified round-off: the 1-substep error is
+    # first order (friction events resolved to the step; vs 64 substeps: 1 -> 4.7e-5,
+    # 2 -> 2.0e-5, 4 -> 1.5e-5 rad). Measured 4.570e-5 on the OpenBLAS kernels Haswell,
+    # Sandybridge, Nehalem, Prescott (Haswell's trajectories differ from the others' in the
+    # last bits; the max agrees to 4 digits) and with 2 CPU hogs; seeds do not enter (no
+    # random effects: seeds 0, 1, 3, 7 bit-identical); 4.35e-5..4.68e-5 with the start moved
+    # by 1-100 counts (50 starts). The 5.3e-5 headroom is > 15x that spread. Fails if the
+    # friction impulse's position update is dropped (6.5e-4).
+    assert np.abs(ref - one).max() < 10 * count
 
 
 # -------------------------------------------------------------------------- randomness
