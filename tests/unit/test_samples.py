@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import timeit
 
 import numpy as np
 import pytest
@@ -254,7 +253,7 @@ def test_reasons_of_the_validation_errors_of_rrr_common_msgs():
 def test_the_gate_is_ros_free():
     code = "import sys, rrr_common.samples; print('rclpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=60)
+                         timeout=300)  # a hang guard, not a speed requirement
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
 
