@@ -16,4 +16,5 @@
     pace: clock               # clock (lock-step: /clock) | joint_states (real time: header k)
     p_r_subscribers: [ik_node]                    # hold a trial until these subscribe /p_r
     q_r_subscribers: [ik_node, controller_node]   # ... and these /q_r ([] = nobody)
+    k0_max_ahead: 100000      # [samples] refuse a trial whose k0 is further ahead of the plant
     invalid_plan: exit        # exit (code 2 at start-up) | refuse (refuse every /trial, with the reason)

@@ -50,6 +50,8 @@ _q0 = make_plan(CIRCLE).q_start
 TURNS = {**CIRCLE, "startup.t_joint": 2.0,
          "startup.q_start": (_q0 + TWO_PI * np.array([1.0, -1.0, 1.0])).tolist()}
 TRIAL_STATUS = getattr(T, "TRIAL_STATUS", None)
+# no controller in these tests: the recorder (node "recorder") consumes ik_node's /q_r
+IK = {"q_r_subscribers": ["recorder"]}
 
 
 class Driver:
@@ -172,7 +174,7 @@ def start_pair(nodes, traj: dict, n_subscribers: int = 2):
     """ik_node, then trajectory_node; wait until trajectory_node's /p_r and /q_r have
     ``n_subscribers`` (ik_node and the recorder): processes started together can take a
     few seconds to discover each other, and references published before that are lost."""
-    i = nodes.start("ik_node", {}, config=IK_CFG)
+    i = nodes.start("ik_node", IK, config=IK_CFG)
     t = start_traj(nodes, traj)
     wait_for(lambda: "plan ready" in t.log() or t.returncode is not None, 30,
              "trajectory_node to start", t.log)
@@ -302,7 +304,7 @@ def test_samples_wait_for_a_late_ik_node(nodes, driver):
         assert rec.count(T.P_R) == 0 and rec.count(T.Q_R) == 0
         assert (f"trial 4: holding its samples until these subscribe: ik_node on {ns}/p_r, "
                 f"ik_node on {ns}/q_r") in traj.log()
-        ik = nodes.start("ik_node", {}, config=IK_CFG)
+        ik = nodes.start("ik_node", IK, config=IK_CFG)
         run_closed_loop(driver, rec, ref, "clock", k0 - LEAD + 100, traj, ik)
         time.sleep(0.2)
         assert traj.stop() == 0 and ik.stop() == 0
@@ -391,7 +393,7 @@ def test_ik_node_rejects_bad_samples_and_keeps_going(nodes, driver):
     with Recorder([T.Q_R], namespace=nodes.ns) as rec:
         # seed_timeout well above the 0.2 s the seed comes late (a loaded machine must not
         # turn segment 1 unseeded), yet short enough for segment 2 to time out
-        ik = nodes.start("ik_node", {"seed_timeout": 2.0}, config=IK_CFG)
+        ik = nodes.start("ik_node", {**IK, "seed_timeout": 2.0}, config=IK_CFG)
         driver.wait_matched(T.P_R)
         driver.wait_matched(T.Q_R, 2)
         # segment 1: /p_r first, its seed /q_r (sample before) 0.2 s later
@@ -424,8 +426,7 @@ def test_ik_node_rejects_bad_samples_and_keeps_going(nodes, driver):
 
     log = ik.log()
     k_of = {j: int(rows[j, 0]) for j in bad}
-    assert (f"{ns_p}: sample {k_of[5]} rejected: tip position (" in log
-            and "has non-finite p = (" in log), log
+    assert f"{ns_p}: sample {k_of[5]} rejected: data[2] (y) is NaN; no {ns_q}" in log, log
     assert (f"{ns_p}: sample {k_of[10]} rejected: data has 10 values, expected 11 = [k, x, y, "
             f"z, xd, yd, zd, xdd, ydd, zdd, ik]; no {ns_q} published for it") in log
     assert f"{ns_p}: sample {k_of[12]} rejected: tip position (0, 0, 0.56) is inside" in log

@@ -1,7 +1,8 @@
 """ik_node: turns every /p_r sample with ik = 1 into /q_r (closed-form IK, SPEC §1.3).
 
-Thin node (docs/development.md); the core is ``rrr_kinematics.ik_stream.SeededIK`` over
-``IKSolver`` (about 3 µs per sample).
+Thin node (docs/development.md); the core is ``rrr_kinematics.ik_stream`` (``SeededIK``
+over ``IKSolver``, about 3 µs per sample; ``check_p_r`` and ``SampleWindow`` decide which
+messages belong to the stream).
 
 Continuity: the ik = 1 samples of a trial follow its joint-space start-up samples, whose
 /q_r trajectory_node publishes itself. A *segment* is a run of ik = 1 samples with
@@ -16,19 +17,47 @@ not arrived, the segment's samples wait for it (no /q_r is published meanwhile) 
 warning. A first sample farther than ``max_jump`` from its seed is warned about (branch
 or config mismatch between the nodes).
 
-Bad input: a /p_r sample that has the wrong size, a k that is not an integer >= 0, an
-ik flag other than 0/1, non-finite values, or a tip position that is unreachable or
-singular (``margins``) is rejected: a throttled error (per reason, at most one a second)
-naming the topic, the sample k and the reason (the kinematics error's message), a
-counter, and NO /q_r for it — the controller waits for / holds its reference and reports.
-The node keeps running.
+Output hold: a /q_r published into a reader that discovery has not matched yet is lost
+for that reader (VOLATILE). So the first /q_r samples are held until every node named in
+``q_r_subscribers`` (default controller_node: the consumer) subscribes /q_r in this
+namespace, as seen in this node's graph, *and* the writer has matched every /q_r
+subscription the graph shows; then everything held is published in order, and nothing
+is held again. Matching "every subscription the graph shows" alone was not enough (issue
+#8): a node that starts late may see only its own /q_r subscription when trajectory_node
+(which waited for this node) already sends /p_r, and the first samples went to nobody.
+The hold for a named consumer has no time bound (it cannot receive a sample before it
+is matched, so holding costs it nothing; discovery took up to 2.2 s on a loaded machine),
+only a size bound: queue_depth held samples, then they go out with a warning. Other
+subscriptions that the graph shows unmatched are waited for at most ``match_timeout``;
+then the held samples go out with a warning (those readers may miss them).
+
+Timing (lock-step, docs/architecture.md): the controller waits ``reference_timeout``
+(2.0 s) for q_r[k]. While its consumers are connected a sample waits here at most
+``seed_timeout`` + ``match_timeout`` (0.5 + 0.5 s by default, plus the 50 ms timer), so
+both, and their sum, must stay below the controller's reference_timeout: the wait
+closest to the cause ends first and is named in the log. (A consumer that is not
+connected gets nothing from anybody; ik_node's log names it every 2 s.)
+
+Every /p_r with ik = 1 gives exactly one /q_r, or one counted, logged rejection. Checked
+in this order, before anything else happens with the message (no segment, seed or IK
+state changes for a rejected one): the message decodes; it is well-formed
+(``check_p_r``: 11 values, k a sample index, every value finite, ik 0 or 1); it belongs
+to the stream (``SampleWindow``, window ``MAX_GAP``: not a duplicate of the latest
+sample, not behind it, not far ahead of it unless ``CONFIRM`` consecutive samples confirm
+a jump, e.g. the next trial; the first samples of a trial wait for that confirmation,
+without loss); then the IK may still reject a tip position that is unreachable or
+singular (``margins``). A rejection is a throttled error (per reason, at most one a
+second) naming the topic, the sample k and the reason, a counter (``rejected`` and
+``rejected_by`` {reason: n} in the status), and NO /q_r for it — the controller waits
+for / holds its reference and reports. A /q_r (seed) that is malformed is ignored and
+counted (``bad_q_r``). The node keeps running.
 
 Cost: both subscriptions are raw and on rrr_common's fast path; /p_r data is unpacked
 from the CDR bytes with one struct call (no Python message is built), /q_r likewise
 (k and q kept in a ring by k), and /q_r is published as serialized bytes
-(``rrr_common.raw.RawArray``). Parse + IK + pack is about 5 µs; the DDS publish dominates.
-The counters logged at exit (``finished: {...}``) have the per-sample callback and IK times
-and the process CPU time per sample.
+(``rrr_common.raw.RawArray``). Parse + checks + IK + pack is about 10 µs; the DDS publish
+dominates. The counters logged at exit (``finished: {...}``) have the per-sample callback
+and IK times and the process CPU time per sample, and what was still held at exit.
 """
 from __future__ import annotations
 
@@ -39,6 +68,7 @@ import sys
 import time
 
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from rrr_common import topics as T
 from rrr_common.node import report_exit, run
@@ -46,13 +76,14 @@ from rrr_common.params import Param, at_least, greater_than, one_of, declare
 from rrr_common.qos import with_min_depth
 from rrr_common.raw import RawArray, array_data
 from rrr_kinematics.errors import KinematicsError
-from rrr_kinematics.ik_stream import SeededIK
+from rrr_kinematics.ik_stream import (SampleError, SampleWindow, SeededIK, check_p_r,
+                                      check_q_r)
 from rrr_kinematics.kinematics import Margins
 
 NAME = "ik_node"
-MATCH_TIMEOUT = 1.0  # [s] the longest /q_r is held for an unmatched subscription
 RING = 4096      # /q_r samples kept by k for seeding
 MAX_GAP = 50     # ik = 1 samples this close (in k) to the previous one continue the segment
+CONFIRM = 3      # consecutive samples that confirm a jump of the /p_r stream (SampleWindow)
 
 P_R_FIELDS = T.P_R.fields if T.P_R.fields[-1:] == ("ik",) else T.P_R.fields + ("ik",)
 P_R_SIZE = len(P_R_FIELDS)   # 11: [k, x, y, z, xd, yd, zd, xdd, ydd, zdd, ik]
@@ -72,19 +103,26 @@ PARAMS = (
     Param("margins.reach", _M.reach, "[m] reject samples closer than this to the reach "
           "spheres", at_least(0.0)),
     Param("seed_timeout", 0.5, "[s] wall: how long the first samples of a segment wait "
-          "for the /q_r of the sample before it; then the IK starts unseeded (warning)",
-          greater_than(0.0)),
+          "for the /q_r of the sample before it; then the IK starts unseeded (warning). "
+          "Lock-step: must stay below controller_node.reference_timeout (2.0 s), and so "
+          "must seed_timeout + match_timeout (the longest a sample can wait here while "
+          "its consumers are connected)", greater_than(0.0)),
+    Param("match_timeout", 0.5, "[s] wall: once every node of q_r_subscribers is there, "
+          "how long the first /q_r samples are still held for other /q_r subscriptions "
+          "that the graph shows but the writer has not matched yet; then they are "
+          "published anyway (warning; those readers may miss them). Lock-step: must stay "
+          "below controller_node.reference_timeout (2.0 s), and so must seed_timeout + "
+          "match_timeout", at_least(0.0)),
+    Param("q_r_subscribers", ["controller_node"], "nodes (in this namespace) that consume "
+          "/q_r: the first /q_r samples are held until all of them subscribe (as this "
+          "node's graph shows it; at most queue_depth samples), since a sample published "
+          "before a reader is matched is lost for it ([] = none named)",
+          type=Parameter.Type.STRING_ARRAY),
     Param("max_jump", 0.05, "[rad] warn if the first IK sample of a segment is farther "
           "than this from its seed /q_r", greater_than(0.0)),
     Param("queue_depth", 2000, "history depth of the /p_r and /q_r subscriptions and of "
           "the /q_r publisher (>= trajectory_node's lead + margin)", at_least(1)),
 )
-
-
-def _sample_index(v: float) -> int | None:
-    if v == v and 0.0 <= v < 9.0e15 and v == int(v):
-        return int(v)
-    return None
 
 
 class IKNode(Node):
@@ -101,7 +139,12 @@ class IKNode(Node):
             raise ValueError(f"bad IK parameters: {exc}") from None
 
         self.n = {"received": 0, "published": 0, "joint_space": 0, "rejected": 0,
-                  "segments": 0, "seeded": 0, "unseeded": 0, "jumps": 0, "waited": 0}
+                  "segments": 0, "seeded": 0, "unseeded": 0, "jumps": 0, "waited": 0,
+                  "held": 0, "bad_q_r": 0}
+        self.rejected_by: dict = {}   # reason -> count (the sum is n["rejected"])
+        # which /p_r belong to the stream: in order, no duplicates, no far jumps unless
+        # CONFIRM consecutive samples confirm one (the first samples of a trial)
+        self.gate = SampleWindow(MAX_GAP, CONFIRM, anchor_first=False, field="data[0] (k)")
         self.t_cb = 0.0          # [s] summed /p_r callback time of ik = 1 samples
         self.n_timed = 0         # callbacks in t_cb (samples solved on arrival)
         self.t_cb_max = 0.0
@@ -110,12 +153,15 @@ class IKNode(Node):
         self.prev_k = None       # k of the previous ik = 1 sample (solved or rejected)
         self.pending: list = []  # (k, data) of a segment waiting for its seed
         self.pending_since = 0.0
-        # /q_r held until the writer has matched every subscriber the graph shows (a
-        # sample published between discovery's graph entry and the match is lost for
+        # /q_r held until q_r_subscribers are on the graph and the writer has matched every
+        # subscription the graph shows (a sample published before the match is lost for
         # that reader: VOLATILE); checked until true once, then published at once
         self.outbox: list[bytes] = []
         self.matched = False
-        self.t_match_check = 0.0
+        self.t_hold = 0.0        # wall time of the first held sample
+        self.t_hold_warn = 0.0
+        self.t_named = None      # since when only unmatched, unnamed subscriptions are missing
+        self._solved = False     # the current /p_r callback solved a sample
         self._last_log: dict = {}   # reason -> (wall time, suppressed count)
 
         depth = p.queue_depth
@@ -132,12 +178,15 @@ class IKNode(Node):
         from rclpy.clock import Clock, ClockType
         self.timer = self.create_timer(0.05, self._on_timer,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        subs = ", ".join(p.q_r_subscribers) or "none named"
         self.log.info(f"ready: {self.p_name} -> {self.q_name}, branch "
-                      f"{getattr(p, 'ik.elbow')}/{getattr(p, 'ik.waist')}, {margins}")
+                      f"{getattr(p, 'ik.elbow')}/{getattr(p, 'ik.waist')}, {margins}; "
+                      f"holds its first {self.q_name} until these subscribe: {subs}")
 
     # --- errors ------------------------------------------------------------------------
     def _reject(self, key: str, k, reason: str) -> None:
         self.n["rejected"] += 1
+        self.rejected_by[key] = self.rejected_by.get(key, 0) + 1
         now = time.monotonic()
         last, suppressed = self._last_log.get(key, (-math.inf, 0))
         if now - last < 1.0:
@@ -154,12 +203,9 @@ class IKNode(Node):
         # k of the sample is the first double of data; read it without decoding the rest
         try:
             data = array_data(raw, T.Q_R.type)
-        except (ValueError, struct.error):
-            return
-        if len(data) != T.Q_R.size:
-            return
-        k = _sample_index(data[0])
-        if k is None:
+            k = check_q_r(data, T.Q_R.size)
+        except (ValueError, struct.error):  # SampleError too: not a usable seed
+            self.n["bad_q_r"] += 1
             return
         self.ring[k % RING] = (k, data)
         if self.pending and k == self.pending[0][0] - 1:
@@ -189,26 +235,35 @@ class IKNode(Node):
             data = array_data(raw, T.P_R.type)
         except (ValueError, struct.error) as exc:
             return self._reject("decode", None, f"cannot decode the message: {exc}")
-        if len(data) != P_R_SIZE:
-            k = _sample_index(data[0]) if data else None
-            return self._reject("size", k, f"data has {len(data)} values, expected "
-                                f"{P_R_SIZE} = [{', '.join(P_R_FIELDS)}]")
-        k = _sample_index(data[0])
-        if k is None:
-            return self._reject("k", None, f"data[0] (k) = {data[0]!r} is not a sample "
-                                "index (an integer >= 0)")
-        flag = data[10]
-        if flag == 0.0:                     # joint-space sample: trajectory_node's /q_r
+        try:
+            k, _ = check_p_r(data, P_R_FIELDS)
+        except SampleError as exc:
+            return self._reject(exc.reason, exc.k, str(exc))
+        self._solved = False
+        accepted = self.gate.offer(k, data)
+        if self.gate.rejected:
+            self._gate_rejections()
+        for k, data in accepted:
+            self._accept(k, data)
+        if self._solved and len(accepted) == 1:  # timed: one sample solved on arrival
+            dt = time.perf_counter() - t0
+            self.n_timed += 1
+            self.t_cb += dt
+            if dt > self.t_cb_max:
+                self.t_cb_max = dt
+
+    def _gate_rejections(self) -> None:
+        for k, _, reason, text in self.gate.take_rejected():
+            self._reject(reason, k, text)
+
+    def _accept(self, k: int, data) -> None:
+        """A /p_r sample of the stream (well-formed, in order): solve, or wait for a seed."""
+        if data[10] == 0.0:                 # joint-space sample: trajectory_node's /q_r
             self.n["joint_space"] += 1
             self.prev_k = None
             if self.pending:
                 self._start_unseeded("the segment ended before its seed arrived")
             return
-        if flag != 1.0:
-            return self._reject("ik", k, f"data[10] (ik) = {flag!r} is not 0 or 1")
-        last = self.pending[-1][0] if self.pending else self.prev_k
-        if last is not None and k == last:
-            return self._reject("duplicate", k, "a second message for this sample (ignored)")
         if self.pending:
             if 0 < k - self.pending[-1][0] <= MAX_GAP:
                 self.pending.append((k, data))
@@ -224,11 +279,6 @@ class IKNode(Node):
                 return
             self._start(seed)
         self._solve(k, data)
-        dt = time.perf_counter() - t0
-        self.n_timed += 1
-        self.t_cb += dt
-        if dt > self.t_cb_max:
-            self.t_cb_max = dt
 
     def _start(self, seed) -> None:
         self.ik.start(seed)
@@ -237,6 +287,7 @@ class IKNode(Node):
 
     def _solve(self, k: int, data) -> None:
         self.prev_k = k
+        self._solved = True
         t0 = time.perf_counter()
         try:
             v = self.ik.solve(data[1:10], k)
@@ -253,20 +304,60 @@ class IKNode(Node):
         self._out(self.pack.pack(k, *v))
         self.n["published"] += 1
 
+    def _missing_subscribers(self) -> tuple[list[str], int]:
+        """Who the /q_r output still waits for: the nodes of q_r_subscribers not subscribed
+        in this namespace (as this node's graph shows it), and how many subscriptions on
+        the graph its writer has not matched yet (graph entry and match come separately)."""
+        info = self.get_subscriptions_info_by_topic(self.pub.topic_name)
+        ns = self.get_namespace()
+        have = {i.node_name for i in info if i.node_namespace == ns}
+        named = [n for n in self.p.q_r_subscribers if n not in have]
+        return named, max(len(info) - self.pub.get_subscription_count(), 0)
+
     def _subscribers_matched(self) -> bool:
-        """Whether the /q_r writer has matched every subscription the graph shows (or
-        MATCH_TIMEOUT has passed since the first held sample: then publish anyway)."""
-        known = len(self.get_subscriptions_info_by_topic(self.pub.topic_name))
-        matched = self.pub.get_subscription_count()
-        if matched >= known:
-            return True
+        """Whether the held /q_r may go out (module doc, "Output hold"):
+
+        - a node of q_r_subscribers is not there: hold. It cannot receive anything before
+          its reader is matched (publishing would lose the samples for it), so holding
+          costs it nothing; bounded by queue_depth held samples, not by time (a late
+          start or a slow discovery took up to 2.2 s on a loaded 2-core machine);
+        - they are all there, but some subscription on the graph is not matched yet:
+          hold at most match_timeout (e.g. a recorder that discovery has half done);
+        - else, or then: publish what is held, in order."""
+        named, unmatched = self._missing_subscribers()
         now = time.monotonic()
-        if not self.outbox:
-            self.t_match_check = now  # the first sample held
-        elif now - self.t_match_check > MATCH_TIMEOUT:
-            self.log.warning(f"{self.q_name}: {known - matched} of {known} subscriptions not "
-                             f"matched after {MATCH_TIMEOUT:g} s; publishing anyway (they "
-                             "may miss samples)")
+        first = not self.outbox
+        if first:
+            self.t_hold = self.t_hold_warn = now
+        if not named and not unmatched:
+            if not first:
+                self.log.info(f"{self.q_name}: every subscriber there and matched")
+            return True
+        if named:
+            self.t_named = None
+            if len(self.outbox) + 1 >= self.p.queue_depth:
+                self.log.warning(f"{self.q_name}: {len(self.outbox)} samples held "
+                                 f"(queue_depth) and {', '.join(named)} still not "
+                                 "subscribed; publishing them anyway (they miss them)")
+                return True
+            if first:
+                self.log.info(f"{self.q_name}: holding the first samples until these "
+                              f"subscribe: {', '.join(named)}")
+            elif now - self.t_hold_warn > 2.0:
+                self.t_hold_warn = now
+                self.log.warning(f"{self.q_name}: {len(self.outbox)} samples held "
+                                 f"{now - self.t_hold:.1f} s; still waiting for these to "
+                                 f"subscribe: {', '.join(named)}")
+            return False
+        if self.t_named is None:
+            self.t_named = now
+            self.log.info(f"{self.q_name}: holding the first samples until {unmatched} "
+                          f"subscription(s) on the graph are matched (at most "
+                          f"match_timeout {self.p.match_timeout:g} s)")
+        if now - self.t_named >= self.p.match_timeout:
+            self.log.warning(f"{self.q_name}: {unmatched} subscription(s) not matched after "
+                             f"match_timeout {self.p.match_timeout:g} s; publishing the "
+                             f"{len(self.outbox)} samples held anyway (they may miss them)")
             return True
         return False
 
@@ -274,6 +365,7 @@ class IKNode(Node):
         if not self.matched:
             if not self._subscribers_matched():
                 self.outbox.append(raw)
+                self.n["held"] += 1
                 return
             self._release()
         self.pub.publish(raw)
@@ -282,9 +374,9 @@ class IKNode(Node):
         self.matched = True
         box, self.outbox = self.outbox, []
         if box:
-            held = (time.monotonic() - self.t_match_check) * 1e3
-            self.log.info(f"{self.q_name}: every subscriber matched; publishing the "
-                          f"{len(box)} samples held until then ({held:.0f} ms)")
+            held = (time.monotonic() - self.t_hold) * 1e3
+            self.log.info(f"{self.q_name}: publishing the {len(box)} samples held "
+                          f"({held:.0f} ms)")
         for raw in box:
             self.pub.publish(raw)
 
@@ -314,7 +406,10 @@ class IKNode(Node):
         solved = max(n["published"], 1)
         c = self.cpu
         cpu_us = (c[2] - c[0]) / (c[3] - c[1]) * 1e6 if c[3] > c[1] else 0.0
-        return {"node": NAME, **n,
+        return {"node": NAME, **n, "rejected_by": dict(self.rejected_by),
+                "resyncs": self.gate.resyncs,
+                "unpublished": {"held": len(self.outbox), "waiting_for_seed":
+                                len(self.pending), "unconfirmed": len(self.gate.run)},
                 "callback_us": round(self.t_cb / max(self.n_timed, 1) * 1e6, 2),
                 "callback_max_us": round(self.t_cb_max * 1e6, 1),
                 "ik_us": round(self.t_solve / solved * 1e6, 2),

@@ -20,13 +20,29 @@ the controller and ILC all agree on its length.
 
 The rows are computed once, vectorised; ``with_k0`` re-indexes them for another trial
 (only the k column changes), so a new trial costs one array copy.
+
+Which /clock (pacing) and /trial messages trajectory_node takes (issue #8), checked before
+they change anything:
+
+- ``pace_sample(sec, nanosec)``: the sample index of a pacing stamp (/clock, or the
+  /joint_states header in real time), or ``SampleError`` ``stamp`` (negative, nanosec
+  not below 1e9, off the 1 ms grid: the integer stamp's equivalent of a NaN);
+  ``pace_window()`` is the ``SampleWindow`` the node runs the indices through (in order,
+  duplicates and far jumps rejected unless ``CONFIRM`` consecutive samples confirm one);
+- ``parse_trial(data)``: ``Trial`` of a /trial message, or ``SampleError`` (``size``,
+  ``nan``, ``index``: k0 and n integers >= 0);
+- ``k0_refusal(...)``: why a well-formed trial cannot start at k0 given the plant's
+  current sample (late, overlapping what was published, or from the far future).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+
+from rrr_kinematics.ik_stream import SampleError, SampleWindow
 
 from .errors import TrajectoryError
 
@@ -111,3 +127,74 @@ def reference_stream(plan, k0: int = 0, n: int = 0) -> ReferenceStream:
     if n_joint:
         q[:, 1:] = plan.joint_reference(t[:n_joint])
     return ReferenceStream(int(k0), p, q, float(plan.duration), float(plan.t_joint))
+
+
+# --- pacing and /trial messages (issue #8) -----------------------------------------------
+PACE_WINDOW = 1000
+"""[samples] the pacing stream may advance this far between two messages the node takes
+(a busy or descheduled node's reader keeps only the newest /clock samples); a bigger jump
+must be confirmed by ``CONFIRM`` consecutive samples (after a stall the newest ones are)."""
+CONFIRM = 3
+TRIAL_FIELDS = ("trial_id", "k0", "n", "feedback")
+
+
+def pace_sample(sec: int, nanosec: int, topic: str = "/clock") -> int:
+    """Sample index k of a pacing stamp (sec, nanosec) = (k // 1000, (k % 1000)·1 ms), or
+    ``SampleError`` (reason ``stamp``)."""
+    if sec < 0 or not 0 <= nanosec < 1_000_000_000 or nanosec % 1_000_000:
+        raise SampleError("stamp", None, f"{topic}: stamp {sec}.{nanosec:09d} s is not a "
+                          "sample time (sec >= 0, nanosec < 1e9, on the Ts = 1 ms grid)")
+    return sec * 1000 + nanosec // 1_000_000
+
+
+def pace_window(topic: str = "/clock") -> SampleWindow:
+    """The ``SampleWindow`` of a pacing stream: the first sample anchors it (a plant may
+    be anywhere when the node starts), ``PACE_WINDOW``, ``CONFIRM``."""
+    return SampleWindow(PACE_WINDOW, CONFIRM, anchor_first=True, field=f"{topic} k")
+
+
+class Trial(NamedTuple):
+    trial_id: object   # int if integral (else the float, as sent)
+    k0: int
+    n: int
+    feedback: object
+
+
+def parse_trial(data, topic: str = "/trial") -> Trial:
+    """The ``Trial`` of a /trial message ``[trial_id, k0, n, feedback]``, or ``SampleError``
+    (``size``, ``nan``, ``index``) naming the field."""
+    size = len(TRIAL_FIELDS)
+    if len(data) != size:
+        raise SampleError("size", None, f"{topic}: data has {len(data)} values, expected "
+                          f"{size} = [{', '.join(TRIAL_FIELDS)}]")
+    vals = [float(v) for v in data]
+    for i, v in enumerate(vals):
+        if not math.isfinite(v):
+            raise SampleError("nan", None, f"{topic}: data[{i}] ({TRIAL_FIELDS[i]}) = {v!r} "
+                              "is not finite")
+    tid, k0, n, fb = vals
+    for name, v in (("k0", k0), ("n", n)):
+        if v < 0 or v != int(v) or v >= 9.0e15:
+            raise SampleError("index", None, f"{topic}: {name} = {v!r} is not an integer "
+                              ">= 0")
+    return Trial(int(tid) if tid == int(tid) else tid, int(k0), int(n),
+                 int(fb) if fb == int(fb) else fb)
+
+
+def k0_refusal(k0: int, k_now: int, k_published: int, max_ahead: int,
+               pace: str = "/clock") -> tuple[str, str] | None:
+    """(condition, reason) why a trial cannot start at ``k0`` when the plant's current
+    sample is ``k_now`` and samples up to ``k_published`` are already out, or None:
+    ``late`` (k0 <= k_now), ``overlap`` (k0 <= k_published), ``future`` (more than
+    ``max_ahead`` samples ahead: not a trial of this plant's time line)."""
+    if k0 <= k_now:
+        return "late", (f"k0 = {k0} is not after the plant's current sample {k_now} "
+                        f"({pace}): the trial would start late")
+    if k0 <= k_published:
+        return "overlap", (f"k0 = {k0} overlaps samples already published (up to "
+                           f"{k_published})")
+    if k0 - k_now > max_ahead:
+        return "future", (f"k0 = {k0} is {k0 - k_now} samples ahead of the plant's current "
+                          f"sample {k_now} ({pace}), more than k0_max_ahead = {max_ahead}: "
+                          "a k0 from the far future")
+    return None

@@ -26,11 +26,26 @@ The node answers on /trial/status (latched JSON):
      the fault, t = i·Ts, null if none), "t", "k" (= k0 + sample)}
 
 Refused: no valid plan; n wrong; k0 not after the plant's current sample (the trial
-would start late); k0 at or before a sample already published (overlap). A /trial that
-arrives before the first pacing message is answered when that message arrives (the
-node needs the plant's sample to check k0). A new accepted trial supersedes the current
-one (a warning if that one was not fully published). The same trial again (same id, k0,
-n) is ignored.
+would start late); k0 at or before a sample already published (overlap); k0 more than
+``k0_max_ahead`` samples ahead of the plant (from the far future). A new accepted trial
+supersedes the current one (a warning if that one was not fully published). The same
+trial again (same id, k0, n as one already answered or waiting) is ignored and counted
+(``trial_duplicates``). A /trial that is not a trial (wrong size, a value not finite, k0
+or n not an integer >= 0) is rejected and counted (``trials_rejected``) with an error in
+the log, and not answered: it changes nothing.
+
+The plant's current sample for the k0 check (issue #8): the check waits for a pacing
+message that the plant published *after* the /trial reached this node (DDS source and
+reception timestamps, compared on this host's clock; read from a second, never executed
+depth-1 subscription of the pacing topic, the probe) and for the pacing stream to have
+got there. A node whose process was not scheduled for a while (seen for 0.4-1.5 s on a
+loaded 2-core machine) otherwise decided with the one stale /clock it had taken first,
+hundreds of samples behind, and accepted trials the plant had already passed. Without a
+newer pacing message within ``FRESH_TIMEOUT`` (a lock-step plant that waits) the latest
+one is used; without any (a /trial before the first pacing message) the check waits for
+it. A refusal for lateness says by how much and how old the /trial was (published how
+long before the check, how long it took to arrive, whether this node had no pacing
+message yet), so a late sender and a late node can be told apart.
 
 Subscribers: a trial's first sample is held back until every node named in
 ``p_r_subscribers`` (default ik_node) subscribes /p_r and every node in
@@ -46,9 +61,14 @@ first. At most ``lead`` samples ahead of the plant's latest sample: pacing is by
 (``pace: clock``, lock-step mode) or by the /joint_states header k (``pace:
 joint_states``, real-time mode, where the plant publishes no /clock). Each pacing message
 publishes what became allowed (normally one sample; ``lead`` at once when a trial is
-accepted). A RELIABLE KEEP_LAST writer drops unacknowledged samples once its history is
-full, so the writers' history is ``lead`` + 1000 deep, and readers (ik_node, the
-controller) must keep at least ``lead`` + a margin too (``qos.with_depth``). In lock-step
+accepted). A pacing message must belong to the plant's stream before it moves anything
+(``rrr_trajectory.stream``: a stamp that is not a sample time, a k behind the stream or
+far ahead of it unless consecutive samples confirm the jump; counted in ``pace_rejected``
+{reason: n} and ``bad_pace``, with a throttled error; duplicates, e.g. the lock-step
+plant republishing sample 0 before its first command, count in ``pace_duplicates``).
+A RELIABLE KEEP_LAST writer drops unacknowledged samples once its history is full, so
+the writers' history is ``lead`` + 1000 deep, and readers (ik_node, the controller) keep
+at least ``lead`` + a margin too (``qos.with_depth``). In lock-step
 a reader cannot fall further behind than ``lead``: the plant waits for the controller,
 which waits for its /q_r. The whole trial's messages are serialized once when it is accepted
 (``rrr_common.raw.RawArray``): a publish then costs about 2 µs. The pacing subscription is
@@ -60,27 +80,33 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import struct
 import sys
 import time
 
+from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from rrr_common import topics as T
-from rrr_common.msgs import MessageError, stamp_to_k
 from rrr_common.node import publisher, report_exit, run, subscription
 from rrr_common.params import Param, at_least, greater_than, in_range, length, one_of, declare
 from rrr_common.qos import with_min_depth
-from rrr_common.raw import RawArray, raw_stamp_k
+from rrr_common.raw import RawArray
 from rrr_kinematics import KinematicsError
+from rrr_kinematics.ik_stream import DUPLICATE, SampleError
 from rrr_trajectory.errors import TrajectoryError
 from rrr_trajectory.plan import load_config, make_plan
-from rrr_trajectory.stream import accepted_n, reference_stream
+from rrr_trajectory.stream import (accepted_n, k0_refusal, pace_sample, pace_window,
+                                   parse_trial, reference_stream)
 
 NAME = "trajectory_node"
 WRITER_MARGIN = 1000  # writer history = lead + this: a reader may lag that far without loss
+FRESH_TIMEOUT = 0.5   # [s] the k0 check waits this long for a pacing message newer than the
+                      # /trial, then uses the latest (a lock-step plant may be waiting)
 
 # /p_r with its trailing ik flag (docs/architecture.md); kept here should topics.py lose it
 P_R = T.P_R if T.P_R.fields[-1:] == ("ik",) else dataclasses.replace(
@@ -101,6 +127,9 @@ NODE_PARAMS = (
     Param("q_r_subscribers", ["ik_node", "controller_node"], "nodes that must subscribe "
           "/q_r before a trial's samples are published ([] = none)",
           type=Parameter.Type.STRING_ARRAY),
+    Param("k0_max_ahead", 100000, "[samples] refuse a trial whose k0 is more than this "
+          "ahead of the plant's current sample (a k0 from the far future would otherwise "
+          "supersede the running trial and wait)", at_least(1)),
     Param("invalid_plan", "exit", "a plan that fails validation at start-up: exit = end "
           "the node (exit code 2), refuse = keep running and refuse every /trial with "
           "the reason on /trial/status", one_of("exit", "refuse")),
@@ -193,23 +222,30 @@ def trajectory_params() -> list[Param]:
     return out
 
 
-def _parse_trial(data) -> tuple:
-    """(trial_id, k0, n, feedback) of a /trial message, or ValueError with the reason."""
-    if len(data) != T.TRIAL.size:
-        raise ValueError(f"{T.TRIAL.name}: data has {len(data)} values, expected "
-                         f"{T.TRIAL.size} = [{', '.join(T.TRIAL.fields)}]")
-    vals = list(data)
-    for i, v in enumerate(vals):
-        if not math.isfinite(v):
-            raise ValueError(f"{T.TRIAL.name}: data[{i}] ({T.TRIAL.fields[i]}) = {v!r} is "
-                             "not finite")
-    tid, k0, n, fb = vals
-    tid = int(tid) if tid == int(tid) else tid
-    for name, v in (("k0", k0), ("n", n)):
-        if v < 0 or v != int(v):
-            raise ValueError(f"{T.TRIAL.name}: {name} = {v!r} is not an integer >= 0")
-    fb = int(fb) if fb == int(fb) else fb
-    return tid, int(k0), int(n), fb
+class _NotExecuted(CallbackGroup):
+    """Callback group of the probe subscription: the executor never takes its messages
+    (the node takes them itself, with their timestamps)."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+@dataclasses.dataclass
+class _Pending:
+    """A /trial waiting for its k0 check (the plant's sample after it arrived)."""
+    trial: tuple
+    recv_ns: int            # DDS reception time of the /trial (this host's clock)
+    src_ns: int             # its source (publication) time
+    t_arrived: float        # time.monotonic() when the node took it
+    had_pace: bool          # whether the node had any pacing message then
+    k_fresh: int | None = None        # k of the first pacing message published after recv_ns
+    t_first_pace: float | None = None  # monotonic time of the first pacing message (had_pace False)
 
 
 class TrajectoryNode(Node):
@@ -226,8 +262,13 @@ class TrajectoryNode(Node):
         self.base = None                        # ReferenceStream at k0 = 0
         self._build_plan()
 
-        self.n = {"trials_accepted": 0, "trials_refused": 0, "p_r": 0, "q_r": 0, "paces": 0,
-                  "bad_pace": 0}
+        self.n = {"trials_accepted": 0, "trials_refused": 0, "trials_rejected": 0,
+                  "trial_duplicates": 0, "p_r": 0, "q_r": 0, "paces": 0, "bad_pace": 0,
+                  "pace_duplicates": 0}
+        self.pace_rejected: dict = {}   # reason -> count (their sum is n["bad_pace"])
+        self.trial_rejected: dict = {}  # reason -> count (sum: n["trials_rejected"])
+        self.refused_by: dict = {}      # condition -> count of refused trials
+        self._last_log: dict = {}       # key -> (wall time, suppressed count)
         self.t_pub = 0.0        # [s] summed publish time
         self.t_pub_max = 0.0    # [s] longest pace callback that published
         self.t_pace = 0.0       # [s] summed pace callback time
@@ -236,7 +277,8 @@ class TrajectoryNode(Node):
         self.active_key = None           # (trial_id, k0, n requested)
         self.k_next = 0                  # next sample of the active trial to publish
         self.k_published = -1            # last sample published (any trial)
-        self.held = None                 # a /trial that came before the first pace message
+        self.pending: list[_Pending] = []    # /trial messages waiting for their k0 check
+        self.answered: dict = {}         # (trial_id, k0, n) -> state, for duplicates
         self.subs_ready = False          # the active trial's subscribers are all there
         self.t_subs_check = 0.0          # wall time of the last check
         self.t_subs_warn = 0.0
@@ -257,14 +299,23 @@ class TrajectoryNode(Node):
         self.p_msgs: list[bytes] = []         # the active trial's messages, by k - k0
         self.q_msgs: list[bytes] = []
         self.status_msg = String()
-        self.sub_trial = subscription(self, T.TRIAL, self._on_trial)
+        self.sub_trial = subscription(self, T.TRIAL, self._on_trial)  # (msg, info) callback
         pace_topic = T.CLOCK if p.pace == "clock" else T.JOINT_STATES
         self.pace_topic = pace_topic
         self.sub_pace = self.create_subscription(pace_topic.type, pace_topic.ros_name,
                                                  self._on_pace, pace_topic.qos, raw=True)
         self.pace_name = self.sub_pace.topic_name
+        self.pace_gate = pace_window(self.pace_name)
+        # the same stream again, depth 1, never executed: the newest pacing message and
+        # its DDS timestamps, taken only while a /trial waits for its k0 check
+        self.sub_probe = self.create_subscription(
+            pace_topic.type, pace_topic.ros_name, lambda msg: None,
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE),
+            raw=True, callback_group=_NotExecuted())
         self.hot_subscriptions = [self.sub_pace]  # rrr_common.node fast path
-        from rclpy.clock import Clock, ClockType  # re-checks held samples without pacing
+        from rclpy.clock import Clock, ClockType  # re-checks held samples, trials w/o pacing
         self.hold_timer = self.create_timer(0.05, self._on_hold_timer,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         if self.base is not None:
@@ -312,22 +363,106 @@ class TrajectoryNode(Node):
         self.log.error(msg + "; every /trial will be refused (invalid_plan: refuse)")
 
     # --- /trial ------------------------------------------------------------------------
-    def _on_trial(self, msg) -> None:
-        try:
-            trial = _parse_trial(msg.data)
-        except ValueError as exc:
-            tid = msg.data[0] if len(msg.data) and math.isfinite(msg.data[0]) else None
-            tid = int(tid) if tid is not None and tid == int(tid) else tid
-            self._status(tid, "refused", reason=str(exc))
+    def _log_throttled(self, key: str, text: str) -> None:
+        """An error at most once a second per key (with the count of suppressed ones)."""
+        now = time.monotonic()
+        last, suppressed = self._last_log.get(key, (-math.inf, 0))
+        if now - last < 1.0:
+            self._last_log[key] = (last, suppressed + 1)
             return
+        self._last_log[key] = (now, 0)
+        more = f" ({suppressed} more like it in the last second)" if suppressed else ""
+        self.log.error(text + more)
+
+    def _on_trial(self, msg, info) -> None:
+        now_ns = time.time_ns()
+        try:
+            trial = tuple(parse_trial(msg.data, self.sub_trial.topic_name))
+        except SampleError as exc:
+            self.n["trials_rejected"] += 1
+            self.trial_rejected[exc.reason] = self.trial_rejected.get(exc.reason, 0) + 1
+            return self._log_throttled("trial", f"ignored: {exc}; not a trial, not answered "
+                                       f"({self.n['trials_rejected']} rejected so far)")
+        key = trial[:3]
+        if key in self.answered or any(q.trial[:3] == key for q in self.pending):
+            self.n["trial_duplicates"] += 1
+            self.log.info(f"trial {trial[0]} (k0 {trial[1]}, n {trial[2]}) again: already "
+                          f"{self.answered.get(key, 'waiting for its check')}; ignored")
+            return
+        recv = int(info.get("received_timestamp") or now_ns)
+        src = int(info.get("source_timestamp") or recv)
+        self.pending.append(_Pending(trial, recv, src, time.monotonic(),
+                                     self.k_pace is not None))
         if self.k_pace is None:
-            self.held = trial
             self.log.info(f"trial {trial[0]} (k0 {trial[1]}) received; answering once "
                           f"{self.pace_name} gives the plant's sample")
-            return
-        self._handle_trial(trial)
+        self._try_decide()
 
-    def _handle_trial(self, trial) -> None:
+    def _probe(self, p: _Pending) -> None:
+        """The newest pacing message on the probe: the first one the plant published
+        after the /trial arrived gives ``p.k_fresh``."""
+        sub = self.sub_probe
+        while True:
+            try:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+            except Exception:  # noqa: BLE001 - destroyed at shutdown
+                return
+            if taken is None:
+                return
+            raw, info = taken
+            if p.k_fresh is None and int(info.get("source_timestamp") or 0) >= p.recv_ns:
+                try:
+                    p.k_fresh = pace_sample(*self._stamp(raw), self.pace_name)
+                except (SampleError, ValueError, struct.error):
+                    pass
+
+    def _try_decide(self) -> None:
+        """Answer the waiting /trial messages, in order, as soon as each can be checked."""
+        while self.pending:
+            p = self.pending[0]
+            fresh = True
+            if self._needs_sample(p.trial):
+                if self.k_pace is None:
+                    return  # no pacing message yet: nothing to check k0 against
+                if p.t_first_pace is None and not p.had_pace:
+                    p.t_first_pace = time.monotonic()
+                self._probe(p)
+                fresh = p.k_fresh is not None and self.k_pace >= p.k_fresh
+                if not fresh and time.monotonic() - p.t_arrived < FRESH_TIMEOUT:
+                    return
+            self.pending.pop(0)
+            self._handle_trial(p.trial, p, fresh)
+
+    def _needs_sample(self, trial) -> bool:
+        """Whether answering ``trial`` needs the plant's sample (not if it is refused for
+        the plan or its n, which do not depend on it)."""
+        if self.invalid is not None:
+            return False
+        try:
+            accepted_n(self.plan, trial[2])
+        except TrajectoryError:
+            return False
+        return True
+
+    def _late_context(self, p: _Pending, fresh: bool) -> str:
+        """How old the /trial was at this check, for a refusal's reason."""
+        now_ns = time.time_ns()
+        parts = [f"the /trial was published {(now_ns - p.src_ns) / 1e9:.3f} s before this "
+                 "check"]
+        transit = (p.recv_ns - p.src_ns) / 1e9
+        if transit > 0.05:
+            parts.append(f"it reached this node {transit:.3f} s after it was published")
+        if not p.had_pace:
+            waited = (p.t_first_pace or time.monotonic()) - p.t_arrived
+            parts.append(f"this node had no {self.pace_name} yet when it arrived (the first "
+                         f"came {waited:.3f} s later)")
+        if not fresh:
+            parts.append(f"no {self.pace_name} newer than the /trial came within "
+                         f"{FRESH_TIMEOUT:g} s: checked against the latest")
+        return "; ".join(parts)
+
+    def _handle_trial(self, trial, p: _Pending | None = None, fresh: bool = True) -> None:
         tid, k0, n_req, fb = trial
         if self.active_key == (tid, k0, n_req):
             return  # the same trial again (e.g. a latched re-delivery)
@@ -339,19 +474,20 @@ class TrajectoryNode(Node):
             if t is None and sample is not None:
                 t = sample * T.Ts
             return self._status(tid, "refused", reason=f"the {self.p.type} trajectory is "
-                                f"invalid: {exc}", sample=sample, t=t, **common)
+                                f"invalid: {exc}", sample=sample, t=t, condition="plan",
+                                **common)
         try:
             n = accepted_n(self.plan, n_req)
         except TrajectoryError as exc:
-            return self._status(tid, "refused", reason=str(exc), **common)
-        if k0 <= self.k_pace:
-            return self._status(tid, "refused", reason=(
-                f"k0 = {k0} is not after the plant's current sample {self.k_pace} "
-                f"({self.pace_name}): the trial would start late"), **common)
-        if k0 <= self.k_published:
-            return self._status(tid, "refused", reason=(
-                f"k0 = {k0} overlaps samples already published (up to {self.k_published})"),
-                **common)
+            return self._status(tid, "refused", reason=str(exc), condition="n", **common)
+        why = k0_refusal(k0, self.k_pace, self.k_published, self.p.k0_max_ahead,
+                         self.pace_name)
+        if why is not None:
+            cond, reason = why
+            if cond == "late":
+                reason += f" (by {self.k_pace - k0 + 1} samples"
+                reason += f"; {self._late_context(p, fresh)})" if p is not None else ")"
+            return self._status(tid, "refused", reason=reason, condition=cond, **common)
         if self.active is not None and self.k_next <= self.active.k_end:
             self.log.warning(f"trial {self.active_key[0]} superseded by trial {tid}: its "
                              f"samples {self.k_next}..{self.active.k_end} are not published")
@@ -367,7 +503,9 @@ class TrajectoryNode(Node):
         self._publish_upto(self.k_pace + self.p.lead)
 
     def _status(self, trial_id, state: str, *, n=None, reason=None, sample=None, t=None,
-                k0=None, n_requested=None, feedback=None) -> None:
+                k0=None, n_requested=None, feedback=None, condition=None) -> None:
+        if k0 is not None and n_requested is not None:
+            self.answered[(trial_id, k0, n_requested)] = state
         base = self.base
         s = {"node": NAME, "trial_id": trial_id, "state": state, "k0": k0, "n": n,
              "n_requested": n_requested,
@@ -387,32 +525,56 @@ class TrajectoryNode(Node):
                           f"{self.pub_q.get_subscription_count()} on {self.pub_q.topic_name}")
         else:
             self.n["trials_refused"] += 1
+            if condition:
+                self.refused_by[condition] = self.refused_by.get(condition, 0) + 1
             self.log.error(f"trial {trial_id} refused: {reason}")
 
     # --- pacing and publishing -----------------------------------------------------------
+    def _stamp(self, raw) -> tuple[int, int]:
+        """(sec, nanosec) of a serialized /clock or /joint_states: both begin with a
+        builtin_interfaces/Time right after the 4-byte CDR encapsulation header."""
+        if len(raw) >= 12 and raw[0] == 0 and raw[1] in (0, 1):
+            return struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
+        m = deserialize_message(raw, self.pace_topic.type)  # not plain CDR
+        st = m.clock if self.p.pace == "clock" else m.header.stamp
+        return st.sec, st.nanosec
+
+    def _pace_reject(self, reason: str, text: str) -> None:
+        if reason == DUPLICATE:
+            self.n["pace_duplicates"] += 1
+            return
+        self.n["bad_pace"] += 1
+        self.pace_rejected[reason] = self.pace_rejected.get(reason, 0) + 1
+        self._log_throttled("pace:" + reason, f"ignored: {text} ({self.n['bad_pace']} "
+                            f"{self.pace_name} messages rejected so far)")
+
     def _on_pace(self, raw) -> None:
         t0 = time.perf_counter()
         try:
-            try:
-                k = raw_stamp_k(raw, self.pace_name)
-            except LookupError:
-                m = deserialize_message(raw, self.pace_topic.type)
-                k = stamp_to_k(m.clock if self.p.pace == "clock" else m.header.stamp,
-                               self.pace_name)
-        except MessageError as exc:
-            self.n["bad_pace"] += 1
-            self.log.error(f"ignored: {exc}", throttle_duration_sec=1.0)
+            k = pace_sample(*self._stamp(raw), self.pace_name)
+        except SampleError as exc:
+            return self._pace_reject(exc.reason, str(exc))
+        except Exception as exc:  # noqa: BLE001 - undecodable bytes
+            return self._pace_reject("decode", f"{self.pace_name}: cannot decode: {exc}")
+        gate = self.pace_gate
+        accepted = gate.offer(k)
+        if gate.rejected:
+            for _, _, reason, text in gate.take_rejected():
+                self._pace_reject(reason, text)
+        if not accepted:
             return
+        k = accepted[-1][0]
         self.k_pace = k
         self.n["paces"] += 1
-        if self.held is not None:
-            trial, self.held = self.held, None
-            self._handle_trial(trial)
+        if self.pending:
+            self._try_decide()
         if self.active is not None:
             self._publish_upto(k + self.p.lead)
         self.t_pace += time.perf_counter() - t0
 
     def _on_hold_timer(self) -> None:
+        if self.pending:
+            self._try_decide()
         if self.active is not None and not self.subs_ready and self.k_pace is not None:
             self._publish_upto(self.k_pace + self.p.lead)
 
@@ -480,7 +642,12 @@ class TrajectoryNode(Node):
     def status(self) -> dict:
         n = dict(self.n)
         samples = max(n["p_r"], 1)
-        return {"node": NAME, **n, "k_pace": self.k_pace, "k_published": self.k_published,
+        return {"node": NAME, **n, "pace_rejected": dict(self.pace_rejected),
+                "pace_resyncs": self.pace_gate.resyncs,
+                "pace_unconfirmed": len(self.pace_gate.run),
+                "trial_rejected": dict(self.trial_rejected),
+                "refused_by": dict(self.refused_by),
+                "k_pace": self.k_pace, "k_published": self.k_published,
                 "publish_us_per_sample": round(self.t_pub / samples * 1e6, 2),
                 "publish_max_ms": round(self.t_pub_max * 1e3, 3),
                 "pace_us": round(self.t_pace / max(n["paces"], 1) * 1e6, 2),
