@@ -16,6 +16,6 @@
     tau_max: []                   # [N·m] per joint ([] = robot.yaml's 60, 30, 15; above those: an error, exit 2)
     reference_timeout: 2.0        # [s] wall a sample waits for q_r[k], then the ref_timeout fault (/controller/status
                                   # "fault"; holds the last reference at rest). Must be above every upstream wait
-                                  # (ik_node.seed_timeout, ik_node's 1 s match hold) and below plant_node.command_timeout
+                                  # (ik_node.seed_timeout + match_timeout) and below plant_node.command_timeout
                                   # (lock-step; bringup checks)
     status_period: 1.0            # [s] wall between /controller/status messages

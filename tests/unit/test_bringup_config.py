@@ -45,14 +45,13 @@ def test_node_param_reads_files_and_overrides():
 
 def test_shipped_lockstep_waits_are_in_order():
     cfg = load_config(mode="lockstep")
-    vals = [node_param(_spec(cfg, n), p) for n, p in LOCKSTEP_WAITS]
-    assert all(isinstance(v, (int, float)) for v in vals), vals
+    vals = [sum(node_param(_spec(cfg, n), p) for p in ps) for n, ps in LOCKSTEP_WAITS]
     assert vals == sorted(vals) and len(set(vals)) == len(vals), vals
 
 
 @pytest.mark.parametrize("i", range(len(LOCKSTEP_WAITS) - 1))
 def test_a_wait_above_the_next_one_downstream_is_refused(i):
-    (na, pa), (nb, pb) = LOCKSTEP_WAITS[i], LOCKSTEP_WAITS[i + 1]
+    (na, (pa, *_)), (nb, (pb, *_)) = LOCKSTEP_WAITS[i], LOCKSTEP_WAITS[i + 1]
     cfg = load_config(mode="lockstep")
     above = float(node_param(_spec(cfg, nb), pb)) + 0.5
     with pytest.raises(GraphError) as ei:
@@ -60,6 +59,12 @@ def test_a_wait_above_the_next_one_downstream_is_refused(i):
     msg = str(ei.value)
     assert ei.value.returncode == EXIT_CONFIG
     assert f"{na}.{pa}" in msg and f"{nb}.{pb}" in msg and "below" in msg, msg
+    # the sum of a node's waits counts (ik_node: seed wait, then match hold)
+    if i == 0:
+        ctl = float(node_param(_spec(cfg, "controller_node"), "reference_timeout"))
+        with pytest.raises(GraphError):
+            load_config(mode="lockstep", overrides=[f"ik_node.seed_timeout={ctl * 0.6}",
+                                                    f"ik_node.match_timeout={ctl * 0.6}"])
     # real time: nothing waits in lock-step, so no order is imposed
     load_config(mode="realtime", overrides=[f"{na}.{pa}={above}"])
 

@@ -371,9 +371,11 @@ def node_param(spec: NodeSpec, name: str):
 
 # Lock-step waits, inner to outer: an upstream wait must end before the one downstream of
 # it gives up, or the downstream node substitutes / aborts although the input was coming
-# (docs/architecture.md, "Timing"). (node, parameter) pairs, each wait < the next.
-LOCKSTEP_WAITS = (("ik_node", "seed_timeout"), ("controller_node", "reference_timeout"),
-                  ("plant_node", "command_timeout"))
+# (docs/architecture.md, "Timing"). (node, parameters) pairs, each wait < the next; a
+# node's wait is the sum of its parameters (ik_node: the seed wait, then the match hold).
+LOCKSTEP_WAITS = (("ik_node", ("seed_timeout", "match_timeout")),
+                  ("controller_node", ("reference_timeout",)),
+                  ("plant_node", ("command_timeout",)))
 
 
 def check_waits(nodes: list[NodeSpec], mode: str, src: str) -> None:
@@ -383,16 +385,20 @@ def check_waits(nodes: list[NodeSpec], mode: str, src: str) -> None:
         return
     by_name = {n.name: n for n in nodes}
     vals = []
-    for node, param in LOCKSTEP_WAITS:
-        if node in by_name:
-            v = node_param(by_name[node], param)
-            if isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0:
-                vals.append((f"{node}.{param}", float(v)))  # (v <= 0: the node refuses it)
+    for node, params in LOCKSTEP_WAITS:
+        if node not in by_name:
+            continue
+        got = [(p, node_param(by_name[node], p)) for p in params]
+        got = [(p, float(v)) for p, v in got if isinstance(v, (int, float))
+               and not isinstance(v, bool) and v > 0]  # (v <= 0: the node refuses it)
+        if got:
+            vals.append((" + ".join(f"{node}.{p}" for p, _ in got), sum(v for _, v in got)))
     for (na, a), (nb, b) in zip(vals, vals[1:]):
         if not a < b:
             raise GraphError(f"{src}: {na} = {a:g} s must be below {nb} = {b:g} s in lock-step "
                              f"(the wait downstream would end first; order: "
-                             + " < ".join(f"{n}.{p}" for n, p in LOCKSTEP_WAITS) + ")",
+                             + " < ".join(" + ".join(f"{n}.{p}" for p in ps)
+                                          for n, ps in LOCKSTEP_WAITS) + ")",
                              returncode=EXIT_CONFIG)
 
 

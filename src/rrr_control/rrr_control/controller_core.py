@@ -25,7 +25,7 @@ Decisions (documented here once, the node's docstring points here):
 - Reference. q_r[k] from the buffer. Not there yet: wait (the sample is *pending*;
   lock-step: the plant waits too) until it arrives, bounded by ``reference_timeout``
   wall seconds (default 2 s: above every upstream wait, ik_node's ``seed_timeout`` and
-  its 1 s match hold, and below the plant's lock-step ``command_timeout``). The wait is
+  match_timeout, and below the plant's lock-step ``command_timeout``). The wait is
   timed from the first sample that waited: if the plant moves on meanwhile (its own
   timeout; real time: every tick) the newer sample waits on the same clock, so a stalled
   reference stream always ends in the timeout. A reference known to be lost (its /q_r

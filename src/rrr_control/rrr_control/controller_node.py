@@ -141,7 +141,7 @@ PARAMS = (
     Param("reference_timeout", REFERENCE_TIMEOUT, "wall seconds a sample waits for its "
           "q_r[k] before the ref_timeout fault (then the last reference position is held at "
           "rest for the rest of the ownership). Must be above every upstream wait (ik_node's "
-          "seed_timeout and its 1 s match hold) and below the plant's command_timeout",
+          "seed_timeout + match_timeout) and below the plant's command_timeout",
           greater_than(0.0)),
     Param("status_period", 1.0, "wall seconds between /controller/status messages",
           greater_than(0.0)),
