@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import math
+import re
 import threading
 import time
 from pathlib import Path
@@ -114,8 +115,13 @@ def test_plant_and_homing_reach_done_in_lockstep_and_calibrate(nodes, tmp_path):
         time.sleep(0.3)
     st = states(rec)
     phases = [s[1] for s in st]
-    assert phases == ["search_sensor", "hold_sensor", "search_z", "hold_z", "move_home",
-                      "hold_home", "done"], (st, h.log()[-3000:])
+    every = ["search_sensor", "hold_sensor", "search_z", "hold_z", "move_home", "hold_home",
+             "done"]
+    # the node went through every phase in order (its log) ...
+    assert re.findall(r"phase (\w+) at sample", h.log()) == every, h.log()[-3000:]
+    # ... and /homing/state said so; a recorder whose match with the (latched, depth 1)
+    # writer came late on a loaded machine has only the later phases: a suffix
+    assert phases and phases == every[len(every) - len(phases):], (st, h.log()[-3000:])
     k_done, _, offset = st[-1]
     assert k_done < n and np.all(np.isfinite(offset))
     assert all(np.all(np.isnan(s[2])) for s in st[:-1])  # NaN before done

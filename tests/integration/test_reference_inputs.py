@@ -85,7 +85,9 @@ class ClockThread:
 
 
 def statuses_ids(rec) -> list:
-    return [json.loads(m.data)["trial_id"] for m in rec.messages(TRIAL_STATUS)]
+    """trial_id of every answer to a /trial (not the node's "ready" at its first /clock)."""
+    return [st["trial_id"] for st in (json.loads(m.data) for m in rec.messages(TRIAL_STATUS))
+            if st.get("state") != "ready"]
 
 
 def wait_plan_ready(traj) -> None:

@@ -464,7 +464,8 @@ class TrialRunner:
         want = {T.JOINT_STATES.name: self.subs[0]}
         while time.monotonic() < end:
             self._check("waiting for the graph")
-            if all(s.get_publisher_count() > 0 for s in want.values()) and self.k_now >= 0:
+            if all(s.get_publisher_count() > 0 for s in want.values()) and self.k_now >= 0 \
+                    and (not self._start_homing or self._pacer_ready()):
                 if self._start_homing:  # (latched: a homing node matched later gets it too)
                     self._start_homing = False
                     sch = Float64MultiArray()
@@ -473,8 +474,22 @@ class TrialRunner:
                     self._say("[trial] homing starts (schedule [0, homing])")
                 return
             time.sleep(0.05)
+        if self.k_now >= 0 and not self._pacer_ready():
+            raise TrialError(f"trajectory_node said no 'ready' on /trial/status within "
+                             f"{timeout:g} s: it has no /clock (see its log)")
         raise TrialError(f"no publisher of {self.names[T.JOINT_STATES.name]} after {timeout:g} s "
                          "(is the graph running, in this ROS_DOMAIN_ID and namespace?)")
+
+    def _pacer_ready(self) -> bool:
+        """trajectory_node (if the graph has one) has its first /clock: it said "ready" on
+        /trial/status. Homing starts only then: a trajectory_node whose /clock reader was
+        discovered late would otherwise judge the trial's k0 by a sample it never saw (it
+        refused trials as late about 1 in 20 starts). The plant republishes sample 0
+        every 100 ms meanwhile."""
+        if self.graph is None or "trajectory_node" not in self.graph.names:
+            return True
+        return any(st.get("state") == "ready" and st.get("node") == "trajectory_node"
+                   for _, st in list(self.trial_statuses))
 
     def wait_homed(self, after_k: int = -1, timeout: float | None = None) -> tuple[int, tuple, bytes]:
         """The first /homing/state 'done' with k > after_k: (k_done, values, raw)."""

@@ -564,6 +564,10 @@ class TrajectoryNode(Node):
         if not accepted:
             return
         k = accepted[-1][0]
+        if self.k_pace is None:  # the first: tell a runner that starts homing (latched)
+            self.status_msg.data = json.dumps({"node": NAME, "trial_id": None,
+                                               "state": "ready", "k": k})
+            self.pub_status.publish(self.status_msg)
         self.k_pace = k
         self.n["paces"] += 1
         if self.pending:
