@@ -151,7 +151,7 @@ def _publisher(ns: str):
 
 
 def test_plant_alone_reports_missing_commands_and_keeps_going(nodes):
-    n = 10
+    n = 30
     with Recorder([T.PLANT_STATUS], namespace=nodes.ns) as rec:
         p = nodes.start("plant_node", {"start_timeout": 0.3, "command_timeout": 0.2,
                                        "max_samples": n, "status_period": 0.05})
@@ -166,9 +166,18 @@ def test_plant_alone_reports_missing_commands_and_keeps_going(nodes):
                 if msgs and '"k": 0,' not in msgs[-1].data and '"k": 1,' not in msgs[-1].data:
                     break
                 time.sleep(0.02)
+            # The pair again until the plant reports both: our writer can match the plant's
+            # reader before the plant's reader has matched it (discovery is not symmetric),
+            # and a VOLATILE sample sent in between is lost (failed once in a fresh clone)
             cmd = CommandPacker()
-            pub.publish(cmd.pack(0, np.zeros(3)))
-            pub.publish(cmd.pack(1_000_000, np.zeros(3)))
+            while time.monotonic() < end and p.returncode is None:
+                pub.publish(cmd.pack(0, np.zeros(3)))
+                pub.publish(cmd.pack(1_000_000, np.zeros(3)))
+                msgs = rec.messages(T.PLANT_STATUS)
+                if msgs and '"stale": 0,' not in msgs[-1].data \
+                        and '"rejected": 0,' not in msgs[-1].data:
+                    break
+                time.sleep(0.25)
             rc = p.wait(timeout=30)
         finally:
             node.destroy_node()
@@ -180,8 +189,8 @@ def test_plant_alone_reports_missing_commands_and_keeps_going(nodes):
     assert f"no {ns_tau} command for sample 0 within 0.2 s; applying zero torque" in log
     assert f"{ns_tau}: data[0] (k) = 1000000 is ahead of the plant's sample" in log
     s = p.status()
-    assert s["samples"] == n and s["timeouts"] == n
-    assert s["stale"] == 1 and s["rejected"] == 1
+    assert s["samples"] == n and s["timeouts"] == n  # the foreign commands drove nothing
+    assert s["stale"] >= 1 and s["rejected"] >= 1, s
 
 
 def test_realtime_mode_runs_at_wall_clock_speed(nodes):
