@@ -12,6 +12,9 @@
                               # (real time, 1 kHz): an idle graph does not spin the CPU and
                               # the trial runner meets k0 = k_done + lead reproducibly
                               # (0: as fast as the loop; bringup sets 0 in real-time mode)
+    handover_timeout: 2.0     # [s] lock-step: holding home 250 samples before a trial's k0,
+                              # wait this long for the runner's schedule entry (the plant
+                              # waits too); below plant_node.command_timeout (bringup checks)
     accel_std: [10.0, 10.0, 10.0]   # Kalman filter of qd (no input): unknown accel [rad/s²]
     # Load case. The values below are for the rod on link 3 (rod, rod_payload: 30 seeds
     # each homed). no_rod leaves joint 3 its bare rotor (1.2e-3 kg·m² instead of 0.071):

@@ -145,7 +145,8 @@ def test_killed_controller_aborts_the_trial_with_a_readable_bag(request, ns, tmp
     # every node in its own process: the controller dies alone (composed with the plant,
     # it would take the plant with it)
     extra = ["plant_node.command_timeout=0.2", "controller_node.reference_timeout=0.1",
-             "ik_node.seed_timeout=0.03", "ik_node.match_timeout=0.03"]  # waits nest (bringup)
+             "ik_node.seed_timeout=0.03", "ik_node.match_timeout=0.03",
+             "homing_node.handover_timeout=0.1"]  # the lock-step waits nest (bringup checks)
     res, (js, status, alive) = _run_one(request, ns, "kill", tmp_path, extra=extra,
                                         runner_kw={"fault_timeout": 3.0},
                                         during=kill_mid_trial, after=watch_plant,

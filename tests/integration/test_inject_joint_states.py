@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
@@ -177,17 +176,21 @@ def test_foreign_joint_states_are_rejected_and_change_nothing(request, ns, tmp_p
     assert not set(tau_ks) & inj.far, sorted(set(tau_ks) & inj.far)
     # (<= 1: the recorder may have matched the controller after sample 5 on a loaded machine)
     assert tau_ks.count(5) <= 1, "sample 5 (injected again later) was answered again"
-    assert max(tau_ks) < k_plant + 5000, (max(tau_ks), k_plant)  # (the loop goes on meanwhile)
+    # every index stays below the first injected one (the loop runs on at full speed after
+    # the trial while homing restarts: no wall-clock guess of how far it gets)
+    k_far = min(inj.far)
+    assert max(tau_ks) < k_far, (max(tau_ks), k_plant, k_far)
     # the controller: its sample index is the plant's, every rejection counted by reason
     st = json.loads(rec.messages(CONTROLLER_STATUS)[-1].data)
-    assert abs(st["k"] - k_plant) < 5000 and st["k"] < FAR, (st["k"], k_plant)
+    # (its last status came after the trial's end: time.sleep(1.5) above)
+    assert res.k0 + res.n - 1 <= st["k"] < k_far, (st["k"], res.k0 + res.n, k_far)
     twice = {r: 2 * c for r, c in EXPECTED_JS.items()}
     assert st["rejected"]["joint_states"] == twice, st["rejected"]
     assert st["joint_states_gate"]["resyncs"] == 0 and st["fault"] is None, st
     assert st["rejected_total"] == sum(twice.values())
     # homing: the same for both of its inputs (final status, logged at exit)
     hs = _final_status(log_dir, "homing_node")
-    assert hs["k"] < FAR and abs(hs["k"] - plant["k"]) < 5000, (hs["k"], plant["k"])
+    assert plant["k"] <= hs["k"] < k_far, (hs["k"], plant["k"], k_far)
     assert hs["rejected"]["joint_states"] == twice, hs["rejected"]
     assert hs["rejected"]["homing_sensors"] == {r: 2 * c for r, c in EXPECTED_HS.items()}
     assert hs["gates"]["joint_states"]["resyncs"] == 0

@@ -127,6 +127,10 @@ def _wait_e(runner, offset, timeout=90.0):
         k0 = getattr(runner._rec, "k0", None)
         if k0 is not None and runner.k_seen[T.E.name] >= k0 + offset:
             return k0
+        done = [r for r in list(runner.results) if r.meta.get("status")]
+        if done:  # the trial ended before it got that far: say why at once
+            pytest.fail(f"the trial ended ({done[-1].status}) before {offset} samples: "
+                        f"{done[-1].reason}")
         time.sleep(0.005)
     pytest.fail(f"the trial never got {offset} samples in")
 

@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from rrr_bringup.bringup import (EXIT_CONFIG, LOCKSTEP_WAITS, Graph, GraphError, check_waits,
+from rrr_bringup.bringup import (EXIT_CONFIG, LOCKSTEP_CHAINS, LOCKSTEP_WAITS, Graph, GraphError,
+                                 check_waits,
                                  load_config, node_param, parse_overrides, parse_value)
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -86,3 +87,13 @@ def test_rrr_trial_missing_config_exits_2(tmp_path, capsys):
     code = trial.main(["--config", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "o")])
     assert code == 2
     assert "nope.yaml" in capsys.readouterr().err
+
+
+def test_homing_handover_wait_is_below_the_plant_command_timeout():
+    assert any(c[0][0] == "homing_node" for c in LOCKSTEP_CHAINS)
+    cfg = load_config(mode="lockstep")
+    cmd = float(node_param(_spec(cfg, "plant_node"), "command_timeout"))
+    assert float(node_param(_spec(cfg, "homing_node"), "handover_timeout")) < cmd
+    with pytest.raises(GraphError) as ei:
+        load_config(mode="lockstep", overrides=[f"homing_node.handover_timeout={cmd + 1}"])
+    assert "homing_node.handover_timeout" in str(ei.value) and ei.value.returncode == 2

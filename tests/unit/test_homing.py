@@ -268,7 +268,7 @@ def test_phases_and_states():
 def test_config_file_is_the_defaults():
     doc = yaml.safe_load((ROOT / "config" / "homing.yaml").read_text())
     params = dict(doc["/**/homing_node"]["ros__parameters"])
-    for node_only in ("own_at_start", "hold_pace", "accel_std", "load"):
+    for node_only in ("own_at_start", "hold_pace", "handover_timeout", "accel_std", "load"):
         params.pop(node_only)
     assert params == HomingConfig().to_dict()
     assert set(DESCRIPTIONS) == set(params)
@@ -278,3 +278,28 @@ def test_delta_is_the_plant_calibration():
     cfg = PlantConfig.load()
     np.testing.assert_allclose(HomingConfig().delta, HOME - cfg.homing_z_angles(), atol=1e-12)
     np.testing.assert_allclose(HomingConfig().home, HOME, atol=0)
+
+
+# --- the lock-step hand-over (homing_node holds a sample back for the runner's entry) ---------
+def test_handover_waits_only_just_before_an_unscheduled_trial():
+    from rrr_control.homing import HANDOVER_WAIT, handover_pending
+
+    k0 = 5000
+    sched = [0, 100]                     # [0, homing], an older entry
+    assert not handover_pending(k0 - HANDOVER_WAIT - 1, k0, sched)   # too early: answer
+    assert handover_pending(k0 - HANDOVER_WAIT, k0, sched)           # from here: wait
+    assert handover_pending(k0 - 1, k0, sched)
+    assert not handover_pending(k0, k0, sched)                       # k0 passed: no trial
+    assert not handover_pending(k0 - 10, None, sched)                # no /trial at all
+    assert not handover_pending(k0 - 10, k0, sched + [k0])           # [k0, controller] came
+    assert not handover_pending(k0 - 10, k0, sched + [k0 - 5])       # any entry up to k0
+    assert handover_pending(k0 - 10, k0, sched + [k0 + 1])           # one after k0: not it
+    assert handover_pending(k0 - 10, k0, [0, k0 - 20])               # an entry already past
+
+
+def test_runner_guard_is_below_the_handover_wait():
+    from rrr_bringup.trial import GUARD_MAX
+    from rrr_control.homing import HANDOVER_WAIT
+
+    # homing holds at k0 - HANDOVER_WAIT, so an accepted trial is never "lead too short"
+    assert GUARD_MAX < HANDOVER_WAIT

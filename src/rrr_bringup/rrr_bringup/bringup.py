@@ -376,30 +376,37 @@ def node_param(spec: NodeSpec, name: str):
 LOCKSTEP_WAITS = (("ik_node", ("seed_timeout", "match_timeout")),
                   ("controller_node", ("reference_timeout",)),
                   ("plant_node", ("command_timeout",)))
+LOCKSTEP_CHAINS = (LOCKSTEP_WAITS,
+                   (("homing_node", ("handover_timeout",)), ("plant_node", ("command_timeout",))))
+"""Every chain of nested lock-step waits: homing holds a sample back for the runner's
+hand-over entry (rrr_control.homing.handover_pending) while the plant waits for it."""
 
 
 def check_waits(nodes: list[NodeSpec], mode: str, src: str) -> None:
-    """GraphError (exit code 2) if the lock-step waits of :data:`LOCKSTEP_WAITS` that the
-    config sets are not strictly increasing (real time: the plant does not wait)."""
+    """GraphError (exit code 2) if the lock-step waits of a chain of
+    :data:`LOCKSTEP_CHAINS` that the config sets are not strictly increasing (real time:
+    the plant does not wait)."""
     if mode != "lockstep":
         return
     by_name = {n.name: n for n in nodes}
-    vals = []
-    for node, params in LOCKSTEP_WAITS:
-        if node not in by_name:
-            continue
-        got = [(p, node_param(by_name[node], p)) for p in params]
-        got = [(p, float(v)) for p, v in got if isinstance(v, (int, float))
-               and not isinstance(v, bool) and v > 0]  # (v <= 0: the node refuses it)
-        if got:
-            vals.append((" + ".join(f"{node}.{p}" for p, _ in got), sum(v for _, v in got)))
-    for (na, a), (nb, b) in zip(vals, vals[1:]):
-        if not a < b:
-            raise GraphError(f"{src}: {na} = {a:g} s must be below {nb} = {b:g} s in lock-step "
-                             f"(the wait downstream would end first; order: "
-                             + " < ".join(" + ".join(f"{n}.{p}" for p in ps)
-                                          for n, ps in LOCKSTEP_WAITS) + ")",
-                             returncode=EXIT_CONFIG)
+    for chain in LOCKSTEP_CHAINS:
+        vals = []
+        for node, params in chain:
+            if node not in by_name:
+                continue
+            got = [(p, node_param(by_name[node], p)) for p in params]
+            got = [(p, float(v)) for p, v in got if isinstance(v, (int, float))
+                   and not isinstance(v, bool) and v > 0]  # (v <= 0: the node refuses it)
+            if got:
+                vals.append((" + ".join(f"{node}.{p}" for p, _ in got),
+                             sum(v for _, v in got)))
+        for (na, a), (nb, b) in zip(vals, vals[1:]):
+            if not a < b:
+                raise GraphError(f"{src}: {na} = {a:g} s must be below {nb} = {b:g} s in "
+                                 f"lock-step (the wait downstream would end first; order: "
+                                 + " < ".join(" + ".join(f"{n}.{p}" for p in ps)
+                                              for n, ps in chain) + ")",
+                                 returncode=EXIT_CONFIG)
 
 
 def _rt_priority(nd: dict, src: str, i: int) -> int:

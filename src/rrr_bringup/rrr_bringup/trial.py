@@ -77,6 +77,10 @@ EVENTS = (T.TRIAL, T.SCHEDULE, T.HOMING_STATE, T.PLANT_STATUS, T.TRIAL_STATUS,
           T.CONTROLLER_STATUS)
 REQUIRED = (T.JOINT_STATES.name, T.TAU.name, T.Q_R.name, T.E.name)
 """Streams a finished trial has every sample k0 … k0+n−1 of (else: incomplete, exit 1)."""
+GUARD_MAX = 200
+"""[samples] The runner does not start a trial accepted less than min(max(20, lead/10),
+GUARD_MAX) samples before its k0 (the schedule entry would be late). Below
+rrr_control.homing.HANDOVER_WAIT, where lock-step homing waits for that entry."""
 MAX_JUMP = 1000
 """The runner's window for its stream gates (rrr_common.samples.SampleGate): a sample
 more than this many samples past the stream's latest is not taken as its progress (a
@@ -698,7 +702,7 @@ class TrialRunner:
             meta["duration_s"] = n * T.Ts
             if isinstance(st.get("duration"), (int, float)):
                 meta["plan_duration_s"] = float(st["duration"])
-            guard = max(20, self.lead // 10)
+            guard = min(max(20, self.lead // 10), GUARD_MAX)
             if self.k_now >= k0 - guard:
                 raise TrialError(f"lead too short: trial {trial_id} accepted when the plant was "
                                  f"at sample {self.k_now}, {k0 - self.k_now} samples before "

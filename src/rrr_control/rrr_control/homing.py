@@ -94,6 +94,7 @@ turn takes 3 s; see config/homing.yaml.
 """
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field, fields
 
@@ -104,6 +105,25 @@ PHASES = ("idle", "search_sensor", "hold_sensor", "search_z", "hold_z", "move_ho
 PHASE_INDEX = {name: i for i, name in enumerate(PHASES)}
 
 _SEARCH_GAINS = ("search_sensor", "hold_sensor", "search_z", "hold_z")
+
+HANDOVER_WAIT = 250
+"""[samples] Lock-step hand-over: homing, holding home, answers samples up to this many
+before a trial's k0 (from /trial) and then waits for the runner's schedule entry for the
+trial (a k_from in (k, k0]) before it answers the next one: the plant waits with it. The
+runner's time for /trial -> accepted -> /schedule is then no longer lead x hold_pace of
+wall time (0.5 s at the defaults, which two CPU hogs could use up) but bounded by
+homing_node's handover_timeout. Larger than the runner's guard (the samples before k0 at
+which a schedule entry is too late to publish; rrr_bringup.trial.GUARD_MAX)."""
+
+
+def handover_pending(k: int, trial_k0: int | None, sched_k) -> bool:
+    """True if homing, holding home at sample ``k``, must wait before answering it: a
+    trial starts at ``trial_k0`` within HANDOVER_WAIT samples, and no schedule entry with
+    k < k_from <= trial_k0 is among ``sched_k`` (sorted k_from of the schedule) yet."""
+    if trial_k0 is None or not trial_k0 - HANDOVER_WAIT <= k < trial_k0:
+        return False
+    i = bisect.bisect_right(sched_k, k)
+    return i >= len(sched_k) or sched_k[i] > trial_k0
 
 # Joint 3 without its rod (load no_rod) is the bare rotor, 1.2e-3 kg·m² instead of 0.071:
 # the rod gains are unstable with the 2-sample delay (kd/J ≈ 3000 rad/s), and friction's

@@ -53,6 +53,7 @@ import sys
 import time
 
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
@@ -66,8 +67,8 @@ from rrr_common.params import Param, ParameterError, at_least, declare, length, 
 from rrr_common.samples import REJECT, RESYNCED, SampleGate
 
 from rrr_control.estimator import EstimatorError, JointKalman
-from rrr_control.homing import (DESCRIPTIONS, LOADS, PHASE_INDEX, PHASES, Homing,
-                                HomingConfig, HomingError)
+from rrr_control.homing import (DESCRIPTIONS, LOADS, PHASE_INDEX, PHASES,
+                                Homing, HomingConfig, HomingError, handover_pending)
 
 NAME = "homing_node"
 OWNER_NONE, OWNER_HOMING, OWNER_CONTROLLER = 0, 1, 2
@@ -91,6 +92,10 @@ def _params() -> tuple[Param, ...]:
               "An idle graph then holds at real-time pace instead of spinning the CPU, and a "
               "trial runner that schedules k0 = k_done + lead has lead x hold_pace seconds to do "
               "so, whatever the loop speed: the hand-over stays reproducible [s]", at_least(0.0)),
+        Param("handover_timeout", 2.0, "lock-step: how long, holding home HANDOVER_WAIT "
+              "samples before a trial's k0, to wait for the runner's schedule entry of the "
+              "trial before answering anyway with a warning (keep below the plant's "
+              "command_timeout: bringup checks) [s]", at_least(0.0)),
         Param("accel_std", [10.0, 10.0, 10.0], "Kalman filter of qd: std of the unknown joint "
               "acceleration [rad/s²] per joint", length(3)),
         Param("load", "", "load case: no_rod takes joint 3's kp, kd, kp_hold, kd_hold, ki_hold, "
@@ -151,7 +156,7 @@ class HomingNode(Node):
         self.z_pulse = np.zeros(3, dtype=bool)
         self.z_latch = np.full(3, math.nan)
         self.n = {"samples": 0, "owned": 0, "repeated": 0, "late_schedule": 0,
-                  "restarts": 0, "gaps": 0}
+                  "restarts": 0, "gaps": 0, "handover_waits": 0, "handover_timeouts": 0}
         self._t_err: dict[str, float] = {}
         self.cb_time = 0.0                     # [s] total time in the per-sample path
 
@@ -169,13 +174,24 @@ class HomingNode(Node):
         # for another layout or a bad value (full validation names the field)
         self.js_raw, self.hs_raw = RawJointState(), RawArray(T.HOMING_SENSORS)
         self._t_hold_next = 0.0   # hold_pace: wall time of the next held answer
+        # lock-step hand-over (rrr_control.homing.handover_pending): the latest /trial's k0,
+        # the sample held back waiting for the runner's schedule entry, since when
+        self.trial_k0: int | None = None
+        self.deferred_k = -1
+        self.t_deferred = 0.0
+        self.gave_up_k0: int | None = None   # handover_timeout passed for this trial
+        self.trial_rejected = 0
         subs = [self.create_subscription(T.JOINT_STATES.type, T.JOINT_STATES.ros_name,
                                          self._on_joint_states, deep, raw=True),
                 self.create_subscription(T.HOMING_SENSORS.type, T.HOMING_SENSORS.ros_name,
                                          self._on_homing_sensors, deep, raw=True),
                 subscription(self, T.SCHEDULE, self._on_schedule,
-                             Q.with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH))]
-        self.n_js, self.n_hs, self.n_sched = (s.topic_name for s in subs)
+                             Q.with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH)),
+                subscription(self, T.TRIAL, self._on_trial)]
+        self.n_js, self.n_hs, self.n_sched, self.n_trial = (s.topic_name for s in subs)
+        if p.hold_pace > 0.0:  # lock-step: release a held-back sample after handover_timeout
+            self.create_timer(0.05, self._on_handover_timer,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.js_gate = SampleGate(self.n_js, MAX_JUMP)
         self.hs_gate = SampleGate(self.n_hs, MAX_JUMP, k_field="data[0]")
         self.sched_rejected = 0
@@ -305,10 +321,48 @@ class HomingNode(Node):
                         "applies from the next sample")
         elif k_from == k and k >= 0 and owner == OWNER_HOMING:
             self._sample(k, self.last_q, self.last_v)  # the plant waits for it: answer now
+        if self.deferred_k >= 0 and not handover_pending(self.deferred_k, self.trial_k0,
+                                                         self.sched_k):
+            self._answer_deferred()  # the runner's entry for the trial came
         # forget entries that no future sample can select
         j = bisect.bisect_right(self.sched_k, max(self.k_last, 0)) - 1
         if j > 0:
             del self.sched_k[:j], self.sched_owner[:j]
+
+    def _on_trial(self, msg) -> None:
+        """/trial [trial_id, k0, n, feedback]: only k0 matters here (the hand-over)."""
+        try:
+            _, v = unpack_array(msg, T.TRIAL, name=self.n_trial)
+            k0 = v[0]
+            if k0 < 0 or k0 != int(k0):
+                raise MessageError(self.n_trial, "data[1] (k0)", f"= {k0!r} is not a sample "
+                                   "index")
+        except MessageError as ex:
+            self.trial_rejected += 1
+            self._error(self.n_trial, f"rejected {ex}; ignored")
+            return
+        self.trial_k0 = int(k0)
+
+    def _answer_deferred(self) -> None:
+        """Publish the held-back sample's /tau (computed when it came)."""
+        k = self.deferred_k
+        self.deferred_k = -1
+        if k != self.k_last or self.k_answered == k:
+            return  # the plant moved on meanwhile (its command_timeout)
+        self.n["owned"] += 1
+        self.k_answered = k
+        self.pub_tau.publish(self.cmd.pack(k, self.tau))
+
+    def _on_handover_timer(self) -> None:
+        if self.deferred_k < 0 or time.monotonic() - self.t_deferred < self.p.handover_timeout:
+            return
+        self.n["handover_timeouts"] += 1
+        self.gave_up_k0 = self.trial_k0
+        self.log.warning(f"no schedule entry for the trial at k0 = {self.trial_k0} within "
+                         f"handover_timeout {self.p.handover_timeout:g} s of sample "
+                         f"{self.deferred_k}: holding home on (the runner will find the "
+                         "lead too short)")
+        self._answer_deferred()
 
     def _reject(self, gate: SampleGate, ex: MessageError) -> None:
         """A malformed /joint_states or /homing_sensors: counted, logged, nothing else."""
@@ -319,7 +373,8 @@ class HomingNode(Node):
     def rejected(self) -> dict:
         return {T.JOINT_STATES.ros_name: self.js_gate.counts(),
                 T.HOMING_SENSORS.ros_name: self.hs_gate.counts(),
-                T.SCHEDULE.ros_name: {"malformed": self.sched_rejected}}
+                T.SCHEDULE.ros_name: {"malformed": self.sched_rejected},
+                T.TRIAL.ros_name: {"malformed": self.trial_rejected}}
 
     # --- the per-sample path -------------------------------------------------------------
     def _sample(self, k: int, q, v) -> None:
@@ -364,10 +419,18 @@ class HomingNode(Node):
                 np.greater(v[3:6], 0.5, out=self.z_pulse)
                 self.z_latch[:] = v[6:9]
                 self.tau = h.step(k, q, self.kf.qd, self.sensor, self.z_pulse, self.z_latch)
+            if self.p.hold_pace > 0.0 and h.phase == "done":
+                if self.trial_k0 != self.gave_up_k0 and handover_pending(
+                        k, self.trial_k0, self.sched_k):
+                    # the plant waits for this answer until the runner's entry comes
+                    # (_on_schedule) or handover_timeout passes (_on_handover_timer)
+                    self.deferred_k, self.t_deferred = k, time.monotonic()
+                    self.n["handover_waits"] += 1
+                    self._report(k)
+                    return
+                self._pace()
             self.n["owned"] += 1
             self.k_answered = k
-            if self.p.hold_pace > 0.0 and h.phase == "done":
-                self._pace()
             self.pub_tau.publish(self.cmd.pack(k, self.tau))
         else:
             self.tau[:] = 0.0
