@@ -197,3 +197,42 @@ def test_foreign_malformed_joint_states_do_not_break_the_trial(request, ns, tmp_
     assert res.summary["complete"] is True, res.summary
     td = analysis.load_bag(res.bag, res.k0, res.n)
     assert td.seen["/e"].all() and td.seen["/tau"].all()
+
+
+def test_slow_trial_acceptance_is_waited_for_not_a_lost_lead(request, ns, tmp_path):
+    """trajectory_node stopped (SIGSTOP) from before homing is done until 1 s after the
+    runner published the /trial: the acceptance comes long after lead x hold_pace
+    (0.5 s). Lock-step homing holds the arm 250 samples before k0 until the runner's
+    schedule entry comes, so the trial starts at k0 = k_done + lead all the same."""
+    from rrr_control.homing import PHASE_INDEX
+
+    stopped = {}
+
+    def stall_acceptance(g, runner):
+        end = time.monotonic() + 90
+        pid = g.proc("trajectory_node").proc.pid
+        while not any(len(v) > 1 and int(v[1]) >= PHASE_INDEX["hold_home"]
+                      for _, v, _ in list(runner.homing_states)):
+            assert time.monotonic() < end, "homing never got to hold_home"
+            time.sleep(0.005)
+        os.kill(pid, signal.SIGSTOP)
+        stopped["pid"] = pid
+        while runner._rec is None:   # set just before the /trial goes out
+            assert time.monotonic() < end, "no /trial"
+            time.sleep(0.005)
+        time.sleep(1.0)
+        os.kill(pid, signal.SIGCONT)
+        stopped.pop("pid")
+
+    try:
+        res, _ = _run(request, ns, tmp_path, "slow", stall_acceptance)
+    finally:
+        if "pid" in stopped:
+            os.kill(stopped["pid"], signal.SIGCONT)
+    assert res.status == "finished", res.reason
+    assert res.k0 == res.meta["k_done"] + res.meta["lead"], res.meta
+    homing = [ln for ln in (LOGS / request.node.name / "slow" / "loop.log").read_text()
+              .splitlines() if "finished at sample" in ln and '"node": "homing_node"' in ln]
+    assert homing, "no final status of homing_node"
+    st = json.loads(homing[-1][homing[-1].index("{"):])
+    assert st["handover_waits"] >= 1 and st["handover_timeouts"] == 0, st
