@@ -29,7 +29,6 @@ import threading
 import time
 
 import numpy as np
-import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from rrr_common import topics as T
@@ -38,19 +37,11 @@ from rrr_common.testing.recorder import Recorder
 from rrr_trajectory import make_plan
 from rrr_trajectory.stream import reference_stream
 
-from test_reference_nodes import (CIRCLE, IK, IK_CFG, LEAD, TRIAL_STATUS, TURNS, Driver,
-                                  by_k, counters, start_traj, status_of, wait_for)
+from test_reference_nodes import (CIRCLE, IK, IK_CFG, LEAD, TRIAL_STATUS, Driver,
+                                  by_k, counters, driver, ik_rows, start_traj,  # noqa: F401
+                                  status_of, wait_for)
 
 Ts = 1e-3
-
-
-@pytest.fixture
-def driver(ns):
-    d = Driver(ns)
-    try:
-        yield d
-    finally:
-        d.close()
 
 
 class ClockThread:
@@ -258,12 +249,8 @@ def test_ik_node_rejects_foreign_p_r_before_any_state_changes(nodes, driver):
     """Every good ik = 1 /p_r gives exactly one /q_r (= the plan's joint reference); each
     foreign one is rejected, counted by reason and logged, and gives none (before: a k
     from the far future or the past started a new segment and was published)."""
-    plan = make_plan(TURNS)
     k_start = 20000
-    ref = reference_stream(plan, k_start)
-    Q = plan.joint_reference(np.arange(ref.n) * Ts)
-    nj = ref.n_joint
-    rows = ref.p_rows[nj:nj + 40]
+    ref, Q, nj, rows = ik_rows(k_start, 40)
     ks = [int(r[0]) for r in rows]
     replaced = {5: "nan", 8: "size", 28: "flag"}     # these rows are sent broken
     extra = {12: "future", 16: "past", 20: "duplicate", 24: "index"}  # sent after row j
@@ -326,12 +313,8 @@ def test_ik_node_holds_for_an_unmatched_subscription_at_most_match_timeout(nodes
     """A /q_r subscription the graph shows but the writer never matches (incompatible QoS):
     the first /q_r are held at most match_timeout (0.5 s by default, below the controller's
     reference_timeout with seed_timeout), then the consumer gets every one."""
-    plan = make_plan(TURNS)
     k_start = 30000
-    ref = reference_stream(plan, k_start)
-    Q = plan.joint_reference(np.arange(ref.n) * Ts)
-    nj = ref.n_joint
-    rows = ref.p_rows[nj:nj + 20]
+    ref, Q, nj, rows = ik_rows(k_start, 20)
     stray = driver.node.create_subscription(   # TRANSIENT_LOCAL reader, VOLATILE writer
         T.Q_R.type, T.Q_R.ros_name, lambda m: None,
         QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,

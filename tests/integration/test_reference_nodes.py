@@ -30,7 +30,6 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 
 from conftest import ROOT
 from rrr_common import topics as T
@@ -381,13 +380,19 @@ def test_bad_start_up_exits_2_naming_it(nodes, exe, params, message):
 
 
 # ----------------------------------------------------------------------------- ik_node
-def test_ik_node_rejects_bad_samples_and_keeps_going(nodes, driver):
+def ik_rows(k_start: int, count: int):
+    """The TURNS plan's stream from k_start: (stream, joint reference Q of every sample,
+    joint-space samples nj, the first ``count`` tip-space /p_r rows)."""
     plan = make_plan(TURNS)
-    k0 = 20000
-    ref = reference_stream(plan, k0)
+    ref = reference_stream(plan, k_start)
     Q = plan.joint_reference(np.arange(ref.n) * Ts)
     nj = ref.n_joint
-    rows = ref.p_rows[nj:nj + 30]
+    return ref, Q, nj, ref.p_rows[nj:nj + count]
+
+
+def test_ik_node_rejects_bad_samples_and_keeps_going(nodes, driver):
+    k0 = 20000
+    ref, Q, nj, rows = ik_rows(k0, 30)
     bad = {5: "nan", 10: "size", 12: "unreachable", 15: "flag"}
     ns_p, ns_q = f"{nodes.ns}/p_r", f"{nodes.ns}/q_r"
     with Recorder([T.Q_R], namespace=nodes.ns) as rec:

@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 
 from rrr_bringup import analysis
-from rrr_bringup.recorder import (BagWriter, float64_array_values, k_of_float64_array,
-                                  k_of_joint_state, read_back_counts, typestore)
+from rrr_bringup.recorder import (BagWriter, float64_array_values, joint_state_fields,
+                                  k_of_float64_array, k_of_joint_state, read_back_counts,
+                                  typestore)
 
 # SPEC §1.1 DH values
 A2, A3, D1, O = 0.2, 0.415, 0.56, 0.169 + 0.09
@@ -464,11 +465,11 @@ def test_joint_states_read_from_the_bytes_equal_the_typestore_decoding():
                  position=np.asarray(pos, float), velocity=np.asarray(vel, float),
                  effort=np.asarray(eff, float))
         raw = bytes(ts.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
-        sec, nsec, p, v, f = analysis._joint_state_fields(raw)
+        sec, nsec, p, v, f = joint_state_fields(raw)
         assert (sec, nsec) == (12, 345_000_000)
         assert (list(p), list(v), list(f)) == (pos, vel, [float(x) for x in eff])
     with pytest.raises(Exception):
-        analysis._joint_state_fields(raw[:-8])
+        joint_state_fields(raw[:-8])
 
 
 def test_nonfinite_velocity_rejects_a_joint_state_an_empty_one_does_not(tmp_path):

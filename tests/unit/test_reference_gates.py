@@ -9,8 +9,8 @@ import math
 
 import pytest
 
-from rrr_kinematics.ik_stream import (P_R_FIELDS, SampleError, SampleWindow, check_p_r,
-                                      check_q_r, sample_index)
+from rrr_common.samples import SampleError, SampleWindow, sample_index
+from rrr_kinematics.ik_stream import P_R_FIELDS, check_p_r, check_q_r
 from rrr_trajectory.stream import (PACE_WINDOW, k0_refusal, pace_sample, pace_window,
                                    parse_trial)
 

@@ -56,14 +56,15 @@ from __future__ import annotations
 
 import json
 import math
-import struct
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from rrr_bringup.recorder import NS_PER_SAMPLE, float64_array_data_offset
+from rrr_bringup.recorder import NS_PER_SAMPLE, float64_array_data_offset, joint_state_fields
+
+_NAN3 = (math.nan,) * 3
 
 Ts = 1e-3
 JOINT_FIELDS = ("e1", "e2", "e3")
@@ -379,41 +380,6 @@ def _parse_f64_stream(base, msgs, width, rej: _Rejects):
     return a[:, 0], a[:, 1:], np.asarray(idx)
 
 
-_U32, _I32U32, _D3 = struct.Struct("<I"), struct.Struct("<iI"), struct.Struct("<3d")
-_NAN3 = (math.nan,) * 3
-
-
-def _joint_state_fields(buf):
-    """(sec, nanosec, position, velocity, effort) (tuples) of a little-endian CDR
-    JointState, read straight from the bytes (alignment relative to the payload at byte
-    4); raises if the bytes do not hold one. Several times faster than the typestore."""
-    if bytes(buf[0:2]) != b"\x00\x01":
-        raise ValueError("not little-endian CDR")
-    sec, nsec = _I32U32.unpack_from(buf, 4)
-    (slen,) = _U32.unpack_from(buf, 12)                  # header.frame_id
-    pos = 16 + slen
-    pos += -(pos - 4) % 4
-    (cnt,) = _U32.unpack_from(buf, pos)                  # name: sequence<string>
-    pos += 4
-    for _ in range(cnt):
-        pos += -(pos - 4) % 4
-        (slen,) = _U32.unpack_from(buf, pos)
-        pos += 4 + slen
-    arrays = []
-    for _ in range(3):                                   # position, velocity, effort
-        pos += -(pos - 4) % 4
-        (cnt,) = _U32.unpack_from(buf, pos)
-        pos += 4
-        if cnt:
-            pos += -(pos - 4) % 8
-        if pos + 8 * cnt > len(buf):
-            raise ValueError(f"{cnt} values announced, {len(buf) - pos} bytes left")
-        arrays.append(_D3.unpack_from(buf, pos) if cnt == 3 else
-                      struct.unpack_from(f"<{cnt}d", buf, pos))
-        pos += 8 * cnt
-    return (sec, nsec, *arrays)
-
-
 def _parse_joint_stream(base, msgs, rej: _Rejects, ts):
     """(k, values (m, 9) = position, velocity, effort, message index) of the valid rows
     (an empty velocity or effort array is NaN; other sizes or non-finite values reject)."""
@@ -425,7 +391,7 @@ def _parse_joint_stream(base, msgs, rej: _Rejects, ts):
             rej.add(base, "wrong_type", f"{where}: type {msgtype}, expected {JOINT_STATE}")
             continue
         try:
-            sec, nsec, p, v, f = _joint_state_fields(buf)
+            sec, nsec, p, v, f = joint_state_fields(buf)
         except Exception:  # not the common layout: the typestore decides
             try:
                 m = ts.deserialize_cdr(buf, JOINT_STATE)

@@ -50,12 +50,44 @@ class RecorderError(RuntimeError):
 _U32 = struct.Struct("<I")
 _I32U32 = struct.Struct("<iI")
 _F64 = struct.Struct("<d")
+_D3 = struct.Struct("<3d")
 
 
 def k_of_joint_state(buf) -> int:
     """k of a CDR JointState: header.stamp (sec, nanosec) follow the 4-byte encapsulation."""
     sec, nsec = _I32U32.unpack_from(buf, 4)
     return sec * 1000 + nsec // NS_PER_SAMPLE
+
+
+def joint_state_fields(buf):
+    """(sec, nanosec, position, velocity, effort) (tuples) of a little-endian CDR
+    JointState, read straight from the bytes (alignment relative to the payload at byte
+    4); raises if the bytes do not hold one. Several times faster than the typestore."""
+    if bytes(buf[0:2]) != b"\x00\x01":
+        raise ValueError("not little-endian CDR")
+    sec, nsec = _I32U32.unpack_from(buf, 4)
+    (slen,) = _U32.unpack_from(buf, 12)                  # header.frame_id
+    pos = 16 + slen
+    pos += -(pos - 4) % 4
+    (cnt,) = _U32.unpack_from(buf, pos)                  # name: sequence<string>
+    pos += 4
+    for _ in range(cnt):
+        pos += -(pos - 4) % 4
+        (slen,) = _U32.unpack_from(buf, pos)
+        pos += 4 + slen
+    arrays = []
+    for _ in range(3):                                   # position, velocity, effort
+        pos += -(pos - 4) % 4
+        (cnt,) = _U32.unpack_from(buf, pos)
+        pos += 4
+        if cnt:
+            pos += -(pos - 4) % 8
+        if pos + 8 * cnt > len(buf):
+            raise ValueError(f"{cnt} values announced, {len(buf) - pos} bytes left")
+        arrays.append(_D3.unpack_from(buf, pos) if cnt == 3 else
+                      struct.unpack_from(f"<{cnt}d", buf, pos))
+        pos += 8 * cnt
+    return (sec, nsec, *arrays)
 
 
 def float64_array_data_offset(buf) -> tuple[int, int]:

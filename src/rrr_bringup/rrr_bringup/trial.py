@@ -47,6 +47,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import rclpy
 import yaml
 from rclpy.context import Context
@@ -193,8 +194,6 @@ class _Recording:
         self.duplicates: collections.Counter = collections.Counter()
 
     def set_length(self, n: int, streams) -> None:
-        import numpy as np
-
         self.k_end = self.k0 + n
         self.have = {s: np.zeros(n, dtype=bool) for s in streams}
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 import gc
 import os
 import sys
+import math
 import time
 import traceback
 from typing import Callable
@@ -92,10 +93,31 @@ def _spin_plain(nodes, executor) -> None:
         executor.spin_once(timeout_sec=0.1)
 
 
-class _FastPathGroup(CallbackGroup):
-    """The callback group of the hot subscriptions while the fast path serves them: the
-    executor never adds them to its own wait set (it would take their messages itself
-    at about 100 µs each, and rebuild a wait set of every entity of every node for it)."""
+class LogThrottle:
+    """At most one log line per key every ``period`` wall seconds; counts the ones held
+    back, so the next line can say how many."""
+
+    def __init__(self, period: float = 1.0):
+        self.period = period
+        self._last: dict = {}   # key -> (wall time of the last line, held back since)
+
+    def check(self, key) -> int | None:
+        """None: hold this line back (counted); else a line may go out now, and the
+        number held back since the previous one is returned."""
+        now = time.monotonic()
+        last, held = self._last.get(key, (-math.inf, 0))
+        if now - last < self.period:
+            self._last[key] = (last, held + 1)
+            return None
+        self._last[key] = (now, 0)
+        return held
+
+
+class NotExecutedGroup(CallbackGroup):
+    """A callback group the executor never executes: its entities are served by their
+    node itself. The fast path puts the hot subscriptions here (the executor would take
+    their messages itself at about 100 µs each, and rebuild a wait set of every entity of
+    every node for it); trajectory_node its probe subscription (read with timestamps)."""
 
     def can_execute(self, entity) -> bool:
         return False
@@ -138,7 +160,7 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
     tmr_ptrs = [t.handle.pointer for t in timers]
     # from here on only this loop serves them (after the last rclpy internal the plain
     # fallback of spin() could trip over: it must still see them)
-    fast_group = _FastPathGroup()
+    fast_group = NotExecutedGroup()
     for e in (*hot, *timers):  # (the executor would also take a ready one itself)
         e.callback_group = fast_group
     poll_ns = int(poll * 1e9)

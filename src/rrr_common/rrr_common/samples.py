@@ -37,6 +37,15 @@ Counters: ``rejected`` {reason: n} for every reason of :data:`REASONS`, ``accept
 (throttled by the caller), e.g. ``/joint_states: header.stamp (k) = 1004654 is 1000000
 samples ahead of the stream (latest sample 4654, window 100); rejected``.
 
+:class:`SampleWindow` — the same window rule for streams whose samples must not be lost
+while a jump is confirmed (ik_node's /p_r: the first samples of the next trial are a
+jump; trajectory_node's /clock): the unconfirmed run is kept and, once confirmed, accepted
+whole and in order (a lone far sample or a run cut short is rejected ``future`` / ``past``);
+it can also resync backwards and need not anchor on the first sample. SampleGate drops
+the run instead: /joint_states samples are answered as they come, so a held-back one
+would be answered late. Both share :func:`_check_window`; :class:`SampleError` and
+:func:`sample_index` are the reference nodes' message checks' error and k rule.
+
 Cost: :meth:`SampleGate.admit` is a few comparisons, about 0.2 µs per sample on this
 machine (``bench/run -k samples`` measures it).
 """
@@ -44,8 +53,9 @@ from __future__ import annotations
 
 import re
 
-__all__ = ["ACCEPT", "DUPLICATE", "MAX_JUMP", "REASONS", "REJECT", "RESYNC", "RESYNCED",
-           "SampleGate", "reason_of"]
+__all__ = ["ACCEPT", "DUPLICATE", "FUTURE", "MAX_JUMP", "PAST", "REASONS", "REJECT", "RESYNC",
+           "RESYNCED", "SampleError", "SampleGate", "SampleWindow", "UNCONFIRMED", "reason_of",
+           "sample_index"]
 
 ACCEPT = 0      # a new sample of the stream
 DUPLICATE = 1   # k == k_last: the same sample again (answer it again, change nothing)
@@ -63,6 +73,16 @@ RESYNC = 3
 """Default number of consecutive samples beyond the window that confirm a jump."""
 
 
+def _check_window(window_name: str, window, confirm_name: str, confirm) -> None:
+    """ValueError unless the window is a whole number >= 1 and the confirmation of a jump
+    needs >= 2 consecutive samples (a single message must never move a stream)."""
+    if int(window) != window or window < 1:
+        raise ValueError(f"{window_name} must be a whole number >= 1, got {window!r}")
+    if int(confirm) != confirm or confirm < 2:
+        raise ValueError(f"{confirm_name} must be a whole number >= 2 (a single message must "
+                         f"never move the stream), got {confirm!r}")
+
+
 class SampleGate:
     """The sample stream of one topic (module docstring). ``topic``: name for the texts;
     ``k_field``: where a message carries k (``header.stamp`` or ``data[0]``)."""
@@ -73,11 +93,7 @@ class SampleGate:
 
     def __init__(self, topic: str, max_jump: int = MAX_JUMP, resync: int = RESYNC,
                  k_field: str = "header.stamp"):
-        if int(max_jump) != max_jump or max_jump < 1:
-            raise ValueError(f"max_jump must be a whole number >= 1, got {max_jump!r}")
-        if int(resync) != resync or resync < 2:
-            raise ValueError(f"resync must be a whole number >= 2 (a single message must "
-                             f"never move the stream), got {resync!r}")
+        _check_window("max_jump", max_jump, "resync", resync)
         self.topic = topic
         self.k_field = k_field
         self.max_jump = int(max_jump)
@@ -192,3 +208,116 @@ def reason_of(field: str, message: str) -> str:
     if re.search(r"\bhas \d+ values", m):
         return "size"
     return "index"
+
+
+# --- a stream whose unconfirmed run must not be lost (/p_r, /clock of the reference nodes) ---
+PAST, FUTURE, DUPLICATE, UNCONFIRMED = "past", "future", "duplicate", "unconfirmed"
+
+
+class SampleError(ValueError):
+    """A message that is not a sample of the stream. ``reason``: a stable key (``size``,
+    ``index``, ``nan``, ``flag``, or a ``SampleWindow`` verdict); ``k``: its sample index
+    if readable, else None."""
+
+    def __init__(self, reason: str, k: int | None, text: str):
+        super().__init__(text)
+        self.reason, self.k = reason, k
+
+
+def sample_index(v) -> int | None:
+    """k of a float field: an integer >= 0 (below 2**53, exactly representable), or None."""
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    if v == v and 0.0 <= v < 9.0e15 and v == int(v):
+        return int(v)
+    return None
+
+
+class SampleWindow:
+    """Which sample indices belong to one stream that advances k by k (ROS-free).
+
+    A well-formed sample k (see ``check_p_r``) is *offered*; ``offer`` returns the samples
+    accepted now, in order, and ``rejected`` those that are not part of the stream:
+
+    - with ``k_last`` the latest accepted sample, ``k_last < k <= k_last + window`` is
+      accepted at once (the stream goes on; a reader that skipped a few samples included);
+    - ``k == k_last`` is a ``duplicate`` (rejected: the same sample again changes nothing);
+    - anything else (behind the stream, or more than ``window`` ahead) starts or extends a
+      *candidate run*: it is accepted only once ``confirm`` consecutive samples k, k+1, ...
+      have come (a genuine jump: a new trial far later, a plant restart, a reader whose
+      history overflowed); then the whole run is accepted in order (``resyncs`` + 1). A run
+      that an in-window sample or another run interrupts is rejected: ``future`` (ahead of
+      the stream) or ``past`` (behind). So one foreign message, or the same one repeated,
+      never moves the stream. There is deliberately no time limit on a run: on a loaded
+      machine consecutive samples of a genuine jump can reach a starved process 0.2 s or
+      more apart, and a timeout rejected valid samples (``run`` is what still waits).
+    - the first sample: ``anchor_first`` True accepts it whatever its k (the stream starts
+      there); False treats it as a candidate run (``unconfirmed`` if it is never confirmed).
+
+    ``item`` is carried along (e.g. the message's values), so a run waits without loss.
+    """
+
+    def __init__(self, window: int, confirm: int = 3, anchor_first: bool = True,
+                 field: str = "k"):
+        _check_window("window", window, "confirm", confirm)
+        self.window, self.confirm = int(window), int(confirm)
+        self.anchor_first, self.field = bool(anchor_first), field
+        self.k_last: int | None = None
+        self.run: list = []          # [(k, item)] consecutive, outside the window
+        self.resyncs = 0
+        self.rejected: list = []     # [(k, item, reason, text)] since the caller's last look
+
+    def _verdict(self, k: int) -> tuple[str, str]:
+        last, f = self.k_last, self.field
+        if last is None:
+            return UNCONFIRMED, (f"{f} = {k} started no stream: fewer than {self.confirm} "
+                                 "consecutive samples came")
+        if k > last:
+            return FUTURE, (f"{f} = {k} is {k - last} samples ahead of the stream (latest "
+                            f"sample {last}, window {self.window}) and fewer than "
+                            f"{self.confirm} consecutive samples followed it")
+        return PAST, (f"{f} = {k} is behind the stream (latest sample {last}) and fewer "
+                      f"than {self.confirm} consecutive samples followed it")
+
+    def _drop_run(self) -> None:
+        for k, item in self.run:
+            self.rejected.append((k, item, *self._verdict(k)))
+        self.run = []
+
+    def offer(self, k: int, item=None) -> list:
+        """The samples ``[(k, item), ...]`` accepted now (in order); rejected ones go to
+        ``rejected`` (the class doc)."""
+        last = self.k_last
+        if last is None and self.anchor_first:
+            self.k_last = k
+            return [(k, item)]
+        if last is not None and last < k <= last + self.window:
+            if self.run:
+                self._drop_run()
+            self.k_last = k
+            return [(k, item)]
+        if last is not None and k == last:
+            self.rejected.append((k, item, DUPLICATE,
+                                  f"{self.field} = {k} is the stream's latest sample again "
+                                  "(a duplicate)"))
+            return []
+        if self.run and k == self.run[-1][0] + 1:
+            self.run.append((k, item))
+        else:
+            if self.run:
+                self._drop_run()
+            self.run = [(k, item)]
+        if len(self.run) < self.confirm:
+            return []
+        run, self.run = self.run, []
+        if last is not None:
+            self.resyncs += 1
+        self.k_last = run[-1][0]
+        return run
+
+    def take_rejected(self) -> list:
+        """The rejections since the last call: ``[(k, item, reason, text)]``."""
+        out, self.rejected = self.rejected, []
+        return out

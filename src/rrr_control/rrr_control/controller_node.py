@@ -157,24 +157,13 @@ def _load_hinf(path: str):
         raise ParameterError("hinf_config", f"= {path!r}: {ex}") from None
 
 
-def check_tau_max(tau_max, desc) -> None:
-    """ParameterError if a ``tau_max`` entry exceeds the motor limit of its joint in the
-    robot description (``desc.tau_max``, robot.yaml): the saturation must protect the
-    motors, a larger value would be accepted silently and never clip."""
-    for j, (v, lim) in enumerate(zip(tau_max, desc.tau_max), start=1):
-        if v > lim:
-            raise ParameterError("tau_max", f"of joint {j} ({desc.joints[j - 1]}) must not "
-                                 f"exceed its motor limit {float(lim):g} N·m (robot "
-                                 f"description {desc.source}), got {v!r}")
-
-
 class ControllerNode(Node):
     def __init__(self, **node_kwargs):
         # node_kwargs: rclpy.node.Node options (cli_args, ... : rrr_common.container)
         super().__init__(NAME, **node_kwargs)
         p = self.p = declare(self, PARAMS)
         self.log = self.get_logger()
-        from rrr_kinematics.description import load_description
+        from rrr_kinematics.description import load_description, tau_max_problem
         from rrr_kinematics.regressor import BaseRegressor
         desc = load_description(load=p.load or None)
         reg = BaseRegressor(desc)
@@ -183,7 +172,9 @@ class ControllerNode(Node):
         except ValueError as ex:
             raise ParameterError("model_params", f"= {p.model_params!r}: {ex}") from None
         tau_max = np.array(p.tau_max) if p.tau_max else desc.tau_max
-        check_tau_max(p.tau_max, desc)
+        problem = tau_max_problem(p.tau_max, desc)
+        if problem:
+            raise ParameterError("tau_max", problem)
         est = JointKalman(T.Ts, p.encoder_resolution, p.accel_std, delay=p.delay_samples)
         feedbacks = {0: PD(p.kp, p.kd), 1: _load_hinf(p.hinf_config)}
         self.ct = ComputedTorque(reg, params, feedbacks[FEEDBACK_IDS[p.feedback]], est, tau_max)

@@ -123,13 +123,10 @@ class HomingNode(Node):
             cfg = HomingConfig.from_dict(values).for_load(p.load)
         except HomingError as ex:
             raise ParameterError(ex.name, ex.problem) from None
-        from rrr_kinematics.description import load_description
-        desc = load_description()
-        for j, (v, lim) in enumerate(zip(cfg.tau_max, desc.tau_max), start=1):
-            if v > lim:  # the limit must protect the motors: never silently above them
-                raise ParameterError("tau_max", f"of joint {j} ({desc.joints[j - 1]}) must not "
-                                     f"exceed its motor limit {float(lim):g} N·m (robot "
-                                     f"description {desc.source}), got {float(v)!r}")
+        from rrr_kinematics.description import load_description, tau_max_problem
+        problem = tau_max_problem([float(v) for v in cfg.tau_max], load_description())
+        if problem:  # the limit must protect the motors: never silently above them
+            raise ParameterError("tau_max", problem)
         try:
             self.kf = JointKalman(T.Ts, cfg.resolution, p.accel_std, delay=2, use_input=False)
         except EstimatorError as ex:

@@ -163,6 +163,17 @@ def load_description(path: str | Path | None = None, load: str | None = None) ->
     return desc.with_load(load or desc.load)
 
 
+def tau_max_problem(tau_max, desc: RobotDescription) -> str | None:
+    """Why a torque limit ``tau_max`` (one per joint) is not acceptable for ``desc``'s
+    motors, or None: an entry above its motor limit would never clip (the saturation must
+    protect the motors). The nodes raise it as a parameter error of ``tau_max``."""
+    for j, (v, lim) in enumerate(zip(tau_max, desc.tau_max), start=1):
+        if v > lim:
+            return (f"of joint {j} ({desc.joints[j - 1]}) must not exceed its motor limit "
+                    f"{float(lim):g} N·m (robot description {desc.source}), got {v!r}")
+    return None
+
+
 def urdf(desc: RobotDescription, load: str | None = None) -> str:
     """URDF of the arm for a load case. Joint i sits at DH frame i-1 and turns about its z;
     the fixed DH offset Tz(d) Tx(a) Rx(alpha) of link i is the origin of joint i+1 (and of

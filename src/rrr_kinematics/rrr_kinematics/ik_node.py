@@ -71,13 +71,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from rrr_common import topics as T
-from rrr_common.node import report_exit, run
+from rrr_common.node import LogThrottle, report_exit, run
 from rrr_common.params import Param, at_least, greater_than, one_of, declare
 from rrr_common.qos import with_min_depth
 from rrr_common.raw import RawArray, array_data
 from rrr_kinematics.errors import KinematicsError
-from rrr_kinematics.ik_stream import (SampleError, SampleWindow, SeededIK, check_p_r,
-                                      check_q_r)
+from rrr_common.samples import SampleError, SampleWindow
+from rrr_kinematics.ik_stream import SeededIK, check_p_r, check_q_r
 from rrr_kinematics.kinematics import Margins
 
 NAME = "ik_node"
@@ -162,7 +162,7 @@ class IKNode(Node):
         self.t_hold_warn = 0.0
         self.t_named = None      # since when only unmatched, unnamed subscriptions are missing
         self._solved = False     # the current /p_r callback solved a sample
-        self._last_log: dict = {}   # reason -> (wall time, suppressed count)
+        self._throttle = LogThrottle()   # one error line per reason and second
 
         depth = p.queue_depth
         self.pack = RawArray(T.Q_R)
@@ -187,12 +187,9 @@ class IKNode(Node):
     def _reject(self, key: str, k, reason: str) -> None:
         self.n["rejected"] += 1
         self.rejected_by[key] = self.rejected_by.get(key, 0) + 1
-        now = time.monotonic()
-        last, suppressed = self._last_log.get(key, (-math.inf, 0))
-        if now - last < 1.0:
-            self._last_log[key] = (last, suppressed + 1)
+        suppressed = self._throttle.check(key)
+        if suppressed is None:
             return
-        self._last_log[key] = (now, 0)
         where = f"sample {k}" if k is not None else "a sample"
         more = f"; {suppressed} more like it in the last second" if suppressed else ""
         self.log.error(f"{self.p_name}: {where} rejected: {reason}; no {self.q_name} "

@@ -29,12 +29,15 @@ a message (the node's segment, seed and IK state stay untouched by a rejected on
   k a sample index, every value finite, ik 0 or 1), else ``SampleError`` with a stable
   ``reason`` (``size``, ``index``, ``nan``, ``flag``) and the text naming the field;
   ``check_q_r(data, size)`` likewise for a seed /q_r.
-- ``SampleWindow``: whether a well-formed sample index continues the stream (in order,
-  not far ahead), with a resync for a genuine jump; trajectory_node uses it for /clock.
+- which samples continue the stream: ``rrr_common.samples.SampleWindow`` (in order, not
+  far ahead, a resync for a genuine jump, the unconfirmed run kept; trajectory_node uses it
+  for /clock too).
 """
 from __future__ import annotations
 
 import math
+
+from rrr_common.samples import SampleError, sample_index
 
 from .errors import InputError
 from .kinematics import ELBOWS, WAISTS, IKSolver, Kinematics, Margins, default_kinematics
@@ -132,30 +135,6 @@ class SeededIK:
 P_R_FIELDS = ("k", "x", "y", "z", "xd", "yd", "zd", "xdd", "ydd", "zdd", "ik")
 """Layout of a /p_r row (rrr_common.topics.P_R): k, tip p, pd, pdd, ik flag."""
 
-PAST, FUTURE, DUPLICATE, UNCONFIRMED = "past", "future", "duplicate", "unconfirmed"
-
-
-class SampleError(ValueError):
-    """A message that is not a sample of the stream. ``reason``: a stable key (``size``,
-    ``index``, ``nan``, ``flag``, or a ``SampleWindow`` verdict); ``k``: its sample index
-    if readable, else None."""
-
-    def __init__(self, reason: str, k: int | None, text: str):
-        super().__init__(text)
-        self.reason, self.k = reason, k
-
-
-def sample_index(v) -> int | None:
-    """k of a float field: an integer >= 0 (below 2**53, exactly representable), or None."""
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        return None
-    if v == v and 0.0 <= v < 9.0e15 and v == int(v):
-        return int(v)
-    return None
-
-
 def _first_non_finite(data) -> int | None:
     for i, v in enumerate(data):
         if not math.isfinite(v):
@@ -202,95 +181,3 @@ def check_q_r(data, size: int = 10) -> int:
     if i is not None:
         raise SampleError("nan", k, f"data[{i}] is {_describe(data[i])}")
     return k
-
-
-class SampleWindow:
-    """Which sample indices belong to one stream that advances k by k (ROS-free).
-
-    A well-formed sample k (see ``check_p_r``) is *offered*; ``offer`` returns the samples
-    accepted now, in order, and ``rejected`` those that are not part of the stream:
-
-    - with ``k_last`` the latest accepted sample, ``k_last < k <= k_last + window`` is
-      accepted at once (the stream goes on; a reader that skipped a few samples included);
-    - ``k == k_last`` is a ``duplicate`` (rejected: the same sample again changes nothing);
-    - anything else (behind the stream, or more than ``window`` ahead) starts or extends a
-      *candidate run*: it is accepted only once ``confirm`` consecutive samples k, k+1, ...
-      have come (a genuine jump: a new trial far later, a plant restart, a reader whose
-      history overflowed); then the whole run is accepted in order (``resyncs`` + 1). A run
-      that an in-window sample or another run interrupts is rejected: ``future`` (ahead of
-      the stream) or ``past`` (behind). So one foreign message, or the same one repeated,
-      never moves the stream. There is deliberately no time limit on a run: on a loaded
-      machine consecutive samples of a genuine jump can reach a starved process 0.2 s or
-      more apart, and a timeout rejected valid samples (``run`` is what still waits).
-    - the first sample: ``anchor_first`` True accepts it whatever its k (the stream starts
-      there); False treats it as a candidate run (``unconfirmed`` if it is never confirmed).
-
-    ``item`` is carried along (e.g. the message's values), so a run waits without loss.
-    """
-
-    def __init__(self, window: int, confirm: int = 3, anchor_first: bool = True,
-                 field: str = "k"):
-        if int(window) != window or window < 1:
-            raise ValueError(f"window must be a whole number >= 1, got {window!r}")
-        if int(confirm) != confirm or confirm < 2:
-            raise ValueError(f"confirm must be a whole number >= 2 (one message must never "
-                             f"move the stream), got {confirm!r}")
-        self.window, self.confirm = int(window), int(confirm)
-        self.anchor_first, self.field = bool(anchor_first), field
-        self.k_last: int | None = None
-        self.run: list = []          # [(k, item)] consecutive, outside the window
-        self.resyncs = 0
-        self.rejected: list = []     # [(k, item, reason, text)] since the caller's last look
-
-    def _verdict(self, k: int) -> tuple[str, str]:
-        last, f = self.k_last, self.field
-        if last is None:
-            return UNCONFIRMED, (f"{f} = {k} started no stream: fewer than {self.confirm} "
-                                 "consecutive samples came")
-        if k > last:
-            return FUTURE, (f"{f} = {k} is {k - last} samples ahead of the stream (latest "
-                            f"sample {last}, window {self.window}) and fewer than "
-                            f"{self.confirm} consecutive samples followed it")
-        return PAST, (f"{f} = {k} is behind the stream (latest sample {last}) and fewer "
-                      f"than {self.confirm} consecutive samples followed it")
-
-    def _drop_run(self) -> None:
-        for k, item in self.run:
-            self.rejected.append((k, item, *self._verdict(k)))
-        self.run = []
-
-    def offer(self, k: int, item=None) -> list:
-        """The samples ``[(k, item), ...]`` accepted now (in order); rejected ones go to
-        ``rejected`` (the class doc)."""
-        last = self.k_last
-        if last is None and self.anchor_first:
-            self.k_last = k
-            return [(k, item)]
-        if last is not None and last < k <= last + self.window:
-            if self.run:
-                self._drop_run()
-            self.k_last = k
-            return [(k, item)]
-        if last is not None and k == last:
-            self.rejected.append((k, item, DUPLICATE,
-                                  f"{self.field} = {k} is the stream's latest sample again "
-                                  "(a duplicate)"))
-            return []
-        if self.run and k == self.run[-1][0] + 1:
-            self.run.append((k, item))
-        else:
-            if self.run:
-                self._drop_run()
-            self.run = [(k, item)]
-        if len(self.run) < self.confirm:
-            return []
-        run, self.run = self.run, []
-        if last is not None:
-            self.resyncs += 1
-        self.k_last = run[-1][0]
-        return run
-
-    def take_rejected(self) -> list:
-        """The rejections since the last call: ``[(k, item, reason, text)]``."""
-        out, self.rejected = self.rejected, []
-        return out

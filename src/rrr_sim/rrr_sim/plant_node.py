@@ -38,7 +38,7 @@ from std_msgs.msg import String
 from rrr_common import qos
 from rrr_common import topics as T
 from rrr_common.msgs import MessageError, unpack_command
-from rrr_common.node import publisher, run, subscription, wait_acked
+from rrr_common.node import publisher, run, wait_acked
 from rrr_common.raw import RawArray, RawClock, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
 from rrr_sim.plant import Plant, PlantConfig, PlantConfigError

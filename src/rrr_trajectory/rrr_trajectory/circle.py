@@ -105,7 +105,7 @@ class Circle:
         tau = t - f * tf
         acc = tau <= k * tf
         mid = ~acc & (tau <= (1.0 - k) * tf)
-        dec = ~acc & ~mid
+        # otherwise: deceleration (the last branch of each np.where)
         rem = tf - tau
         ph = np.where(acc, 0.5 * c1 * tau * tau,
                       np.where(mid, c2 * tau - 0.5 * c2 * tf * k, TWO_PI - 0.5 * c1 * rem * rem))

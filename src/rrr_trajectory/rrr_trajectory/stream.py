@@ -42,7 +42,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rrr_kinematics.ik_stream import SampleError, SampleWindow
+from rrr_common.samples import SampleError, SampleWindow
 
 from .errors import TrajectoryError
 

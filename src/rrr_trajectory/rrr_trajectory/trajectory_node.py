@@ -84,7 +84,6 @@ import struct
 import sys
 import time
 
-from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -92,12 +91,13 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from rrr_common import topics as T
-from rrr_common.node import publisher, report_exit, run, subscription
+from rrr_common.node import (LogThrottle, NotExecutedGroup, publisher, report_exit, run,
+                             subscription)
 from rrr_common.params import Param, at_least, greater_than, in_range, length, one_of, declare
 from rrr_common.qos import with_min_depth
 from rrr_common.raw import RawArray
 from rrr_kinematics import KinematicsError
-from rrr_kinematics.ik_stream import DUPLICATE, SampleError
+from rrr_common.samples import DUPLICATE, SampleError
 from rrr_trajectory.errors import TrajectoryError
 from rrr_trajectory.plan import load_config, make_plan
 from rrr_trajectory.stream import (accepted_n, k0_refusal, pace_sample, pace_window,
@@ -222,20 +222,6 @@ def trajectory_params() -> list[Param]:
     return out
 
 
-class _NotExecuted(CallbackGroup):
-    """Callback group of the probe subscription: the executor never takes its messages
-    (the node takes them itself, with their timestamps)."""
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
-
-
 @dataclasses.dataclass
 class _Pending:
     """A /trial waiting for its k0 check (the plant's sample after it arrived)."""
@@ -268,7 +254,7 @@ class TrajectoryNode(Node):
         self.pace_rejected: dict = {}   # reason -> count (their sum is n["bad_pace"])
         self.trial_rejected: dict = {}  # reason -> count (sum: n["trials_rejected"])
         self.refused_by: dict = {}      # condition -> count of refused trials
-        self._last_log: dict = {}       # key -> (wall time, suppressed count)
+        self._throttle = LogThrottle()
         self.t_pub = 0.0        # [s] summed publish time
         self.t_pub_max = 0.0    # [s] longest pace callback that published
         self.t_pace = 0.0       # [s] summed pace callback time
@@ -313,7 +299,7 @@ class TrajectoryNode(Node):
             QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE),
-            raw=True, callback_group=_NotExecuted())
+            raw=True, callback_group=NotExecutedGroup())
         self.hot_subscriptions = [self.sub_pace]  # rrr_common.node fast path
         from rclpy.clock import Clock, ClockType  # re-checks held samples, trials w/o pacing
         self.hold_timer = self.create_timer(0.05, self._on_hold_timer,
@@ -365,12 +351,9 @@ class TrajectoryNode(Node):
     # --- /trial ------------------------------------------------------------------------
     def _log_throttled(self, key: str, text: str) -> None:
         """An error at most once a second per key (with the count of suppressed ones)."""
-        now = time.monotonic()
-        last, suppressed = self._last_log.get(key, (-math.inf, 0))
-        if now - last < 1.0:
-            self._last_log[key] = (last, suppressed + 1)
+        suppressed = self._throttle.check(key)
+        if suppressed is None:
             return
-        self._last_log[key] = (now, 0)
         more = f" ({suppressed} more like it in the last second)" if suppressed else ""
         self.log.error(text + more)
 
