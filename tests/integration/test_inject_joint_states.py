@@ -39,10 +39,6 @@ LOGS = ROOT / "out" / "test-logs"
 FAR = 1_000_000
 CIRCLE = ["trajectory_node.type=circle", "trajectory_node.circle.n_circles=1",
           "trajectory_node.circle.tf=1.5"]
-MIN_RATE = 50.0
-"""[samples/s] wall while the foreign messages arrive. Normal: hundreds to ~1800 (a loaded
-2-core machine, the graph still starting); broken (before the fix): 2, or one sample
-per plant command_timeout."""
 
 
 class Injector:
@@ -168,7 +164,10 @@ def test_foreign_joint_states_are_rejected_and_change_nothing(request, ns, tmp_p
     # the trial ran normally, complete, without a controller fault
     assert res.status == "finished", res.reason
     assert res.summary["complete"], res.summary.get("missing")
-    assert seen["homing_rate"] > MIN_RATE and seen["trial_rate"] > MIN_RATE, seen
+    # no stall: before the fix the loop went on at one sample per plant command_timeout
+    # (the controller had taken the injected k and refused the real ones), which the
+    # plant counts as timeouts; a wall-clock rate would also fall with the machine's load
+    # (5 samples/s seen with two CPU hogs and other runs on 2 cores), so it is only printed
     plant = json.loads(rec.messages(T.PLANT_STATUS)[-1].data)
     assert plant["timeouts"] == 0 and plant["rejected"] == 0, plant  # no stall, no foreign /tau
     # /tau never carries an injected k; it follows the plant

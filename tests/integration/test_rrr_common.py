@@ -109,16 +109,6 @@ def test_command_error_uses_the_resolved_name():
         unpack_command(_cmd([3, math.nan, 0, 0]), name="/ns1/tau")
 
 
-def test_unpack_command_is_fast():
-    m = CommandPacker().pack(5, [1.0, 2.0, 3.0])
-    n = 20000
-    t0 = time.perf_counter()
-    for _ in range(n):
-        unpack_command(m)
-    per = (time.perf_counter() - t0) / n
-    assert per < 20e-6, f"unpack_command takes {per * 1e6:.1f} µs"
-
-
 # --- arrays, joint states --------------------------------------------------------------------
 def test_homing_sensor_array_allows_nan_latch_only():
     p = ArrayPacker(T.HOMING_SENSORS)

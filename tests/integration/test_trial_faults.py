@@ -110,14 +110,22 @@ def _run(request, ns, tmp_path, tag, during, extra=(), runner_kw=None):
     with g, TrialRunner(g, progress=False, **(runner_kw or {})) as runner:
         g.start(wait=False)
         box = {}
-        th = threading.Thread(target=lambda: box.update(
-            res=runner.run_trial(TrialSpec("circle", "pd", n=n), tmp_path / tag)))
+
+        def trial():
+            try:
+                box["res"] = runner.run_trial(TrialSpec("circle", "pd", n=n), tmp_path / tag)
+            except BaseException as exc:   # re-raised below, in the test's thread
+                box["exc"] = exc
+
+        th = threading.Thread(target=trial)
         th.start()
         try:
             during(g, runner)
         finally:
             th.join(timeout=120)
         assert not th.is_alive(), "the trial did not end"
+        if "exc" in box:
+            raise box["exc"]
         return box["res"], runner
 
 
@@ -203,7 +211,13 @@ def test_slow_trial_acceptance_is_waited_for_not_a_lost_lead(request, ns, tmp_pa
     """trajectory_node stopped (SIGSTOP) from before homing is done until 1 s after the
     runner published the /trial: the acceptance comes long after lead x hold_pace
     (0.5 s). Lock-step homing holds the arm 250 samples before k0 until the runner's
-    schedule entry comes, so the trial starts at k0 = k_done + lead all the same."""
+    schedule entry comes, so the trial starts at k0 = k_done + lead all the same.
+
+    The hand-over wait is bounded (handover_timeout, then homing moves on and the trial is
+    refused as late, visibly). This test is about the mechanism, not the default bound: it
+    gives the wait 20 s (and the plant's command_timeout 30 s above it), so the acceptance
+    may take that long on a loaded machine (3 s seen with two CPU hogs and other test runs
+    on 2 cores, beyond the default 2 s)."""
     from rrr_control.homing import PHASE_INDEX
 
     stopped = {}
@@ -225,7 +239,9 @@ def test_slow_trial_acceptance_is_waited_for_not_a_lost_lead(request, ns, tmp_pa
         stopped.pop("pid")
 
     try:
-        res, _ = _run(request, ns, tmp_path, "slow", stall_acceptance)
+        res, _ = _run(request, ns, tmp_path, "slow", stall_acceptance,
+                      extra=("homing_node.handover_timeout=20.0",
+                             "plant_node.command_timeout=30.0"))
     finally:
         if "pid" in stopped:
             os.kill(stopped["pid"], signal.SIGCONT)
