@@ -34,7 +34,7 @@ def test_topic_table_is_consistent():
     assert T.JOINT_NAMES == tuple(load_description().joints)
     for t in T.ALL:
         assert t.name.startswith("/")
-        assert t.ros_name == (t.name if t is T.CLOCK else t.name[1:])
+        assert t.ros_name == (t.name if t in (T.CLOCK, T.DIAGNOSTICS) else t.name[1:])
         if t.fields and t.qos is qos.STREAM or t is T.TAU:
             assert t.fields[0] == "k", t.name
     assert T.TAU.fields == ("k", "tau1", "tau2", "tau3")

@@ -316,6 +316,8 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
         node, param = target.split(".", 1)
         if node in by_name:
             by_name[node].params[param] = seed
+    for n in nodes:  # lock-step: every node on ROS time from /clock (rrr_common.diagnostics)
+        n.params.setdefault("use_sim_time", mode == "lockstep")
     mode_ovr = (doc.get("mode_overrides") or {}).get(mode) or []
     for node, params in parse_overrides(mode_ovr).items():
         if node in by_name:

@@ -54,6 +54,10 @@ STATUS = _profile(1, latched=True)
 TRIAL = _profile(1, latched=True)
 """Whole-trial messages, latched (/u_ilc, /trial, /schedule)."""
 
+DIAGNOSTICS = _profile(10)
+"""/diagnostics (RELIABLE, VOLATILE, depth 10: what rqt_runtime_monitor and the
+diagnostic aggregator subscribe with; several nodes publish, each at about 1-10 Hz)."""
+
 
 def with_depth(profile: QoSProfile, depth: int) -> QoSProfile:
     """``profile`` with another KEEP_LAST depth (depth does not affect matching)."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -128,7 +129,14 @@ CONTROLLER_STATUS = Topic("/controller/status", String, _qos.STATUS,
                                       "callback timing, the latest fault of a trial; every "
                                       "status_period, at a fault and at exit")
 
+# --- published by every node (rrr_common.diagnostics) ----------------------------------
+DIAGNOSTICS = Topic("/diagnostics", DiagnosticArray, _qos.DIAGNOSTICS, global_name=True,
+                    description="each node's status dict as one DiagnosticStatus (name = the "
+                                "node's full name, level by rrr_common.diagnostics."
+                                "status_level, one KeyValue per field), at the node's status "
+                                "rate; header stamp = the node's ROS time (sim time in lock-step)")
+
 ALL = (CLOCK, JOINT_STATES, HOMING_SENSORS, JOINT_STATES_TRUE, TIP_TRUE, PLANT_STATUS, TAU,
        P_R, Q_R, E, U_ILC, SCHEDULE, TRIAL, TRIAL_STATUS, HOMING_STATE, CONTROLLER_STATE,
-       CONTROLLER_STATUS)
+       CONTROLLER_STATUS, DIAGNOSTICS)
 BY_NAME = {t.name: t for t in ALL}

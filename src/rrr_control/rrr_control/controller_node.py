@@ -59,7 +59,6 @@ import sys
 import time
 
 import numpy as np
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
@@ -67,6 +66,7 @@ from std_msgs.msg import String
 
 from rrr_common import qos as Q
 from rrr_common import topics as T
+from rrr_common.diagnostics import DiagnosticsPublisher, steady_clock
 from rrr_common.msgs import MessageError, unpack_array, unpack_joint_state
 from rrr_common.node import publisher, report_exit, run, subscription
 from rrr_common.raw import RawArray, RawJointState
@@ -208,6 +208,7 @@ class ControllerNode(Node):
         self.pub_state = mk(T.CONTROLLER_STATE.type, T.CONTROLLER_STATE.ros_name,
                             Q.with_depth(T.CONTROLLER_STATE.qos, WRITER_DEPTH))
         self.pub_status = publisher(self, CONTROLLER_STATUS)
+        self.diag = DiagnosticsPublisher(self)  # /diagnostics with each status
         subs = [
             subscription(self, T.HOMING_STATE, self._on_homing),
             subscription(self, T.SCHEDULE, self._on_schedule,
@@ -233,7 +234,7 @@ class ControllerNode(Node):
         self._key = {self.n_homing: T.HOMING_STATE.ros_name,
                      self.n_schedule: T.SCHEDULE.ros_name, self.n_trial: T.TRIAL.ros_name,
                      self.n_u_ilc: T.U_ILC.ros_name, self.n_trial_status: T.TRIAL_STATUS.ros_name}
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        steady = steady_clock()
         self.create_timer(min(0.02, p.reference_timeout / 5), self._on_check, clock=steady)
         self.create_timer(p.status_period, lambda: self._publish_status("period"), clock=steady)
         self.t_start = time.monotonic()
@@ -482,6 +483,7 @@ class ControllerNode(Node):
         s = self.status(cause)
         self.status_msg.data = json.dumps(s)
         self.pub_status.publish(self.status_msg)
+        self.diag.publish(s)
         return s
 
     def on_exit(self) -> None:
@@ -490,6 +492,7 @@ class ControllerNode(Node):
             try:
                 self.status_msg.data = json.dumps(s)
                 self.pub_status.publish(self.status_msg)
+                self.diag.publish(s)
             except Exception:  # noqa: BLE001 - a signal shut the context down meanwhile
                 pass
         report_exit(self, NAME, f"finished at sample {s['k']}: {json.dumps(s)}")

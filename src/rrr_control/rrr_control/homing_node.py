@@ -53,12 +53,12 @@ import sys
 import time
 
 import numpy as np
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
 from rrr_common import qos as Q
 from rrr_common import topics as T
+from rrr_common import diagnostics
 from rrr_common.msgs import (ArrayPacker, CommandPacker, MessageError, stamp_to_k,
                              unpack_array, unpack_joint_state)
 from rrr_common.node import publisher, report_exit, run, subscription
@@ -187,12 +187,13 @@ class HomingNode(Node):
                 subscription(self, T.TRIAL, self._on_trial)]
         self.n_js, self.n_hs, self.n_sched, self.n_trial = (s.topic_name for s in subs)
         if p.hold_pace > 0.0:  # lock-step: release a held-back sample after handover_timeout
-            self.create_timer(0.05, self._on_handover_timer,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(0.05, self._on_handover_timer, clock=diagnostics.steady_clock())
         self.js_gate = SampleGate(self.n_js, MAX_JUMP)
         self.hs_gate = SampleGate(self.n_hs, MAX_JUMP, k_field="data[0]")
         self.sched_rejected = 0
         self.hot_subscriptions = subs  # rrr_common.node fast path
+        self.diag = diagnostics.DiagnosticsPublisher(self, status=self.status,
+                                                     every=diagnostics.PERIOD)
         self.log.info(f"ready: own_at_start {p.own_at_start}, load {p.load or 'as given'}; "
                       f"search gains kp {cfg.kp.tolist()}"
                       f" kd {cfg.kd.tolist()}, hold gains kp {cfg.kp_hold.tolist()} kd "
@@ -459,16 +460,19 @@ class HomingNode(Node):
         else:
             self.log.info(f"phase {phase} at sample {k}")
 
-    def on_exit(self) -> None:
+    def status(self) -> dict:
+        """Counters, rejections and gates (/diagnostics every second; logged at exit)."""
         n = max(self.n["samples"], 1)
         rej = self.rejected()
-        st = {"node": NAME, "k": self.k_last, "phase": self.phase_published,
-              "owning": self.owning, **self.n, "rejected": rej,
-              "rejected_total": sum(sum(c.values()) for c in rej.values()),
-              "gates": {T.JOINT_STATES.ros_name: self.js_gate.summary(),
-                        T.HOMING_SENSORS.ros_name: self.hs_gate.summary()},
-              "mean_callback_us": round(self.cb_time / n * 1e6, 1)}
-        report_exit(self, NAME, f"finished at sample {self.k_last}: {json.dumps(st)}")
+        return {"node": NAME, "k": self.k_last, "phase": self.phase_published,
+                "owning": self.owning, **self.n, "rejected": rej,
+                "rejected_total": sum(sum(c.values()) for c in rej.values()),
+                "gates": {T.JOINT_STATES.ros_name: self.js_gate.summary(),
+                          T.HOMING_SENSORS.ros_name: self.hs_gate.summary()},
+                "mean_callback_us": round(self.cb_time / n * 1e6, 1)}
+
+    def on_exit(self) -> None:
+        report_exit(self, NAME, f"finished at sample {self.k_last}: {json.dumps(self.status())}")
 
 
 NODE_CLASS = HomingNode  # what rrr-container builds (rrr_common.container)

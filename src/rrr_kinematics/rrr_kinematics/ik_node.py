@@ -175,9 +175,10 @@ class IKNode(Node):
         self.p_name, self.q_name = self.sub_p.topic_name, self.sub_q.topic_name
         self.cpu = [0.0, 0, 0.0, 0]   # process CPU time and received count: first, latest
         self.hot_subscriptions = [self.sub_p, self.sub_q]  # rrr_common.node fast path
-        from rclpy.clock import Clock, ClockType
-        self.timer = self.create_timer(0.05, self._on_timer,
-                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+        from rrr_common import diagnostics  # wall-clock timers: seed and match waits
+        self.timer = self.create_timer(0.05, self._on_timer, clock=diagnostics.steady_clock())
+        self.diag = diagnostics.DiagnosticsPublisher(self, status=self.status,
+                                                     every=diagnostics.PERIOD)
         subs = ", ".join(p.q_r_subscribers) or "none named"
         self.log.info(f"ready: {self.p_name} -> {self.q_name}, branch "
                       f"{getattr(p, 'ik.elbow')}/{getattr(p, 'ik.waist')}, {margins}; "

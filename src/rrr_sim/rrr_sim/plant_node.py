@@ -29,7 +29,6 @@ import sys
 import time
 
 import numpy as np
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
@@ -37,6 +36,7 @@ from std_msgs.msg import String
 
 from rrr_common import qos
 from rrr_common import topics as T
+from rrr_common.diagnostics import DiagnosticsPublisher, steady_clock
 from rrr_common.msgs import MessageError, unpack_command
 from rrr_common.node import publisher, run, wait_acked
 from rrr_common.raw import RawArray, RawClock, RawJointState
@@ -132,6 +132,7 @@ class PlantNode(Node):
         self.pub_true = publisher(self, T.JOINT_STATES_TRUE) if p.publish_true_state else None
         self.pub_tip = publisher(self, T.TIP_TRUE) if p.publish_true_state else None
         self.pub_status = publisher(self, T.PLANT_STATUS)
+        self.diag = DiagnosticsPublisher(self, "rrr_sim")  # /diagnostics with each status
         # a deep reader queue: in real time under load, commands pile up while the plant is
         # stalled; each is taken, checked and counted (stale/rejected) instead of dropped
         self.sub_tau = self.create_subscription(T.TAU.type, T.TAU.ros_name, self._on_tau,
@@ -143,7 +144,7 @@ class PlantNode(Node):
         self.drain_period = 0.05 if self.lockstep else 0.5
         self.tau_name = self.sub_tau.topic_name   # resolved (namespaced) name, for messages
 
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        steady = steady_clock()  # wall: the watchdog must run while the plant (and /clock) waits
         period = min(0.05, p.command_timeout / 4, p.status_period)
         self.watchdog = self.create_timer(period, self._on_watchdog, clock=steady)
         self.ticker = None
@@ -355,6 +356,7 @@ class PlantNode(Node):
         s = self.status(now)
         self.status_msg.data = json.dumps(s)
         self.pub_status.publish(self.status_msg)
+        self.diag.publish(s)
         self.t_status, self.k_status = now, self.m.k
         return s
 

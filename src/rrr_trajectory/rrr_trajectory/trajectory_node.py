@@ -301,9 +301,11 @@ class TrajectoryNode(Node):
                        durability=DurabilityPolicy.VOLATILE),
             raw=True, callback_group=NotExecutedGroup())
         self.hot_subscriptions = [self.sub_pace]  # rrr_common.node fast path
-        from rclpy.clock import Clock, ClockType  # re-checks held samples, trials w/o pacing
+        from rrr_common import diagnostics  # wall clock: re-checks held samples, trials w/o pacing
         self.hold_timer = self.create_timer(0.05, self._on_hold_timer,
-                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+                                            clock=diagnostics.steady_clock())
+        self.diag = diagnostics.DiagnosticsPublisher(self, status=self.status,
+                                                     every=diagnostics.PERIOD)
         if self.base is not None:
             self.log.info(
                 f"{p.type} plan ready: {self.base.n} samples ({self.base.n_joint} joint-space), "
