@@ -15,7 +15,9 @@ mode_overrides:           # parameters set in one mode only (before --set overri
   realtime: [trajectory_node.pace=joint_states,    # no /clock in real time: pace by /joint_states
              homing_node.hold_pace=0.0,          # the plant keeps the time
              plant_node.command_timeout=0.5,     # hold the last command this long, then 0
-             controller_node.reference_timeout=0.3]  # a late q_r cannot stop the plant
+             controller_node.reference_timeout=0.3,  # a late q_r cannot stop the plant
+             ik_node.seed_timeout=0.1,           # ik's waits end before the controller's
+             ik_node.match_timeout=0.1]          # (the order of rrr_common.waits: both modes)
 startup_timeout: 60.0     # [s] wall for every node to appear on the ROS graph
 startup_settle: 0.5       # [s] a node must then stay alive this long more
 stop_grace: 5.0           # [s] after SIGINT before SIGKILL

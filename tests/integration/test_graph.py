@@ -191,7 +191,7 @@ def test_killed_composed_loop_aborts_the_trial_naming_its_nodes(request, ns, tmp
             time.sleep(0.01)
         pytest.fail("the trial never got 500 samples in")
 
-    res, _ = _run_one(request, ns, "kill", tmp_path, runner_kw={"fault_timeout": 3.0},
+    res, _ = _run_one(request, ns, "kill", tmp_path, runner_kw={"fault_timeout": 4.0},
                       during=kill_mid_trial)
     assert res.status == "aborted"
     assert loop in res.reason and "controller_node" in res.reason and "killed" in res.reason, \

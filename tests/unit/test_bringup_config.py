@@ -7,9 +7,11 @@ from pathlib import Path
 import pytest
 import yaml
 
-from rrr_bringup.bringup import (EXIT_CONFIG, LOCKSTEP_CHAINS, LOCKSTEP_WAITS, Graph, GraphError,
-                                 check_waits,
-                                 load_config, node_param, parse_overrides, parse_value)
+from rrr_bringup.bringup import (EXIT_CONFIG, Graph, GraphError, check_waits, load_config,
+                                 node_param, parse_overrides, parse_value)
+from rrr_common.waits import CHAINS, TRIAL
+
+WAITS = tuple((w.node, w.params) for w in CHAINS[0] if w.node != TRIAL)  # ik < ctl < plant
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -44,15 +46,18 @@ def test_node_param_reads_files_and_overrides():
     assert node_param(plant, "no_such_parameter") is None
 
 
-def test_shipped_lockstep_waits_are_in_order():
-    cfg = load_config(mode="lockstep")
-    vals = [sum(node_param(_spec(cfg, n), p) for p in ps) for n, ps in LOCKSTEP_WAITS]
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_shipped_waits_are_in_order(mode):
+    cfg = load_config(mode=mode)
+    vals = [sum(node_param(_spec(cfg, n), p) for p in ps) for n, ps in WAITS]
+    doc = yaml.safe_load((ROOT / "config" / "bringup.yaml").read_text())
+    vals.append(doc["trial"]["fault_timeout"])
     assert vals == sorted(vals) and len(set(vals)) == len(vals), vals
 
 
-@pytest.mark.parametrize("i", range(len(LOCKSTEP_WAITS) - 1))
+@pytest.mark.parametrize("i", range(len(WAITS) - 1))
 def test_a_wait_above_the_next_one_downstream_is_refused(i):
-    (na, (pa, *_)), (nb, (pb, *_)) = LOCKSTEP_WAITS[i], LOCKSTEP_WAITS[i + 1]
+    (na, (pa, *_)), (nb, (pb, *_)) = WAITS[i], WAITS[i + 1]
     cfg = load_config(mode="lockstep")
     above = float(node_param(_spec(cfg, nb), pb)) + 0.5
     with pytest.raises(GraphError) as ei:
@@ -66,8 +71,12 @@ def test_a_wait_above_the_next_one_downstream_is_refused(i):
         with pytest.raises(GraphError):
             load_config(mode="lockstep", overrides=[f"ik_node.seed_timeout={ctl * 0.6}",
                                                     f"ik_node.match_timeout={ctl * 0.6}"])
-    # real time: nothing waits in lock-step, so no order is imposed
-    load_config(mode="realtime", overrides=[f"{na}.{pa}={above}"])
+    # real time too (the plant holds the last command for command_timeout, then zero)
+    rt = load_config(mode="realtime")
+    above_rt = float(node_param(_spec(rt, nb), pb)) + 0.1
+    with pytest.raises(GraphError) as ei:
+        load_config(mode="realtime", overrides=[f"{na}.{pa}={above_rt}"])
+    assert f"{na}.{pa}" in str(ei.value) and "realtime" in str(ei.value)
 
 
 def test_check_waits_ignores_values_the_node_itself_refuses():
@@ -90,10 +99,62 @@ def test_rrr_trial_missing_config_exits_2(tmp_path, capsys):
 
 
 def test_homing_handover_wait_is_below_the_plant_command_timeout():
-    assert any(c[0][0] == "homing_node" for c in LOCKSTEP_CHAINS)
+    assert any(c[0].node == "homing_node" for c in CHAINS)
     cfg = load_config(mode="lockstep")
     cmd = float(node_param(_spec(cfg, "plant_node"), "command_timeout"))
     assert float(node_param(_spec(cfg, "homing_node"), "handover_timeout")) < cmd
     with pytest.raises(GraphError) as ei:
         load_config(mode="lockstep", overrides=[f"homing_node.handover_timeout={cmd + 1}"])
     assert "homing_node.handover_timeout" in str(ei.value) and ei.value.returncode == 2
+
+
+def test_homing_handover_wait_is_not_checked_without_hold_pace():
+    # hold_pace 0 (real time): homing never holds a sample back, so no hand-over wait
+    load_config(mode="lockstep", overrides=["homing_node.hold_pace=0.0",
+                                            "homing_node.handover_timeout=10.0"])
+
+
+def test_a_wait_the_config_does_not_set_is_the_node_default(tmp_path):
+    # plant.yaml without command_timeout: the plant's declared default (0.5 s) is below the
+    # controller's 2 s, which fails without the default (the chain skipped the plant)
+    from rrr_sim.plant_node import PARAMS
+    default = next(p.default for p in PARAMS if p.name == "command_timeout")
+    doc = yaml.safe_load((ROOT / "config" / "plant.yaml").read_text())
+    del doc["/**/plant_node"]["ros__parameters"]["command_timeout"]
+    (tmp_path / "plant.yaml").write_text(yaml.safe_dump(doc))
+    bring = yaml.safe_load((ROOT / "config" / "bringup.yaml").read_text())
+    for nd in bring["nodes"]:
+        nd["params_file"] = str(ROOT / nd["params_file"])
+        if nd["name"] == "plant_node":
+            nd["params_file"] = str(tmp_path / "plant.yaml")
+    with pytest.raises(GraphError) as ei:
+        load_config(bring, mode="lockstep")
+    assert f"plant_node.command_timeout = {default:g} s" in str(ei.value), str(ei.value)
+
+
+def test_the_trial_runner_wait_is_the_outermost():
+    cfg = load_config(mode="lockstep")
+    cmd = float(node_param(_spec(cfg, "plant_node"), "command_timeout"))
+    check_waits(cfg.nodes, "lockstep", "<test>", {"fault_timeout": cmd + 1})
+    with pytest.raises(GraphError) as ei:
+        check_waits(cfg.nodes, "lockstep", "<test>", {"fault_timeout": cmd})
+    assert "trial.fault_timeout" in str(ei.value) and "plant_node.command_timeout" in str(
+        ei.value)
+
+
+def test_rrr_trial_refuses_a_fault_timeout_below_the_plant_wait(tmp_path, capsys):
+    from rrr_bringup import trial
+
+    code = trial.main(["--bringup", "--fault-timeout", "1.0", "--out", str(tmp_path / "o"),
+                       "--trajectory", "circle"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "plant_node.command_timeout = 3 s must be below trial.fault_timeout = 1 s" in err, err
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").glob("01_*"))
+
+
+def test_use_sim_time_follows_the_mode():
+    assert all(n.params["use_sim_time"] is True for n in load_config(mode="lockstep").nodes)
+    assert all(n.params["use_sim_time"] is False for n in load_config(mode="realtime").nodes)
+    spec = _spec(load_config(mode="lockstep"), "controller_node")
+    assert "use_sim_time:=true" in spec.ros_args()

@@ -37,6 +37,8 @@ from pathlib import Path
 
 import yaml
 
+from rrr_common.waits import TRIAL, file_param, order_problems
+
 DEFAULT_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "57",
                "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
 DDS_PROFILE = Path(__file__).resolve().parent / "config" / "fastdds.xml"
@@ -332,7 +334,7 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
         if missing:
             raise GraphError(f"no node(s) {missing} in the graph (nodes: {', '.join(by_name)})")
         nodes = [n for n in nodes if n.name in only]
-    check_waits(nodes, mode, src)
+    check_waits(nodes, mode, src)  # (the trial runner checks its fault_timeout itself)
     processes = _load_processes(doc.get("processes"), list(by_name), [n.name for n in nodes],
                                 src) if compose is not False else {}
     ns = doc.get("namespace", "") if namespace is None else namespace
@@ -351,64 +353,43 @@ def node_param(spec: NodeSpec, name: str):
     ``/**/<node>``, ``<node>``, ``/<ns>/<node>``); None if neither does (the node's default)."""
     if name in spec.params:
         return spec.params[name]
-    found = None
-    for path in spec.params_files:
-        try:
-            doc = yaml.safe_load(Path(path).read_text()) or {}
-        except (OSError, yaml.YAMLError):
-            continue
-        for key, val in doc.items() if isinstance(doc, dict) else ():
-            last = str(key).rstrip("/").rsplit("/", 1)[-1]
-            if last not in ("**", "*", spec.name) or not isinstance(val, dict):
-                continue
-            cur = val.get("ros__parameters")
-            for part in name.split("."):
-                cur = cur.get(part) if isinstance(cur, dict) else None
-            if cur is None and isinstance(val.get("ros__parameters"), dict):
-                cur = val["ros__parameters"].get(name)  # written as a dotted key
-            if cur is not None:
-                found = cur
-    return found
+    return file_param(spec.params_files, spec.name, name)
 
 
-# Lock-step waits, inner to outer: an upstream wait must end before the one downstream of
-# it gives up, or the downstream node substitutes / aborts although the input was coming
-# (docs/architecture.md, "Timing"). (node, parameters) pairs, each wait < the next; a
-# node's wait is the sum of its parameters (ik_node: the seed wait, then the match hold).
-LOCKSTEP_WAITS = (("ik_node", ("seed_timeout", "match_timeout")),
-                  ("controller_node", ("reference_timeout",)),
-                  ("plant_node", ("command_timeout",)))
-LOCKSTEP_CHAINS = (LOCKSTEP_WAITS,
-                   (("homing_node", ("handover_timeout",)), ("plant_node", ("command_timeout",))))
-"""Every chain of nested lock-step waits: homing holds a sample back for the runner's
-hand-over entry (rrr_control.homing.handover_pending) while the plant waits for it."""
+def declared_default(spec: NodeSpec, name: str):
+    """The default node ``spec`` declares for parameter ``name`` (its module's PARAMS:
+    the module behind its console script), None if unknown."""
+    import importlib
+    from importlib.metadata import entry_points
+
+    eps = [ep for ep in entry_points(group="console_scripts") if ep.name == spec.exe]
+    try:
+        module = importlib.import_module(eps[0].value.split(":")[0]) if eps else None
+    except Exception:  # noqa: BLE001 - a node that cannot load fails at start, by name
+        return None
+    return next((p.default for p in getattr(module, "PARAMS", ()) if p.name == name), None)
 
 
-def check_waits(nodes: list[NodeSpec], mode: str, src: str) -> None:
-    """GraphError (exit code 2) if the lock-step waits of a chain of
-    :data:`LOCKSTEP_CHAINS` that the config sets are not strictly increasing (real time:
-    the plant does not wait)."""
-    if mode != "lockstep":
-        return
+def check_waits(nodes: list[NodeSpec], mode: str, src: str, trial: dict | None = None) -> None:
+    """GraphError (exit code 2) if the nested waits of a chain of
+    :data:`rrr_common.waits.CHAINS` are not strictly increasing, in either mode (the
+    real-time plant holds the last command for its command_timeout, then zero): values
+    from the config (:func:`node_param`), else the node's declared default; ``trial``:
+    the trial runner's (``fault_timeout``). Nodes not in the graph are left out."""
     by_name = {n.name: n for n in nodes}
-    for chain in LOCKSTEP_CHAINS:
-        vals = []
-        for node, params in chain:
-            if node not in by_name:
-                continue
-            got = [(p, node_param(by_name[node], p)) for p in params]
-            got = [(p, float(v)) for p, v in got if isinstance(v, (int, float))
-                   and not isinstance(v, bool) and v > 0]  # (v <= 0: the node refuses it)
-            if got:
-                vals.append((" + ".join(f"{node}.{p}" for p, _ in got),
-                             sum(v for _, v in got)))
-        for (na, a), (nb, b) in zip(vals, vals[1:]):
-            if not a < b:
-                raise GraphError(f"{src}: {na} = {a:g} s must be below {nb} = {b:g} s in "
-                                 f"lock-step (the wait downstream would end first; order: "
-                                 + " < ".join(" + ".join(f"{n}.{p}" for p in ps)
-                                              for n, ps in chain) + ")",
-                                 returncode=EXIT_CONFIG)
+
+    def value(node: str, param: str):
+        if node == TRIAL:
+            return (trial or {}).get(param)
+        spec = by_name.get(node)
+        if spec is None:
+            return None
+        v = node_param(spec, param)
+        return declared_default(spec, param) if v is None else v
+
+    problems = order_problems(value)
+    if problems:
+        raise GraphError(f"{src}: {problems[0]} ({mode})", returncode=EXIT_CONFIG)
 
 
 def _rt_priority(nd: dict, src: str, i: int) -> int:

@@ -57,7 +57,8 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String
 
 from rrr_bringup import analysis
-from rrr_bringup.bringup import Graph, GraphError, add_graph_arguments, ensure_env, repo_root
+from rrr_bringup.bringup import (Graph, GraphError, add_graph_arguments, check_waits, ensure_env,
+                                 repo_root)
 from rrr_bringup.recorder import (BagWriter, float64_array_values, k_of_float64_array,
                                   k_of_joint_state)
 from rrr_common import topics as T
@@ -279,6 +280,9 @@ class TrialRunner:
                  progress: bool = True, name: str = "trial_runner", streams=None):
         ensure_env()
         self.graph = graph
+        if graph is not None:  # no /e progress for fault_timeout: the outermost wait
+            check_waits(graph.cfg.nodes, graph.mode, graph.cfg.source,
+                        {"fault_timeout": float(fault_timeout)})
         ns = graph.namespace if (graph is not None and namespace is None) else (namespace or "")
         self.namespace = ns
         self.lead, self.margin = int(lead), int(margin)

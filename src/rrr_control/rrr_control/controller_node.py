@@ -66,6 +66,7 @@ from std_msgs.msg import String
 
 from rrr_common import qos as Q
 from rrr_common import topics as T
+from rrr_common import waits
 from rrr_common.diagnostics import DiagnosticsPublisher, steady_clock
 from rrr_common.msgs import MessageError, unpack_array, unpack_joint_state
 from rrr_common.node import publisher, report_exit, run, subscription
@@ -162,6 +163,7 @@ class ControllerNode(Node):
         # node_kwargs: rclpy.node.Node options (cli_args, ... : rrr_common.container)
         super().__init__(NAME, **node_kwargs)
         p = self.p = declare(self, PARAMS)
+        waits.check_own(NAME, vars(p), node_kwargs)  # vs the other nodes in its params files
         self.log = self.get_logger()
         from rrr_kinematics.description import load_description, tau_max_problem
         from rrr_kinematics.regressor import BaseRegressor

@@ -58,6 +58,7 @@ from rclpy.serialization import deserialize_message
 
 from rrr_common import qos as Q
 from rrr_common import topics as T
+from rrr_common import waits
 from rrr_common import diagnostics
 from rrr_common.msgs import (ArrayPacker, CommandPacker, MessageError, stamp_to_k,
                              unpack_array, unpack_joint_state)
@@ -118,6 +119,7 @@ class HomingNode(Node):
         # node_kwargs: rclpy.node.Node options (cli_args, ... : rrr_common.container)
         super().__init__(NAME, **node_kwargs)
         p = self.p = declare(self, PARAMS)
+        waits.check_own(NAME, vars(p), node_kwargs)  # vs the other nodes in its params files
         values = {name: getattr(p, name) for name in HomingConfig().to_dict()}
         try:
             cfg = HomingConfig.from_dict(values).for_load(p.load)

@@ -71,6 +71,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from rrr_common import topics as T
+from rrr_common import waits
 from rrr_common.node import LogThrottle, report_exit, run
 from rrr_common.params import Param, at_least, greater_than, one_of, declare
 from rrr_common.qos import with_min_depth
@@ -131,6 +132,7 @@ class IKNode(Node):
         super().__init__(NAME, **node_kwargs)
         self.log = self.get_logger()
         p = self.p = declare(self, PARAMS)
+        waits.check_own(NAME, vars(p), node_kwargs)  # vs the other nodes in its params files
         try:
             margins = Margins(getattr(p, "margins.min_sin_q3"), getattr(p, "margins.min_rho"),
                               getattr(p, "margins.reach"))

@@ -36,6 +36,7 @@ from std_msgs.msg import String
 
 from rrr_common import qos
 from rrr_common import topics as T
+from rrr_common import waits
 from rrr_common.diagnostics import DiagnosticsPublisher, steady_clock
 from rrr_common.msgs import MessageError, unpack_command
 from rrr_common.node import publisher, run, wait_acked
@@ -88,6 +89,7 @@ class PlantNode(Node):
         # node_kwargs: rclpy.node.Node options (cli_args, ... : rrr_common.container)
         super().__init__(NAME, **node_kwargs)
         p = self.p = declare(self, PARAMS)
+        waits.check_own(NAME, vars(p), node_kwargs)  # vs the other nodes in its params files
         try:
             cfg = PlantConfig.load(p.plant_config or None)
         except PlantConfigError as ex:

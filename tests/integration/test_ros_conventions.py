@@ -1,5 +1,6 @@
-"""ROS time and /diagnostics over real DDS, with the full graph (every node in its own
-process) in lock-step:
+"""ROS conventions over real DDS: ROS time, /diagnostics, start-up checks.
+
+The full graph (every node in its own process) in lock-step:
 
 - every node runs on ROS time from /clock (bringup sets ``use_sim_time``): the stamp of
   its /diagnostics (``node.get_clock().now()``) is the plant's /clock, within one sample;
@@ -9,6 +10,10 @@ process) in lock-step:
   (``timeouts`` counted, /clock then moves one sample per timeout);
 - a node's /diagnostics carries exactly its /<node>/status dict (plant, controller), one
   KeyValue per field, with the level of rrr_common.diagnostics.status_level.
+
+Nodes started alone (console scripts, no bringup) with one parameter file for the whole
+graph: a wait that does not nest (rrr_common.waits) stops the node at once, exit code 2,
+naming both parameters; the same file with consistent values starts it.
 """
 from __future__ import annotations
 
@@ -16,6 +21,8 @@ import json
 import signal
 import time
 from pathlib import Path
+
+import yaml
 
 from rrr_bringup.bringup import Graph
 from rrr_common import topics as T
@@ -105,3 +112,29 @@ def test_nodes_run_on_sim_time_and_their_timers_on_wall_time(request, ns):
         # the plant's timeouts made it WARN, naming them
         _, st = _latest(rec, ns)["plant_node"]
         assert st.level == bytes([1]) and "timeouts" in st.message, st
+
+
+def _graph_file(path: Path, **changes) -> Path:
+    """The shipped parameter files of plant, controller, ik and homing as one file."""
+    doc = {}
+    for f in ("plant.yaml", "controller.yaml", "ik.yaml", "homing.yaml"):
+        doc.update(yaml.safe_load((ROOT / "config" / f).read_text()))
+    for key, v in changes.items():
+        node, param = key.split(".", 1)
+        doc[f"/**/{node}"]["ros__parameters"][param] = v
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def test_a_node_alone_refuses_a_wait_its_params_file_contradicts(nodes):
+    bad = _graph_file(nodes.dir / "graph_bad.yaml", **{"controller_node.reference_timeout": 4.0})
+    for exe in ("controller_node", "plant_node"):  # each side of the pair knows the other
+        p = nodes.start(exe, config=str(bad), name=exe)
+        assert p.wait(timeout=60) == 2, p.log()[-2000:]
+        assert ("controller_node.reference_timeout = 4 s must be below "
+                "plant_node.command_timeout = 3 s") in p.log(), p.log()[-2000:]
+    ok = _graph_file(nodes.dir / "graph_ok.yaml")
+    c = nodes.start("controller_node", config=str(ok), name="controller_node")
+    _wait(lambda: "ready" in c.log() or c.returncode is not None, 60, "controller never ready")
+    assert c.returncode is None, c.log()[-2000:]
+    assert c.stop() == 0
