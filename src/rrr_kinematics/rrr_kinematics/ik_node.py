@@ -71,6 +71,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from rrr_common import topics as T
+from rrr_common import waits
 from rrr_common.node import LogThrottle, report_exit, run
 from rrr_common.params import Param, at_least, greater_than, one_of, declare
 from rrr_common.qos import with_min_depth
@@ -131,6 +132,7 @@ class IKNode(Node):
         super().__init__(NAME, **node_kwargs)
         self.log = self.get_logger()
         p = self.p = declare(self, PARAMS)
+        waits.check_own(NAME, vars(p), node_kwargs)  # vs the other nodes in its params files
         try:
             margins = Margins(getattr(p, "margins.min_sin_q3"), getattr(p, "margins.min_rho"),
                               getattr(p, "margins.reach"))
@@ -175,9 +177,10 @@ class IKNode(Node):
         self.p_name, self.q_name = self.sub_p.topic_name, self.sub_q.topic_name
         self.cpu = [0.0, 0, 0.0, 0]   # process CPU time and received count: first, latest
         self.hot_subscriptions = [self.sub_p, self.sub_q]  # rrr_common.node fast path
-        from rclpy.clock import Clock, ClockType
-        self.timer = self.create_timer(0.05, self._on_timer,
-                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+        from rrr_common import diagnostics  # wall-clock timers: seed and match waits
+        self.timer = self.create_timer(0.05, self._on_timer, clock=diagnostics.steady_clock())
+        self.diag = diagnostics.DiagnosticsPublisher(self, status=self.status,
+                                                     every=diagnostics.PERIOD)
         subs = ", ".join(p.q_r_subscribers) or "none named"
         self.log.info(f"ready: {self.p_name} -> {self.q_name}, branch "
                       f"{getattr(p, 'ik.elbow')}/{getattr(p, 'ik.waist')}, {margins}; "
