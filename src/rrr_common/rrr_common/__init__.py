@@ -5,5 +5,7 @@
 - ``msgs``: numpy <-> message packers/unpackers with validation (``MessageError``).
 - ``params``: parameter specs, declaration with descriptions, validation (``ParameterError``).
 - ``node``: ``run(node_factory, args)`` (the main() of every node) and the fast spin path.
-- ``testing``: a PD test node and an in-process recorder for tests and benchmarks.
+- ``paths``: where a package's config files are (ament index or the package), any cwd.
+- ``testing``: a PD test node (``python -m rrr_common.testing.pd_node``, not a console
+  script) and an in-process recorder for tests and benchmarks.
 """

@@ -42,12 +42,12 @@ import functools
 import math
 import warnings
 from dataclasses import asdict, dataclass, field, fields
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
+from rrr_common.paths import config_path
 
 Ts = 1e-3
 JOINTS = (1, 2, 3)
@@ -783,8 +783,8 @@ def check_design(d: HinfDesign) -> list[str]:
 # --------------------------------------------------------------------------- config I/O
 
 def default_config_path() -> Path:
-    """The hinf.yaml shipped with rrr_control (works for pip and colcon installs)."""
-    return Path(str(resources.files("rrr_control") / "config" / "hinf.yaml"))
+    """The hinf.yaml shipped with rrr_control (rrr_common.paths: ROS share or the package)."""
+    return config_path("rrr_control", "hinf.yaml", must_exist=False)
 
 
 def _read_yaml(path) -> tuple[Path, dict]:

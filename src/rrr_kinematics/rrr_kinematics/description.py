@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import yaml
+from rrr_common.paths import config_path
 
 LOAD_CASES = ("no_rod", "rod", "rod_payload")
 
@@ -21,8 +21,8 @@ class DescriptionError(ValueError):
 
 
 def default_description_path() -> Path:
-    """The robot.yaml shipped with the package (works under pip and colcon installs)."""
-    return Path(str(resources.files("rrr_kinematics") / "config" / "robot.yaml"))
+    """The packaged robot.yaml (rrr_common.paths: ROS share or the package, any cwd)."""
+    return config_path("rrr_kinematics", "robot.yaml", must_exist=False)
 
 
 @dataclass(frozen=True)

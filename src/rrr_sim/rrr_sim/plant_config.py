@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import copy
 import math
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
+from rrr_common.paths import config_path
 from rrr_kinematics.description import read_yaml
 
 LOAD_CASES = ("no_rod", "rod", "rod_payload")
@@ -26,8 +26,8 @@ class PlantConfigError(ValueError):
 
 
 def default_config_path() -> Path:
-    """The plant.yaml shipped with rrr_sim (works under pip and colcon installs)."""
-    return Path(str(resources.files("rrr_sim") / "config" / "plant.yaml"))
+    """The plant.yaml shipped with rrr_sim (rrr_common.paths: ROS share or the package)."""
+    return config_path("rrr_sim", "plant.yaml", must_exist=False)
 
 
 # --- value checkers: (value, key path) -> normalised value, or raise PlantConfigError -------

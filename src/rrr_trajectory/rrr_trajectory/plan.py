@@ -34,10 +34,10 @@ from __future__ import annotations
 import math
 from copy import deepcopy
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from rrr_common.paths import config_path
 from rrr_kinematics.description import read_yaml
 from rrr_kinematics import (KinematicsError, Margins, default_kinematics, forward, inverse,
                             tip_to_joint)
@@ -303,8 +303,8 @@ class Plan:
 
 # -- configuration --------------------------------------------------------------------
 def default_config_path() -> Path:
-    """The packaged trajectory.yaml (works under pip and colcon installs)."""
-    return Path(str(resources.files("rrr_trajectory") / "config" / "trajectory.yaml"))
+    """The packaged trajectory.yaml (rrr_common.paths: ROS share or the package)."""
+    return config_path("rrr_trajectory", "trajectory.yaml", must_exist=False)
 
 
 def load_config(path: str | Path | None = None) -> dict:
