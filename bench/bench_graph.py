@@ -1,4 +1,4 @@
-"""The full node graph (config/bringup.yaml) over DDS: lock-step rate, real-time timing,
+"""The full node graph (rrr_bringup's bringup.yaml) over DDS: lock-step rate, real-time timing,
 tracking errors, and where the time goes.
 
 1. Lock-step, seed 0: home, then the writing task with PD and with H∞ (the main job's

@@ -36,13 +36,13 @@ from rrr_common import qos as Q
 from rrr_common import topics as T
 from rrr_common.msgs import ArrayPacker, stamp_to_k
 from rrr_common.node import spin
+from rrr_common.paths import config_path
 from rrr_common.testing.recorder import Recorder
 from rrr_control import controller_core as cc
 from rrr_control.controller_node import CONTROLLER_STATUS
 from rrr_kinematics import load_description
 
-ROOT = Path(__file__).resolve().parents[2]
-CONFIG = ROOT / "config" / "controller.yaml"
+CONFIG = config_path("rrr_control", "controller_node.yaml")
 HOME = np.array(load_description().home)
 LEAD = 200
 N_TRAJ = 2000   # trial samples (a 1 s move between rests)

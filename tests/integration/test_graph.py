@@ -29,9 +29,11 @@ from rrr_bringup.bringup import Graph, GraphError
 from rrr_bringup.recorder import read_back_counts
 from rrr_bringup.trial import STREAMS, TrialRunner, TrialSpec, plan_n, trajectory_params
 from rrr_common import topics as T
+from rrr_common.paths import config_path
 
 ROOT = Path(__file__).resolve().parents[2]
-CONFIG = os.environ.get("RRR_TEST_BRINGUP_CONFIG") or str(ROOT / "config" / "bringup.yaml")
+CONFIG = (os.environ.get("RRR_TEST_BRINGUP_CONFIG")
+          or str(config_path("rrr_bringup", "bringup.yaml")))
 LOGS = ROOT / "out" / "test-logs"
 SEED = 5
 # a short trial: one circle of 1.5 s after the 1.5 s start-up segment (3001 samples)
@@ -201,11 +203,11 @@ def test_killed_composed_loop_aborts_the_trial_naming_its_nodes(request, ns, tmp
     assert analysis.load_bag(res.bag).seen["/e"][:500].all()
 
 
-def test_bad_parameter_stops_bringup_naming_node_and_parameter(request, ns):
+def test_bad_parameter_stops_bringup_naming_node_and_parameter(request, ns, tmp_path):
     # the CLI: exit code 2, the node's one-line message on stderr
     cmd = [str(Path(sys.executable).parent / "rrr-bringup"), "--config", CONFIG,
            "--namespace", ns, "--quiet", "--set", "controller_node.kp=[1.0, 2.0]"]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=90, cwd=ROOT)
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=90, cwd=tmp_path)
     assert p.returncode == 2, p.stdout + p.stderr
     assert "controller_node" in p.stderr and "'kp'" in p.stderr, p.stderr
     # the API: GraphError naming the node, its exit code and the parameter

@@ -17,7 +17,6 @@ import math
 import re
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,10 +29,10 @@ from rrr_common import qos as Q
 from rrr_common import topics as T
 from rrr_common.msgs import ArrayPacker, JointStatePacker, stamp_to_k
 from rrr_common.node import spin
+from rrr_common.paths import config_path
 from rrr_common.testing.recorder import Recorder
 from rrr_control.homing import PHASE_INDEX, PHASES
 
-ROOT = Path(__file__).resolve().parents[2]
 HOME = np.array([0.0, -math.pi / 2, 0.0])
 DONE = PHASE_INDEX["done"]
 
@@ -101,7 +100,7 @@ def test_plant_and_homing_reach_done_in_lockstep_and_calibrate(nodes, tmp_path):
     cfg.write_text(yaml.safe_dump({"initial": {"q_min": [-math.pi] * 3, "q_max": [math.pi] * 3},
                                    "encoder": {"offset": [12.3, -4.56, 0.789]}}))
     # the shipped parameter file, keyed for any namespace (the tests run in their own)
-    doc = yaml.safe_load((ROOT / "config" / "homing.yaml").read_text())
+    doc = yaml.safe_load(config_path("rrr_control", "homing_node.yaml").read_text())
     params = tmp_path / "homing.yaml"
     params.write_text(yaml.safe_dump({"/**/homing_node": doc["/**/homing_node"]}))
     n = 12000

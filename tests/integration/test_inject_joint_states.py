@@ -30,6 +30,7 @@ from rrr_bringup.bringup import Graph
 from rrr_bringup.trial import TrialRunner, TrialSpec, plan_n, trajectory_params
 from rrr_common import topics as T
 from rrr_common.msgs import ArrayPacker, JointStatePacker
+from rrr_common.paths import config_path
 from rrr_common.testing.recorder import Recorder
 from rrr_control.controller_node import CONTROLLER_STATUS
 from rrr_control.homing import PHASE_INDEX
@@ -117,8 +118,8 @@ def _final_status(log_dir: Path, node: str) -> dict:
 
 def test_foreign_joint_states_are_rejected_and_change_nothing(request, ns, tmp_path):
     log_dir = LOGS / request.node.name
-    g = Graph(ROOT / "config" / "bringup.yaml", mode="lockstep", seed=2, overrides=CIRCLE,
-              namespace=ns, log_dir=log_dir, echo="none")
+    g = Graph(config_path("rrr_bringup", "bringup.yaml"), mode="lockstep", seed=2,
+              overrides=CIRCLE, namespace=ns, log_dir=log_dir, echo="none")
     n = plan_n(trajectory_params(g))
     inj = Injector(ns)
     seen = {}

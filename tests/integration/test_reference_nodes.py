@@ -34,12 +34,13 @@ from rclpy.node import Node
 from conftest import ROOT
 from rrr_common import topics as T
 from rrr_common.msgs import ArrayPacker, JointStatePacker, k_to_stamp
+from rrr_common.paths import config_path
 from rrr_common.testing.recorder import Recorder
 from rrr_trajectory import make_plan
 from rrr_trajectory.stream import reference_stream
 
-TRAJ_CFG = str(ROOT / "config" / "trajectory.yaml")
-IK_CFG = str(ROOT / "config" / "ik.yaml")
+TRAJ_CFG = str(config_path("rrr_trajectory", "trajectory_node.yaml"))
+IK_CFG = str(config_path("rrr_kinematics", "ik_node.yaml"))
 Ts = 1e-3
 TWO_PI = 2.0 * math.pi
 LEAD = 200

@@ -61,7 +61,8 @@ def test_sigterm_mid_trial_closes_the_bag_and_writes_the_summary(request, ns, tm
     err_path = tmp_path / "stderr.txt"
     err_file = open(err_path, "w")  # a file, not a pipe: a full pipe would block the runner
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err_file, text=True,
-                         cwd=ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                         cwd=tmp_path,  # not the checkout: configs come from the packages
+                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
     lines: list[str] = []
     mid = threading.Event()
 

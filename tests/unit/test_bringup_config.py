@@ -2,7 +2,6 @@
 wait order across nodes, config errors with exit code 2."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import pytest
 import yaml
@@ -10,8 +9,8 @@ import yaml
 from rrr_bringup.bringup import (EXIT_CONFIG, LOCKSTEP_CHAINS, LOCKSTEP_WAITS, Graph, GraphError,
                                  check_waits,
                                  load_config, node_param, parse_overrides, parse_value)
+from rrr_common.paths import config_path
 
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _spec(cfg, name):
@@ -36,7 +35,7 @@ def test_null_set_value_is_refused_with_exit_code_2(value):
 def test_node_param_reads_files_and_overrides():
     cfg = load_config()
     plant = _spec(cfg, "plant_node")
-    file_value = yaml.safe_load((ROOT / "config" / "plant.yaml").read_text())[
+    file_value = yaml.safe_load(config_path("rrr_sim", "plant_node.yaml").read_text())[
         "/**/plant_node"]["ros__parameters"]["command_timeout"]
     assert node_param(plant, "command_timeout") == file_value
     cfg = load_config(overrides=["plant_node.command_timeout=7.5"])

@@ -15,18 +15,17 @@ Bounds checked, and why:
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
+from rrr_common.paths import config_path
 from rrr_control.estimator import JointKalman
 from rrr_control.homing import (DESCRIPTIONS, NO_ROD_JOINT3, PHASE_INDEX, PHASES, Homing,
                                 HomingConfig, HomingError)
 from rrr_sim.plant import Plant, PlantConfig
 
-ROOT = Path(__file__).resolve().parents[2]
 HOME = np.array([0.0, -math.pi / 2, 0.0])
 COUNT = 1e-5
 
@@ -266,7 +265,7 @@ def test_phases_and_states():
 
 
 def test_config_file_is_the_defaults():
-    doc = yaml.safe_load((ROOT / "config" / "homing.yaml").read_text())
+    doc = yaml.safe_load(config_path("rrr_control", "homing_node.yaml").read_text())
     params = dict(doc["/**/homing_node"]["ros__parameters"])
     for node_only in ("own_at_start", "hold_pace", "handover_timeout", "accel_std", "load"):
         params.pop(node_only)

@@ -1,9 +1,10 @@
 """Bring up the RRR node graph as processes (there is no `ros2 launch` in the wheels).
 
-    rrr-bringup [--config config/bringup.yaml] [--mode lockstep|realtime] [--seed N]
+    rrr-bringup [--config FILE] [--mode lockstep|realtime] [--seed N]
                 [--set node.param=value ...] [--namespace /ns] [--log-dir DIR] [--quiet]
 
-Starts every node of ``config/bringup.yaml`` in order (plant first) as
+Starts every node of the bringup config (default: rrr_bringup's config/bringup.yaml,
+found by :mod:`rrr_common.paths` from any working directory) in order (plant first) as
 ``.venv/bin/<exe> --ros-args [-r __ns:=NS] --params-file <file> [-p name:=value ...]``,
 with the project's DDS environment (scripts/env.sh: ROS_AUTOMATIC_DISCOVERY_RANGE=
 LOCALHOST, ROS_DOMAIN_ID, RMW_IMPLEMENTATION; set here when unset). Each node's output
@@ -36,10 +37,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
+from rrr_common.paths import config_path, resolve
 
 DEFAULT_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "57",
                "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
-DDS_PROFILE = Path(__file__).resolve().parent / "config" / "fastdds.xml"
+DDS_PROFILE = config_path("rrr_bringup", "fastdds.xml", must_exist=False)
 """Fast DDS profile for every process of the graph (larger shared-memory segments and
 port queues, faster heartbeats: no lost samples in the recorder; see the file)."""
 TAIL_LINES = 40
@@ -54,24 +56,9 @@ class GraphError(RuntimeError):
         super().__init__(message)
 
 
-def repo_root() -> Path:
-    """The workspace root (holds config/): $RRR_ROOT, the cwd or an ancestor, or the
-    checkout this file lives in (editable install)."""
-    env = os.environ.get("RRR_ROOT")
-    if env:
-        return Path(env).resolve()
-    for p in (Path.cwd(), *Path.cwd().parents):
-        if (p / "config" / "bringup.yaml").exists():
-            return p
-    here = Path(__file__).resolve()
-    for p in here.parents:
-        if (p / "config").is_dir() and (p / "src").is_dir():
-            return p
-    return Path.cwd()
-
-
 def default_config_path() -> Path:
-    return repo_root() / "config" / "bringup.yaml"
+    """rrr_bringup's config/bringup.yaml (ROS share or the package: rrr_common.paths)."""
+    return config_path("rrr_bringup", "bringup.yaml", must_exist=False)
 
 
 def ensure_env(env: dict | None = None) -> dict:
@@ -246,15 +233,17 @@ class GraphConfig:
 def load_config(config=None, mode: str | None = None, seed: int | None = None,
                 overrides=None, namespace: str | None = None,
                 only: list[str] | None = None, compose: bool | None = None) -> GraphConfig:
-    """The graph of ``config`` (a path or a dict; default config/bringup.yaml) with the
+    """The graph of ``config`` (a path, relative to the working directory, or
+    ``package://<pkg>/...``, or a dict; default rrr_bringup's config/bringup.yaml) with the
     mode, seed, namespace and parameter overrides applied; ``compose`` False: every node
-    in its own process (ignore ``processes``), True/None: as configured."""
-    root = repo_root()
+    in its own process (ignore ``processes``), True/None: as configured. A node's
+    ``params_file`` is ``package://<pkg>/config/<file>`` or a path relative to the bringup
+    config's directory (the working directory for a dict)."""
+    base = Path.cwd()
     src = ""
     if config is None or isinstance(config, (str, Path)):
-        path = Path(config) if config is not None else default_config_path()
-        if not path.is_absolute() and not path.exists():
-            path = root / path
+        path = resolve(config) if config is not None else default_config_path()
+        base = path.parent
         if not path.exists():
             raise GraphError(f"bringup config {path} not found")
         src = str(path)
@@ -288,8 +277,7 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
         files = [files] if isinstance(files, str) else list(files or [])
         paths = []
         for f in files:
-            p = Path(f)
-            p = p if p.is_absolute() else root / p
+            p = resolve(f, base)
             if not p.exists():
                 raise GraphError(f"{src}: params file {p} of {nd['name']} not found")
             paths.append(p)
@@ -657,7 +645,6 @@ class Graph:
         homing node, which starts the lock-step clock, finds everyone listening)."""
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-        root = repo_root()
         timeout = timeout if timeout is not None else self.cfg.startup_timeout
         for spec in self.specs:
             if spec.name in self.procs:
@@ -676,7 +663,7 @@ class Graph:
                                  f"{self.bin_dir} (run ./scripts/bootstrap)", node=spec.name)
             log = self.log_dir / f"{spec.name}.log" if self.log_dir else None
             proc = self.procs[spec.name] = NodeProcess(spec, args, self.env, log, self.echo,
-                                                       root)
+                                                       Path.cwd())
             if proc.rt_note:
                 sys.stderr.write(f"[bringup] {spec.describe()}: {proc.rt_note}\n")
         if wait:
@@ -810,7 +797,8 @@ class Graph:
 
 # --- command line ----------------------------------------------------------------------------
 def add_graph_arguments(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("--config", default=None, help="bringup config (default config/bringup.yaml)")
+    ap.add_argument("--config", default=None,
+                    help="bringup config (default: rrr_bringup's config/bringup.yaml)")
     ap.add_argument("--mode", choices=("lockstep", "realtime"), help="plant mode (default: config)")
     ap.add_argument("--seed", type=int, help="seed of the plant (default: config)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE",

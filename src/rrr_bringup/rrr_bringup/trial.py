@@ -57,11 +57,13 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String
 
 from rrr_bringup import analysis
-from rrr_bringup.bringup import Graph, GraphError, add_graph_arguments, ensure_env, repo_root
+from rrr_bringup.bringup import (Graph, GraphError, add_graph_arguments, default_config_path,
+                                 ensure_env)
 from rrr_bringup.recorder import (BagWriter, float64_array_values, k_of_float64_array,
                                   k_of_joint_state)
 from rrr_common import topics as T
 from rrr_common.node import spin
+from rrr_common.paths import resolve
 from rrr_common.samples import REJECT, SampleGate
 
 FEEDBACK_IDS = {"pd": 0, "hinf": 1}
@@ -1046,7 +1048,8 @@ def main(argv=None) -> int:
     how = ap.add_mutually_exclusive_group()
     how.add_argument("--attach", action="store_true",
                      help="use a graph that is already running (default)")
-    how.add_argument("--bringup", action="store_true", help="start the graph (config/bringup.yaml)")
+    how.add_argument("--bringup", action="store_true",
+                     help="start the graph (--config; default rrr_bringup's config/bringup.yaml)")
     ap.add_argument("--trajectory", choices=("writing", "circle"), default="writing")
     ap.add_argument("--feedback", default="pd",
                     help="pd | hinf, or a comma list cycled over the trials (pd,hinf)")
@@ -1147,11 +1150,9 @@ def main(argv=None) -> int:
 def _trial_defaults(config) -> dict | None:
     """The ``trial:`` block of the bringup config ({} if none); None if an explicitly
     given config does not exist (exit 2, like every bad argument)."""
-    path = Path(config) if config else repo_root() / "config" / "bringup.yaml"
-    if config and not path.exists() and not (repo_root() / path).exists():
+    path = resolve(config) if config else default_config_path()
+    if config and not path.exists():
         return None
-    if not path.exists():
-        path = repo_root() / path
     try:
         doc = yaml.safe_load(path.read_text()) or {}
         return dict(doc.get("trial") or {})

@@ -1,8 +1,11 @@
 """Several RRR nodes in one process and one loop (composition; rclpy has no component
 container of its own).
 
-    rrr-container --node plant_node --ros-args --params-file config/plant.yaml -p seed:=3 \\
-                  --node controller_node --ros-args --params-file config/controller.yaml
+    rrr-container --node plant_node --ros-args --params-file PLANT_YAML -p seed:=3 \\
+                  --node controller_node --ros-args --params-file CONTROLLER_YAML
+
+(PLANT_YAML: rrr_sim's installed config/plant_node.yaml, CONTROLLER_YAML: rrr_control's
+config/controller_node.yaml; ``rrr_common.paths.config_path`` finds them.)
 
 Each ``--node EXE`` names a node's console script (``plant_node``, ``controller_node``,
 ...); the arguments up to the next ``--node`` are that node's own ROS arguments (its
@@ -18,7 +21,7 @@ cross-process wake-ups per sample; in one process (Fast DDS delivers between
 publishers and readers of the same process without the shared-memory transport) there
 is no context switch on the critical path. It is what ros2_control does with a robot's
 hardware interface and its controllers. ``rrr-bringup`` composes the nodes listed in a
-``processes:`` group of config/bringup.yaml this way.
+``processes:`` group of rrr_bringup's config/bringup.yaml this way.
 
 Exit codes as for one node: 2 if a node's parameters are bad (the message names the
 node and the parameter), 1 on a bug, 0 on SIGINT/SIGTERM or when a node finishes

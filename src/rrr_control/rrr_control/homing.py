@@ -90,7 +90,7 @@ real-time loop that misses its slot adds). Their holds need no precision (relaxe
 matter. Gravity is not used to pick the directions of links 2 and 3: their hint (the
 holding torque's sign) is ambiguous inside the friction band and near the top, link 3's
 needs link 2 at its sensor first (serialising the two searches), and at 2 rad/s a whole
-turn takes 3 s; see config/homing.yaml.
+turn takes 3 s; see config/homing_node.yaml.
 """
 from __future__ import annotations
 
@@ -198,7 +198,7 @@ DESCRIPTIONS = {
 
 @dataclass
 class HomingConfig:
-    """Homing parameters; defaults are config/homing.yaml's (a unit test keeps them equal,
+    """Homing parameters; defaults are config/homing_node.yaml's (a unit test keeps them equal,
     the comments there say why each value). Gains in torque units."""
 
     # --- search phases ---
@@ -263,7 +263,7 @@ class HomingConfig:
         return HomingConfig.from_dict(d)
 
     def to_dict(self) -> dict:
-        """Plain values (lists for vectors), as in config/homing.yaml."""
+        """Plain values (lists for vectors), as in config/homing_node.yaml."""
         out = {}
         for f in fields(self):
             v = getattr(self, f.name)

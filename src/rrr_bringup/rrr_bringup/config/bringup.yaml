@@ -1,7 +1,9 @@
 # The RRR node graph for rrr-bringup, rrr-trial --bringup, the main job (./run) and the
 # integration tests (rrr_bringup.bringup.Graph). Nodes start in this order (plant first),
 # each as `.venv/bin/<exe> --ros-args --params-file <params_file> -p <name>:=<value> ...`.
-# Paths are relative to the workspace root. Override on the command line:
+# params_file: package://<pkg>/config/<file> (that package's installed config, from any
+# working directory: rrr_common.paths) or a path relative to this file. Override on the
+# command line:
 #   rrr-bringup --mode realtime --seed 3 --set controller_node.feedback=hinf
 # A node: name, exe (console script, default = name), params_file, params {name: value},
 # wait (start once the nodes before it are on the ROS graph), nice (0-19, default 0),
@@ -24,17 +26,17 @@ processes:                # nodes composed into one process by rrr-container (on
                           # a group starts where its last member is listed; --separate: none
 nodes:                    # in this order; wait: true = start once the nodes before are up
   - name: plant_node
-    params_file: config/plant.yaml
+    params_file: package://rrr_sim/config/plant_node.yaml
     rt_priority: 50         # real-time mode: SCHED_FIFO 50 for its process (the loop); a
                             # machine that does not permit it runs it normally (a warning)
   - name: controller_node
-    params_file: config/controller.yaml
+    params_file: package://rrr_control/config/controller_node.yaml
   - name: trajectory_node
-    params_file: config/trajectory.yaml
+    params_file: package://rrr_trajectory/config/trajectory_node.yaml
   - name: ik_node
-    params_file: config/ik.yaml
+    params_file: package://rrr_kinematics/config/ik_node.yaml
   - name: homing_node
-    params_file: config/homing.yaml
+    params_file: package://rrr_control/config/homing_node.yaml
     wait: true              # start once the others are up: homing starts the clock
 trial:                    # defaults of the trial runner (rrr-trial, the demo)
   lead: 500               # k0 = k_done + lead [samples] (docs/architecture.md)

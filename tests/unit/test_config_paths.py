@@ -1,0 +1,145 @@
+"""Config files are found from any working directory (rrr_common.paths, issue #9): in the
+package directory of an editable install, in share/<pkg>/config of a ROS install (ament
+index), and by the console scripts' own lookups (bringup graph, trial defaults, the
+core configs) run from a directory that is not the checkout."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from rrr_common.paths import (PackageFileError, config_dir, config_path, package_share,
+                              resolve)
+
+ROOT = Path(__file__).resolve().parents[2]
+#: package -> the config files it owns (its core configs, its nodes' ROS parameter files)
+OWNED = {
+    "rrr_kinematics": ["robot.yaml", "ik_node.yaml"],
+    "rrr_sim": ["plant.yaml", "plant_node.yaml"],
+    "rrr_trajectory": ["trajectory.yaml", "trajectory_node.yaml"],
+    "rrr_control": ["hinf.yaml", "controller_node.yaml", "homing_node.yaml"],
+    "rrr_bringup": ["bringup.yaml", "fastdds.xml"],
+}
+
+
+def test_each_package_owns_its_config_files_and_there_is_one_copy_of_each():
+    for pkg, names in OWNED.items():
+        d = ROOT / "src" / pkg / pkg / "config"
+        assert sorted(p.name for p in d.iterdir() if p.is_file()) == sorted(names), pkg
+    assert not list(ROOT.glob("config/*")), "files in the old top-level config/"
+    everywhere = [p.name for p in (ROOT / "src").glob("*/*/config/*") if p.is_file()]
+    assert len(everywhere) == len(set(everywhere)), sorted(everywhere)
+
+
+def test_lookup_from_another_working_directory_finds_the_package_files(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    for pkg, names in OWNED.items():
+        assert config_dir(pkg) == ROOT / "src" / pkg / pkg / "config"   # editable install
+        for n in names:
+            assert config_path(pkg, n).is_file()
+    assert resolve("package://rrr_sim/config/plant_node.yaml") == \
+        ROOT / "src/rrr_sim/rrr_sim/config/plant_node.yaml"
+    assert resolve("rel/x.yaml") == tmp_path / "rel/x.yaml"
+    assert resolve("rel/x.yaml", base=Path("/b")) == Path("/b/rel/x.yaml")
+
+
+def test_missing_files_and_bad_references_are_named():
+    with pytest.raises(PackageFileError, match=r"'nope.yaml' of package rrr_sim not found: "
+                                               r".*rrr_sim/config/nope.yaml"):
+        config_path("rrr_sim", "nope.yaml")
+    with pytest.raises(PackageFileError, match="rrr_no_such_pkg"):
+        package_share("rrr_no_such_pkg")
+    with pytest.raises(PackageFileError, match=r"package://<package>/<path>"):
+        resolve("package://rrr_sim")
+
+
+def _ament_prefix(tmp_path: Path, pkg: str, files: dict[str, str]) -> Path:
+    """A ROS install prefix as colcon leaves it: the ament index marker and share/<pkg>."""
+    prefix = tmp_path / "install"
+    marker = prefix / "share/ament_index/resource_index/packages" / pkg
+    marker.parent.mkdir(parents=True)
+    marker.write_text("")
+    for rel, text in files.items():
+        (prefix / "share" / pkg / rel).parent.mkdir(parents=True, exist_ok=True)
+        (prefix / "share" / pkg / rel).write_text(text)
+    return prefix
+
+
+def test_a_ros_install_is_found_through_the_ament_index(tmp_path, monkeypatch):
+    prefix = _ament_prefix(tmp_path, "rrr_sim", {"config/plant_node.yaml": "x: 1\n"})
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(prefix))
+    monkeypatch.chdir(tmp_path)
+    assert package_share("rrr_sim") == prefix / "share/rrr_sim"
+    assert config_path("rrr_sim", "plant_node.yaml").read_text() == "x: 1\n"
+    assert resolve("package://rrr_sim/config/plant_node.yaml") == \
+        prefix / "share/rrr_sim/config/plant_node.yaml"
+    # a package the index does not have: its package directory, as without ROS
+    assert config_dir("rrr_control") == ROOT / "src/rrr_control/rrr_control/config"
+
+
+def test_a_share_without_config_falls_back_to_the_package(tmp_path, monkeypatch):
+    prefix = _ament_prefix(tmp_path, "rrr_sim", {"package.xml": "<package/>"})
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(prefix))
+    assert config_dir("rrr_sim") == ROOT / "src/rrr_sim/rrr_sim/config"
+
+
+def test_console_script_lookups_work_from_another_directory(tmp_path):
+    """In a fresh interpreter started in tmp_path (as a user's shell would): the graph of
+    rrr-bringup / rrr-trial --bringup, the trial defaults, the core configs and the DDS
+    profile are all found, and are the package files."""
+    code = textwrap.dedent("""
+        import json, os
+        from rrr_bringup import bringup, trial
+        from rrr_control import hinf
+        from rrr_kinematics.description import default_description_path
+        from rrr_sim.plant_config import default_config_path as plant
+        from rrr_trajectory.plan import default_config_path as traj
+        cfg = bringup.load_config()
+        print(json.dumps({
+            "cwd": os.getcwd(), "source": cfg.source,
+            "params": {n.name: [str(p) for p in n.params_files] for n in cfg.nodes},
+            "trial": trial._trial_defaults(None),
+            "core": [str(f()) for f in (hinf.default_config_path, default_description_path,
+                                        plant, traj)],
+            "dds": bringup.ensure_env({"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"})
+                   ["FASTRTPS_DEFAULT_PROFILES_FILE"]}))
+    """)
+    env = {k: v for k, v in os.environ.items() if k != "AMENT_PREFIX_PATH"}
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert Path(got["cwd"]) == tmp_path
+    assert got["source"] == str(ROOT / "src/rrr_bringup/rrr_bringup/config/bringup.yaml")
+    want = {"plant_node": "rrr_sim", "controller_node": "rrr_control",
+            "trajectory_node": "rrr_trajectory", "ik_node": "rrr_kinematics",
+            "homing_node": "rrr_control"}
+    assert got["params"] == {n: [str(ROOT / f"src/{p}/{p}/config/{n}.yaml")]
+                             for n, p in want.items()}
+    assert got["trial"] and {"lead", "margin", "fault_timeout"} <= set(got["trial"])
+    assert all(Path(p).is_file() and Path(p).is_relative_to(ROOT / "src") for p in got["core"])
+    assert got["dds"] == str(ROOT / "src/rrr_bringup/rrr_bringup/config/fastdds.xml")
+
+
+def test_bringup_params_files_relative_to_the_config_file(tmp_path, monkeypatch):
+    from rrr_bringup.bringup import GraphError, load_config
+    (tmp_path / "cfg").mkdir()
+    (tmp_path / "cfg" / "mine.yaml").write_text("/**/plant_node:\n  ros__parameters: {}\n")
+    (tmp_path / "cfg" / "graph.yaml").write_text(
+        "nodes:\n  - name: plant_node\n    params_file: mine.yaml\n"
+        "  - name: ik_node\n    params_file: package://rrr_kinematics/config/ik_node.yaml\n")
+    monkeypatch.chdir(tmp_path)
+    cfg = load_config("cfg/graph.yaml")
+    assert [n.params_files for n in cfg.nodes] == [
+        [tmp_path / "cfg" / "mine.yaml"], [config_path("rrr_kinematics", "ik_node.yaml")]]
+    (tmp_path / "cfg" / "bad.yaml").write_text(
+        "nodes:\n  - name: plant_node\n    params_file: package://rrr_sim/config/nope.yaml\n")
+    with pytest.raises(GraphError, match=r"params file .*rrr_sim/config/nope.yaml of "
+                                         r"plant_node not found"):
+        load_config(tmp_path / "cfg" / "bad.yaml")
