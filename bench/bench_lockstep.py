@@ -37,7 +37,10 @@ TARGET_RATE = 2000
 
 
 def _start(exe: str, ns: str, params: dict, log: Path, env: dict) -> subprocess.Popen:
-    args = [str(BIN / exe), "--ros-args", "-r", f"__ns:={ns}"]
+    # the test-only PD node is not a console script: `python -m rrr_common.testing.pd_node`
+    cmd = ([sys.executable, "-m", "rrr_common.testing.pd_node"] if exe == "pd_test_node"
+           else [str(BIN / exe)])
+    args = [*cmd, "--ros-args", "-r", f"__ns:={ns}"]
     for key, val in params.items():
         args += ["-p", f"{key}:={val}"]
     return subprocess.Popen(args, stdout=open(log, "wb"), stderr=subprocess.STDOUT,

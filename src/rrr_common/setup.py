@@ -6,8 +6,8 @@ from setuptools import find_packages, setup
 PACKAGE = "rrr_common"
 
 # Console scripts: each is a node/tool, found by `ros2 run rrr_common <name>` on a ROS install.
+# Not shipped: the test-only PD node (tests run `python -m rrr_common.testing.pd_node`).
 CONSOLE_SCRIPTS = [
-    "pd_test_node = rrr_common.testing.pd_node:main",
     "rrr-container = rrr_common.container:main",
 ]
 

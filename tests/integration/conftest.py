@@ -1,8 +1,10 @@
 """Fixtures for integration tests: real nodes as subprocesses over DDS on localhost.
 
-``nodes`` starts console-script nodes (``.venv/bin/<exe>``) with ``--ros-args
---params-file <file>`` (the shipped ``config/<node>.yaml`` if any, then a generated
-override file), each in the test's own ROS namespace (``ns``), so tests and concurrent
+``nodes`` starts console-script nodes (``.venv/bin/<exe>``; the test-only
+``pd_test_node`` as ``python -m rrr_common.testing.pd_node``: it is not shipped) with
+``--ros-args --params-file <file>`` (a given config file, e.g. a package's installed
+``config/<node>.yaml`` from ``rrr_common.paths.config_path``, then a generated override
+file), each in the test's own ROS namespace (``ns``), so tests and concurrent
 test sessions on the same ROS_DOMAIN_ID (58, set by ./test) do not hear each other.
 stdout and stderr go to ``out/test-logs/<test>/<node>.log``. Every process is stopped at
 teardown (SIGTERM, then SIGKILL after a grace period), whatever the test did.
@@ -26,6 +28,8 @@ ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 LOG_ROOT = ROOT / "out" / "test-logs"
 _ns_counter = itertools.count()
+# Test-only nodes, not console scripts: started as `python -m <module>`.
+MODULE_NODES = {"pd_test_node": "rrr_common.testing.pd_node"}
 
 
 def pytest_collection_modifyitems(items):
@@ -37,12 +41,13 @@ def pytest_collection_modifyitems(items):
 class NodeProcess:
     """One node process; ``log()`` is its captured stdout + stderr so far."""
 
-    def __init__(self, exe: str, name: str, args: list[str], log_path: Path, env: dict):
+    def __init__(self, exe: str, name: str, args: list[str], log_path: Path, env: dict,
+                 cwd: Path = ROOT):
         self.exe, self.name, self.log_path = exe, name, log_path
         self._log_file = open(log_path, "wb")
         self.args = args
         self.proc = subprocess.Popen(args, stdout=self._log_file, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, env=env, cwd=ROOT)
+                                     stdin=subprocess.DEVNULL, env=env, cwd=cwd)
         self.t_start = time.monotonic()
 
     @property
@@ -105,26 +110,29 @@ class Nodes:
         self.env["RCUTILS_COLORIZED_OUTPUT"] = "0"
 
     def start(self, exe: str, params: dict | None = None, name: str | None = None,
-              config: str | None = "auto", extra: list[str] = ()) -> NodeProcess:
-        """Start ``exe`` (a console script) as node ``name`` (default ``exe``).
+              config: str | None = None, extra: list[str] = (),
+              cwd: Path = ROOT) -> NodeProcess:
+        """Start ``exe`` (a console script, or one of MODULE_NODES) as node ``name``
+        (default ``exe``).
 
-        ``config``: "auto" uses ``config/<exe>.yaml`` if it exists; a path; or None.
+        ``config``: a params file given first (None: the node's declared defaults).
         ``params``: overrides, written to ``<log dir>/<name>.params.yaml`` (key
-        ``/**/<name>``) and given after the config file, so they win.
+        ``/**/<name>``) and given after the config file, so they win. ``cwd``: its
+        working directory.
         """
         name = name or exe
-        args = [str(BIN / exe), "--ros-args", "-r", f"__ns:={self.ns}"]
+        cmd = [sys.executable, "-m", MODULE_NODES[exe]] if exe in MODULE_NODES else [str(BIN / exe)]
+        args = [*cmd, "--ros-args", "-r", f"__ns:={self.ns}"]
         if name != exe:
             args += ["-r", f"__node:={name}"]
-        cfg = ROOT / "config" / f"{exe}.yaml" if config == "auto" else config
-        if cfg and Path(cfg).exists():
-            args += ["--params-file", str(cfg)]
+        if config:
+            args += ["--params-file", str(config)]
         if params:
             pfile = self.dir / f"{name}.params.yaml"
             pfile.write_text(yaml.safe_dump({f"/**/{name}": {"ros__parameters": params}}))
             args += ["--params-file", str(pfile)]
         args += list(extra)
-        proc = NodeProcess(exe, name, args, self.dir / f"{name}.log", self.env)
+        proc = NodeProcess(exe, name, args, self.dir / f"{name}.log", self.env, cwd)
         self.procs.append(proc)
         return proc
 

@@ -8,6 +8,8 @@ tests: ``nan_at`` (tau2 = NaN at that sample), ``wrong_size_at`` (data [k, tau1,
 ``silent_at`` (no command for that sample). ``record``: a .npz file written at exit with
 every received sample (k, q, qd, tau applied) and the command sent (tau_cmd), plus the
 callback time (``cb_us``) per sample.
+
+Test-only, so not a console script: ``python -m rrr_common.testing.pd_node --ros-args ...``.
 """
 from __future__ import annotations
 
