@@ -1,20 +1,12 @@
 <?xml version="1.0"?>
-<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypelayout="http://www.w3.org/2001/XMLSchema"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>rrr_ilc</name>
   <version>0.1.0</version>
   <description>Frequency-domain iterative learning control: FRFs, ZPETC learning filter, robustness filter, trial analysis.</description>
   <maintainer email="maintainers@rrr-robot.invalid">RRR stack maintainers</maintainer>
   <license>Apache-2.0</license>
-  <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>rrr_kinematics</exec_depend>
-  <exec_depend>rrr_control</exec_depend>
-  <exec_depend>rrr_common</exec_depend>
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <test_depend>python3-pytest</test_depend>
+  <!-- no code yet: it declares no dependencies until it imports something -->
   <export>
     <build_type>ament_python</build_type>
   </export>
