@@ -2,7 +2,7 @@
 
 1. References, offline: the default writing task and circle through the inverse
    kinematics and the model's inverse dynamics, to out/references/ (CSV and plots).
-2. The node graph (rrr_bringup's config/bringup.yaml: plant, controller, trajectory, IK, homing nodes
+2. The node graph (rrr_bringup's bringup.yaml: plant, controller, trajectory, IK, homing nodes
    as processes over DDS on localhost), lock-step, seeded: the arm homes from the
    plant's random start, then the writing task runs once with PD and once with H∞
    feedback (homing again in between, so both start from identical initial conditions).
