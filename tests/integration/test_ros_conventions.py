@@ -28,9 +28,14 @@ from rrr_bringup.bringup import Graph
 from rrr_common import topics as T
 from rrr_common.diagnostics import flatten, status_level
 from rrr_common.msgs import stamp_to_k
+from rrr_common.paths import config_path
 from rrr_common.testing.recorder import Recorder
 
 ROOT = Path(__file__).resolve().parents[2]
+SHIPPED = [config_path(p, f) for p, f in (("rrr_sim", "plant_node.yaml"),
+                                          ("rrr_control", "controller_node.yaml"),
+                                          ("rrr_kinematics", "ik_node.yaml"),
+                                          ("rrr_control", "homing_node.yaml"))]
 LOGS = ROOT / "out" / "test-logs"
 NODES = ("plant_node", "controller_node", "trajectory_node", "ik_node", "homing_node")
 
@@ -117,8 +122,8 @@ def test_nodes_run_on_sim_time_and_their_timers_on_wall_time(request, ns):
 def _graph_file(path: Path, **changes) -> Path:
     """The shipped parameter files of plant, controller, ik and homing as one file."""
     doc = {}
-    for f in ("plant.yaml", "controller.yaml", "ik.yaml", "homing.yaml"):
-        doc.update(yaml.safe_load((ROOT / "config" / f).read_text()))
+    for f in SHIPPED:
+        doc.update(yaml.safe_load(f.read_text()))
     for key, v in changes.items():
         node, param = key.split(".", 1)
         doc[f"/**/{node}"]["ros__parameters"][param] = v

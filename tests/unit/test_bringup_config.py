@@ -2,7 +2,6 @@
 wait order across nodes, config errors with exit code 2."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import pytest
 import yaml
@@ -12,8 +11,8 @@ from rrr_bringup.bringup import (EXIT_CONFIG, Graph, GraphError, check_waits, lo
 from rrr_common.waits import CHAINS, TRIAL
 
 WAITS = tuple((w.node, w.params) for w in CHAINS[0] if w.node != TRIAL)  # ik < ctl < plant
+from rrr_common.paths import config_path
 
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _spec(cfg, name):
@@ -38,7 +37,7 @@ def test_null_set_value_is_refused_with_exit_code_2(value):
 def test_node_param_reads_files_and_overrides():
     cfg = load_config()
     plant = _spec(cfg, "plant_node")
-    file_value = yaml.safe_load((ROOT / "config" / "plant.yaml").read_text())[
+    file_value = yaml.safe_load(config_path("rrr_sim", "plant_node.yaml").read_text())[
         "/**/plant_node"]["ros__parameters"]["command_timeout"]
     assert node_param(plant, "command_timeout") == file_value
     cfg = load_config(overrides=["plant_node.command_timeout=7.5"])
@@ -50,7 +49,7 @@ def test_node_param_reads_files_and_overrides():
 def test_shipped_waits_are_in_order(mode):
     cfg = load_config(mode=mode)
     vals = [sum(node_param(_spec(cfg, n), p) for p in ps) for n, ps in WAITS]
-    doc = yaml.safe_load((ROOT / "config" / "bringup.yaml").read_text())
+    doc = yaml.safe_load(config_path("rrr_bringup", "bringup.yaml").read_text())
     vals.append(doc["trial"]["fault_timeout"])
     assert vals == sorted(vals) and len(set(vals)) == len(vals), vals
 
@@ -119,12 +118,11 @@ def test_a_wait_the_config_does_not_set_is_the_node_default(tmp_path):
     # controller's 2 s, which fails without the default (the chain skipped the plant)
     from rrr_sim.plant_node import PARAMS
     default = next(p.default for p in PARAMS if p.name == "command_timeout")
-    doc = yaml.safe_load((ROOT / "config" / "plant.yaml").read_text())
+    doc = yaml.safe_load(config_path("rrr_sim", "plant_node.yaml").read_text())
     del doc["/**/plant_node"]["ros__parameters"]["command_timeout"]
     (tmp_path / "plant.yaml").write_text(yaml.safe_dump(doc))
-    bring = yaml.safe_load((ROOT / "config" / "bringup.yaml").read_text())
-    for nd in bring["nodes"]:
-        nd["params_file"] = str(ROOT / nd["params_file"])
+    bring = yaml.safe_load(config_path("rrr_bringup", "bringup.yaml").read_text())
+    for nd in bring["nodes"]:   # package:// references resolve from anywhere
         if nd["name"] == "plant_node":
             nd["params_file"] = str(tmp_path / "plant.yaml")
     with pytest.raises(GraphError) as ei:

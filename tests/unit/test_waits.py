@@ -7,12 +7,15 @@ from pathlib import Path
 import pytest
 import yaml
 
+from rrr_common.paths import config_path
 from rrr_common.waits import (CHAINS, check_own, file_param, node_argv, order_problems,
                               own_problem, params_files)
 
 ROOT = Path(__file__).resolve().parents[2]
-SHIPPED = [ROOT / "config" / f for f in ("plant.yaml", "controller.yaml", "ik.yaml",
-                                         "homing.yaml")]
+SHIPPED = [config_path(p, f) for p, f in (("rrr_sim", "plant_node.yaml"),
+                                          ("rrr_control", "controller_node.yaml"),
+                                          ("rrr_kinematics", "ik_node.yaml"),
+                                          ("rrr_control", "homing_node.yaml"))]
 
 
 def _combined(tmp_path, **changes) -> Path:
@@ -79,7 +82,7 @@ def test_a_node_alone_checks_its_waits_against_its_params_files(tmp_path):
     assert "homing_node.handover_timeout = 4 s" in own_problem(
         "plant_node", {"command_timeout": 3.0}, ["--params-file", str(bad)])
     # its own file only: the other nodes' values are unknown, nothing to refuse
-    own_only = ["--params-file", str(ROOT / "config" / "controller.yaml")]
+    own_only = ["--params-file", str(config_path("rrr_control", "controller_node.yaml"))]
     assert own_problem("controller_node", {"reference_timeout": 50.0}, own_only) is None
     with pytest.raises(ValueError, match="must be below"):
         check_own("controller_node", {"reference_timeout": 5.0},
