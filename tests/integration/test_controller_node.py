@@ -36,6 +36,7 @@ from rrr_common import qos as Q
 from rrr_common import topics as T
 from rrr_common.msgs import ArrayPacker, stamp_to_k
 from rrr_common.node import spin
+from rrr_common.protocol import OWNER_CONTROLLER
 from rrr_common.testing.recorder import Recorder
 from rrr_control import controller_core as cc
 from rrr_control.controller_node import CONTROLLER_STATUS
@@ -104,7 +105,7 @@ class Feeder:
         msg.data = [float(v) for v in values]
         return msg
 
-    def setup(self, homing=(cc.DONE, 0.0, 0.0, 0.0), schedule=(0, cc.CONTROLLER),
+    def setup(self, homing=(cc.DONE, 0.0, 0.0, 0.0), schedule=(0, OWNER_CONTROLLER),
               trial=(1, 0, N_TRAJ, 0), accepted_n: int | None = None) -> None:
         """Latched inputs; ``accepted_n``: also trajectory_node's /trial/status answer."""
         if homing is not None:
@@ -237,7 +238,7 @@ def offline_errors(refs: np.ndarray, n: int, feedback: int = 0) -> np.ndarray:
                         JointKalman(1e-3, 1e-5, 10.0, delay=2), desc.tau_max)
     core = cc.ControllerCore(ct, fbs, 0)
     core.set_homing(0, cc.DONE, np.zeros(3))
-    core.add_schedule(0, cc.CONTROLLER)
+    core.add_schedule(0, OWNER_CONTROLLER)
     core.set_trial(cc.Trial(1, 0, len(refs), feedback))
     for k, r in enumerate(refs):
         core.put_reference(k, r)
@@ -409,7 +410,7 @@ def test_bad_or_foreign_joint_states_are_rejected_first_and_get_no_answer_in_pro
         node = ControllerNode()
         core = node.core
         core.set_homing(0, cc.DONE, np.zeros(3))
-        core.add_schedule(0, cc.CONTROLLER)
+        core.add_schedule(0, OWNER_CONTROLLER)
         refs = trajectory()
         for k in range(10):
             core.put_reference(k, refs[k])

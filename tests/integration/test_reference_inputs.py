@@ -41,7 +41,7 @@ from test_reference_nodes import (CIRCLE, IK, IK_CFG, LEAD, TRIAL_STATUS, Driver
                                   by_k, counters, driver, ik_rows, start_traj,  # noqa: F401
                                   status_of, wait_for)
 
-Ts = 1e-3
+from rrr_common.protocol import Ts  # noqa: E402
 
 
 class ClockThread:

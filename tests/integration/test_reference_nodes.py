@@ -40,7 +40,7 @@ from rrr_trajectory.stream import reference_stream
 
 TRAJ_CFG = str(ROOT / "config" / "trajectory.yaml")
 IK_CFG = str(ROOT / "config" / "ik.yaml")
-Ts = 1e-3
+from rrr_common.protocol import Ts  # noqa: E402
 TWO_PI = 2.0 * math.pi
 LEAD = 200
 

@@ -19,6 +19,7 @@ from std_msgs.msg import Float64MultiArray
 
 from rrr_common import qos
 from rrr_common import topics as T
+from rrr_common.protocol import JOINT_NAMES
 from rrr_common.msgs import (ArrayPacker, CommandPacker, JointStatePacker, MessageError,
                              k_to_stamp, stamp_to_k, unpack_array, unpack_command,
                              unpack_joint_state)
@@ -136,7 +137,7 @@ def test_homing_sensor_array_allows_nan_latch_only():
 def test_joint_state_round_trip():
     p = JointStatePacker()
     m = p.pack(1234, np.array([0.1, 0.2, 0.3]), np.array([1.0, 2.0, 3.0]), np.zeros(3))
-    assert list(m.name) == ["joint1", "joint2", "joint3"] and m.header.frame_id == ""
+    assert list(m.name) == list(JOINT_NAMES) and m.header.frame_id == ""
     k, q, qd, tau = unpack_joint_state(m)
     assert k == 1234 and q.tolist() == [0.1, 0.2, 0.3] and qd.tolist() == [1, 2, 3]
     assert tau.tolist() == [0, 0, 0]

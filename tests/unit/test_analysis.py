@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from rrr_bringup import analysis
+from rrr_common.protocol import JOINT_NAMES
 from rrr_bringup.recorder import (BagWriter, float64_array_values, joint_state_fields,
                                   k_of_float64_array, k_of_joint_state, read_back_counts,
                                   typestore)
@@ -129,7 +130,7 @@ def _cdr_joint_state(k, q):
     H = ts.types["std_msgs/msg/Header"]
     JS = ts.types["sensor_msgs/msg/JointState"]
     msg = JS(header=H(stamp=Time(sec=k // 1000, nanosec=(k % 1000) * 1_000_000), frame_id=""),
-             name=["joint1", "joint2", "joint3"], position=np.asarray(q, dtype=float),
+             name=list(JOINT_NAMES), position=np.asarray(q, dtype=float),
              velocity=np.zeros(3), effort=np.zeros(3))
     return bytes(ts.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
 
@@ -203,7 +204,7 @@ def test_joint_state_with_empty_arrays_is_reserialised(tmp_path):
 
     m = JointState()
     m.header.stamp.sec, m.header.stamp.nanosec = 2, 5_000_000
-    m.name = ["joint1", "joint2", "joint3"]
+    m.name = list(JOINT_NAMES)
     m.position = [0.1, 0.2, 0.3]
     raw = serialization.serialize_message(m)
     bag = BagWriter(tmp_path / "bag")
@@ -457,7 +458,7 @@ def test_joint_states_read_from_the_bytes_equal_the_typestore_decoding():
     ts = typestore()
     Time, H = ts.types["builtin_interfaces/msg/Time"], ts.types["std_msgs/msg/Header"]
     JS = ts.types["sensor_msgs/msg/JointState"]
-    cases = [("", ["joint1", "joint2", "joint3"], [0.1, -0.2, 0.3], [1.0, 2.0, 3.0], [4, 5, 6]),
+    cases = [("", list(JOINT_NAMES), [0.1, -0.2, 0.3], [1.0, 2.0, 3.0], [4, 5, 6]),
              ("base_ü", ["a"], [0.5, 0.25], [], []),
              ("x" * 7, [], [], [1.5], [2.5, 3.5, 4.5, 5.5])]
     for frame, names, pos, vel, eff in cases:
@@ -479,7 +480,7 @@ def test_nonfinite_velocity_rejects_a_joint_state_an_empty_one_does_not(tmp_path
 
     def js(k, vel):
         m = JS(header=H(stamp=Time(sec=k // 1000, nanosec=(k % 1000) * 1_000_000), frame_id=""),
-               name=["joint1", "joint2", "joint3"], position=np.array([0.1, 0.2, 0.3]),
+               name=list(JOINT_NAMES), position=np.array([0.1, 0.2, 0.3]),
                velocity=np.asarray(vel, float), effort=np.zeros(3))
         return bytes(ts.serialize_cdr(m, "sensor_msgs/msg/JointState"))
 

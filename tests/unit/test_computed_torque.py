@@ -10,7 +10,7 @@ from rrr_kinematics import load_description
 from rrr_kinematics.dynamics import Dynamics
 from rrr_kinematics.regressor import BaseRegressor
 
-Ts = 1e-3
+from rrr_common.protocol import Ts  # noqa: E402
 
 
 @pytest.fixture(scope="module")

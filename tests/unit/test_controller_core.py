@@ -10,14 +10,14 @@ from rrr_control import controller_core as cc
 from rrr_control.computed_torque import ComputedTorque
 from rrr_control.controller_core import (ANSWER, NOT_OWNER, NOTHING, REFUSED,
                                          REORDER_MARGIN, REPEAT, STALE, WAIT, ControllerCore,
-                                         ControllerError, RefBuffer, Schedule, Trial,
-                                         make_trial, parse_u_ilc)
+                                         ControllerError, RefBuffer, Trial, make_trial,
+                                         parse_u_ilc)
 from rrr_control.estimator import JointKalman
 from rrr_control.feedback import PD, DiscreteSISO
 from rrr_kinematics import load_description
 from rrr_kinematics.regressor import BaseRegressor
+from rrr_common.protocol import OWNER_CONTROLLER, OWNER_HOMING, OWNER_NONE, Ts
 
-Ts = 1e-3
 DESC = load_description()
 HOME = np.array(DESC.home)
 
@@ -52,22 +52,6 @@ def test_ref_buffer_holds_a_whole_trial_ahead():
         b.put(1000 + i, r)
     for i in (0, 7000, 14999):
         np.testing.assert_array_equal(b.get(1000 + i), rows[i])
-
-
-# ------------------------------------------------------------------------ Schedule
-def test_schedule_owner_of_sample():
-    s = Schedule()
-    assert s.owner(0) == cc.NONE
-    s.add(0, 1)
-    s.add(500, 2)
-    s.add(2000, 1)
-    assert [s.owner(k) for k in (0, 499, 500, 1999, 2000, 10**6)] == [1, 1, 2, 2, 1, 1]
-    s.add(500, 0)  # same k_from: the later entry wins
-    assert s.owner(700) == 0
-    s.prune(1000)
-    assert s.k_from == [500, 2000] and s.owner(1000) == 0
-    with pytest.raises(ControllerError, match="owner 7"):
-        s.add(10, 7)
 
 
 # --------------------------------------------------------------------- trial, u_ilc
@@ -130,8 +114,8 @@ def _levels(core, key=None):
 def _owned(reg, k0=100, n=50, fb=0, **kw):
     core = _core(reg, **kw)
     core.set_homing(90, cc.DONE, OFFSET)
-    core.add_schedule(0, cc.HOMING)
-    core.add_schedule(k0, cc.CONTROLLER)
+    core.add_schedule(0, OWNER_HOMING)
+    core.add_schedule(k0, OWNER_CONTROLLER)
     core.set_trial(Trial(1, k0, n, fb))
     return core
 
@@ -140,7 +124,7 @@ def test_not_owner_until_scheduled_and_refuses_without_offset(reg):
     core = _core(reg)
     y = HOME - OFFSET
     assert core.measurement(0, y) == NOT_OWNER  # no schedule yet
-    core.add_schedule(1, cc.CONTROLLER)
+    core.add_schedule(1, OWNER_CONTROLLER)
     core.put_reference(1, _ref(HOME))
     assert core.measurement(1, y) == REFUSED
     ev = _levels(core, "refused")
@@ -219,7 +203,7 @@ def test_reference_timeout_holds_last_reference_at_rest_and_is_a_fault(reg):
 def test_fault_outside_a_trial_has_no_trial_id(reg):
     core = _core(reg, timeout=0.3)
     core.set_homing(0, cc.DONE, OFFSET)
-    core.add_schedule(0, cc.CONTROLLER)  # owning, no /trial: references are needed
+    core.add_schedule(0, OWNER_CONTROLLER)  # owning, no /trial: references are needed
     assert core.measurement(0, HOME - OFFSET, now=1.0) == WAIT
     assert core.check_timeout(1.5) == ANSWER
     assert core.fault["trial_id"] is None and core.fault["k"] == 0
@@ -294,7 +278,7 @@ def test_after_the_trial_holds_the_final_reference_at_rest(reg):
     np.testing.assert_array_equal(core.ref_used, _ref(HOME + 0.03))
     assert "ended" in _levels(core, "trial_end")[0][2]
     assert core.measurement(2000, y) == ANSWER and core.n["gaps"] == 1
-    core.add_schedule(2001, cc.HOMING)
+    core.add_schedule(2001, OWNER_HOMING)
     assert core.measurement(2001, y) == NOT_OWNER and not core.owning
 
 
@@ -416,7 +400,7 @@ def test_the_plant_moving_on_abandons_and_the_wait_goes_on(reg):
 def test_late_schedule_entry_is_reported(reg):
     core = _owned(reg)
     core.measurement(50, HOME - OFFSET)
-    core.add_schedule(40, cc.NONE)
+    core.add_schedule(40, OWNER_NONE)
     assert core.n["late_schedule"] == 1
     assert "arrived late, at sample 50" in _levels(core, "schedule")[0][2]
 
@@ -425,22 +409,22 @@ def test_schedule_entry_for_the_current_unanswered_sample_is_in_time(reg):
     # the runner's [0, homing] while the plant waits at sample 0 for its first command
     core = _core(reg)
     assert core.measurement(0, HOME - OFFSET) == cc.NOT_OWNER
-    core.add_schedule(0, cc.HOMING)
+    core.add_schedule(0, OWNER_HOMING)
     assert core.n["late_schedule"] == 0 and not _levels(core, "schedule")
     # ... but an entry naming the controller for a sample it let pass is late
-    core.add_schedule(0, cc.CONTROLLER)
+    core.add_schedule(0, OWNER_CONTROLLER)
     assert core.n["late_schedule"] == 1
     # and so is any entry for a sample the controller has answered
     core = _owned(reg, k0=100)
     core.put_reference(100, _ref(HOME))
     assert core.measurement(100, HOME - OFFSET) == ANSWER
-    core.add_schedule(100, cc.HOMING)
+    core.add_schedule(100, OWNER_HOMING)
     assert core.n["late_schedule"] == 1
 
 
 def test_owning_before_the_trial_holds_where_ownership_began(reg):
     core = _owned(reg, k0=100)
-    core.add_schedule(95, cc.CONTROLLER)
+    core.add_schedule(95, OWNER_CONTROLLER)
     y = HOME - OFFSET + 0.003
     assert core.measurement(95, y) == ANSWER
     np.testing.assert_allclose(core.ref_used, _ref(HOME + 0.003))
@@ -481,7 +465,7 @@ def _plant_loop(reg, feedback: int, seed: int = 0):
     R = _trajectory()
     m = plant.measure()
     core.set_homing(0, cc.DONE, HOME - m.q)  # the encoders read 0 at power-up
-    core.add_schedule(0, cc.CONTROLLER)
+    core.add_schedule(0, OWNER_CONTROLLER)
     core.set_trial(Trial(1, 0, len(R), feedback))
     for k, r in enumerate(R):
         core.put_reference(k, r)

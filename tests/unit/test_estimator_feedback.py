@@ -5,7 +5,7 @@ import pytest
 from rrr_control.estimator import EstimatorError, JointKalman, steady_state_gain
 from rrr_control.feedback import PD, DiscreteSISO, FeedbackError
 
-Ts = 1e-3
+from rrr_common.protocol import Ts  # noqa: E402
 
 
 def _simulate(a_fn, n, delay, res=1e-5, seed=0):

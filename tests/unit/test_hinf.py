@@ -9,7 +9,7 @@ from rrr_control import hinf, hinf_design
 from rrr_control.feedback import DiscreteSISO
 
 ct = pytest.importorskip("control")
-Ts = hinf.Ts
+from rrr_common.protocol import Ts  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -282,19 +282,23 @@ def test_delta_is_the_plant_calibration():
 
 # --- the lock-step hand-over (homing_node holds a sample back for the runner's entry) ---------
 def test_handover_waits_only_just_before_an_unscheduled_trial():
+    from rrr_common.protocol import Schedule
     from rrr_control.homing import HANDOVER_WAIT, handover_pending
 
+    def sched(*k_from):  # entries [k_from, homing]: only their k_from matter here
+        return Schedule((k, 1) for k in k_from)
+
     k0 = 5000
-    sched = [0, 100]                     # [0, homing], an older entry
-    assert not handover_pending(k0 - HANDOVER_WAIT - 1, k0, sched)   # too early: answer
-    assert handover_pending(k0 - HANDOVER_WAIT, k0, sched)           # from here: wait
-    assert handover_pending(k0 - 1, k0, sched)
-    assert not handover_pending(k0, k0, sched)                       # k0 passed: no trial
-    assert not handover_pending(k0 - 10, None, sched)                # no /trial at all
-    assert not handover_pending(k0 - 10, k0, sched + [k0])           # [k0, controller] came
-    assert not handover_pending(k0 - 10, k0, sched + [k0 - 5])       # any entry up to k0
-    assert handover_pending(k0 - 10, k0, sched + [k0 + 1])           # one after k0: not it
-    assert handover_pending(k0 - 10, k0, [0, k0 - 20])               # an entry already past
+    older = (0, 100)                     # [0, homing], an older entry
+    assert not handover_pending(k0 - HANDOVER_WAIT - 1, k0, sched(*older))  # too early
+    assert handover_pending(k0 - HANDOVER_WAIT, k0, sched(*older))          # from here: wait
+    assert handover_pending(k0 - 1, k0, sched(*older))
+    assert not handover_pending(k0, k0, sched(*older))                # k0 passed: no trial
+    assert not handover_pending(k0 - 10, None, sched(*older))         # no /trial at all
+    assert not handover_pending(k0 - 10, k0, sched(*older, k0))       # [k0, controller] came
+    assert not handover_pending(k0 - 10, k0, sched(*older, k0 - 5))   # any entry up to k0
+    assert handover_pending(k0 - 10, k0, sched(*older, k0 + 1))       # one after k0: not it
+    assert handover_pending(k0 - 10, k0, sched(0, k0 - 20))           # an entry already past
 
 
 def test_runner_guard_is_below_the_handover_wait():

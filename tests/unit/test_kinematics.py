@@ -12,7 +12,7 @@ from rrr_kinematics import (IKSolver, InputError, Kinematics, KinematicsError, M
                             NonFiniteError, SingularityError, UnreachableError, errors,
                             load_description, urdf)
 
-TS = 1e-3
+from rrr_common.protocol import Ts as TS  # noqa: E402
 KIN = rk.default_kinematics()
 DESC = load_description()
 BRANCHES = [(e, w) for e in rk.ELBOWS for w in rk.WAISTS]

@@ -27,7 +27,7 @@ from rrr_kinematics.description import load_description, urdf
 from rrr_sim.plant import Measurement, Plant, PlantConfig, PlantConfigError, frf, linearize
 from rrr_sim.plant_config import EFFECTS, default_config_path
 
-TS = 1e-3
+from rrr_common.protocol import Ts as TS  # noqa: E402
 OFF = {e: False for e in EFFECTS}
 HOME = np.array([0.0, -math.pi / 2, 0.0])
 PITCH = 2 * math.pi / 60
@@ -71,6 +71,7 @@ def test_packaged_config_loads_and_round_trips():
     ({"homing_sensor": {"width": [0.2, 0.03, 0.03]}}, "homing_sensor.width[0]"),
     ({"robot": {"load": "anvil"}}, "robot.load"),
     ({"Ts": True}, "Ts"),
+    ({"Ts": 0.002}, "Ts must be <= 0.001"),  # the graph's Ts (rrr_common.protocol)
     ({"tip_sensor": 3}, "tip_sensor must be a mapping"),
     ({"nonsense": 1}, "nonsense is not a known key"),
 ])

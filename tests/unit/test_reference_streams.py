@@ -19,7 +19,7 @@ from rrr_kinematics.ik_stream import SeededIK
 from rrr_trajectory import TrajectoryError, make_plan
 from rrr_trajectory.stream import Q_ROW, P_ROW, accepted_n, plan_samples, reference_stream
 
-Ts = 1e-3
+from rrr_common.protocol import Ts  # noqa: E402
 TWO_PI = 2.0 * math.pi
 
 CIRCLE = {"type": "circle", "circle.n_circles": 1}

@@ -17,7 +17,7 @@ from rrr_trajectory import (Circle, JointMove, Limits, Line, Plan, TrajectoryErr
                             default_config_path, load_config, make_plan, text_strokes)
 from rrr_trajectory.profiles import cycloidal, quintic
 
-Ts = 1e-3
+from rrr_common.protocol import Ts  # noqa: E402
 TWO_PI = 2.0 * math.pi
 
 

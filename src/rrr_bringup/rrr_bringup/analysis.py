@@ -62,11 +62,11 @@ from pathlib import Path
 
 import numpy as np
 
+from rrr_common.protocol import OWNER_NAMES, Ts
 from rrr_bringup.recorder import NS_PER_SAMPLE, float64_array_data_offset, joint_state_fields
 
 _NAN3 = (math.nan,) * 3
 
-Ts = 1e-3
 JOINT_FIELDS = ("e1", "e2", "e3")
 AXES = ("x", "y", "z")
 K_LIMIT = 9.0e15
@@ -105,7 +105,6 @@ EVENT_FIELDS = {"/trial": ("trial_id", "k0", "n", "feedback"),
                 "/homing/state": ("k", "phase", *_j("offset"))}
 REQUIRED = ("/joint_states", "/tau", "/q_r", "/e")
 """Streams a complete trial holds every sample of."""
-OWNERS = {0: "none", 1: "homing", 2: "controller"}
 F64, JOINT_STATE, STRING = ("std_msgs/msg/Float64MultiArray", "sensor_msgs/msg/JointState",
                             "std_msgs/msg/String")
 META_FILE = "meta.json"
@@ -305,8 +304,8 @@ def _event_problem(base: str, d: np.ndarray) -> tuple[str, str] | None:
             continue
         if not math.isfinite(v):
             return "nonfinite", f"{what} is not finite"
-        if name == "owner" and v not in OWNERS:
-            return "out_of_range", f"{what} is not one of {sorted(OWNERS)} {OWNERS}"
+        if name == "owner" and v not in OWNER_NAMES:
+            return "out_of_range", f"{what} is not one of {sorted(OWNER_NAMES)} {OWNER_NAMES}"
         if name == "feedback" and v not in (0.0, 1.0):
             return "out_of_range", f"{what} is not 0 (PD) or 1 (H-inf)"
         if not _is_index(v):
@@ -613,7 +612,7 @@ def ownership(schedule, k0: int, n: int) -> dict | None:
     kf, own = kf[order], own[order]
     i = np.searchsorted(kf, np.arange(k0, k0 + n, dtype=float), side="right") - 1
     o = np.where(i >= 0, own[np.maximum(i, 0)], 0)
-    out = {name: int((o == c).sum()) for c, name in OWNERS.items()}
+    out = {name: int((o == c).sum()) for c, name in OWNER_NAMES.items()}
     other = np.flatnonzero(o != 2)
     out["first_not_controller"] = int(other[0]) + k0 if other.size else None
     out["entries"] = len(schedule)

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from rrr_bringup import offline
+from rrr_common.protocol import FEEDBACK_IDS, LOAD_CASES
 
 
 def _stage1(out: Path, text: str | None, load: str) -> list[str]:
@@ -66,7 +67,7 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
     if args.load_set:
         overrides += [f"plant_node.load={args.load}", f"controller_node.load={args.load}"]
     trials_dir = out / "trials"
-    feedbacks = ["pd", "hinf"]
+    feedbacks = list(FEEDBACK_IDS)
     names = [f"{i + 1:02d}_writing_{fb}" for i, fb in enumerate(feedbacks)]
     for nm in names:  # a previous run's trial folders (bags cannot be overwritten)
         shutil.rmtree(trials_dir / nm, ignore_errors=True)
@@ -142,7 +143,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="./run", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out", help="output folder (default: out/)")
     ap.add_argument("--text", help="text of the writing task (default: config)")
-    ap.add_argument("--load", choices=offline.LOAD_CASES, default=None,
+    ap.add_argument("--load", choices=LOAD_CASES, default=None,
                     help="load case of link 3 (default: rod, robot.yaml's)")
     ap.add_argument("--references-only", action="store_true",
                     help="stage 1 only (no node graph)")

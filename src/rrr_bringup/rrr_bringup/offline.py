@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from rrr_kinematics import load_description
-from rrr_kinematics.description import LOAD_CASES
+from rrr_common.protocol import LOAD_CASES
 from rrr_trajectory import TrajectoryError, make_plan
 
 

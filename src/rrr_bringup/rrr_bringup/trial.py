@@ -62,14 +62,10 @@ from rrr_bringup.recorder import (BagWriter, float64_array_values, k_of_float64_
                                   k_of_joint_state)
 from rrr_common import topics as T
 from rrr_common.node import spin
+from rrr_common.protocol import FEEDBACK_IDS, OWNER_CONTROLLER, OWNER_HOMING
 from rrr_common.samples import REJECT, SampleGate
+from rrr_control.homing import PHASE_INDEX, PHASES
 
-FEEDBACK_IDS = {"pd": 0, "hinf": 1}
-OWNER_HOMING, OWNER_CONTROLLER = 1, 2
-try:
-    from rrr_control.homing import PHASE_INDEX
-except ImportError:  # pragma: no cover
-    PHASE_INDEX = {"done": 7, "failed": 8}
 DONE, FAILED = PHASE_INDEX["done"], PHASE_INDEX["failed"]
 
 STREAMS = (T.JOINT_STATES, T.TAU, T.P_R, T.Q_R, T.E, T.CONTROLLER_STATE, T.HOMING_SENSORS,
@@ -950,11 +946,7 @@ class TrialRunner:
 
 
 def _phase_name(i: int) -> str:
-    try:
-        from rrr_control.homing import PHASES
-        return PHASES[i] if 0 <= i < len(PHASES) else f"phase {i}"
-    except ImportError:  # pragma: no cover
-        return f"phase {i}"
+    return PHASES[i] if 0 <= i < len(PHASES) else f"phase {i}"
 
 
 # --- the plan length the trajectory node will accept ----------------------------------------
@@ -992,11 +984,8 @@ def trajectory_params(graph: Graph | None, node: str = "trajectory_node") -> dic
 
 def plan_n(params: dict) -> int:
     """Sample count of the plan of these trajectory parameters (0 if it cannot be built)."""
-    try:
-        from rrr_trajectory.plan import make_plan
-        from rrr_trajectory.stream import plan_samples
-    except ImportError:
-        return 0
+    from rrr_trajectory.plan import make_plan
+    from rrr_trajectory.stream import plan_samples
     cfg = {k: v for k, v in params.items() if k.split(".", 1)[0] in PLAN_KEYS
            and not (k == "startup.q_start" and not v)}
     try:

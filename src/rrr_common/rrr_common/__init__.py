@@ -1,6 +1,9 @@
 """Shared ROS 2 plumbing of the RRR stack (docs/interfaces.md): every node builds on it.
 
-- ``topics``: topic names, message types, field layouts (the one place), ``Ts``.
+- ``protocol`` (ROS-free): ``Ts``, joint names, load cases, owner and feedback ids, the
+  /schedule logic (``Schedule``): the one home of what every package shares.
+- ``topics``: topic names, message types, field layouts (the one place); re-exports
+  ``protocol``'s constants.
 - ``qos``: the QoS profiles, and why.
 - ``msgs``: numpy <-> message packers/unpackers with validation (``MessageError``).
 - ``params``: parameter specs, declaration with descriptions, validation (``ParameterError``).

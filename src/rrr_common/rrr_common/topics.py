@@ -17,12 +17,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from rrr_common import qos as _qos
-
-Ts = 1e-3
-"""Sample time [s] (1 kHz, SPEC intro). t_k = k·Ts."""
-
-JOINT_NAMES = ("joint1", "joint2", "joint3")
-"""JointState ``name`` of every joint message, in this order (robot.yaml ``joints``)."""
+# the shared constants (their home is the ROS-free rrr_common.protocol), re-exported here
+from rrr_common.protocol import (FEEDBACK_IDS, FEEDBACK_NAMES, JOINT_NAMES, LOAD_CASES,  # noqa: F401
+                                 OWNER_CONTROLLER, OWNER_HOMING, OWNER_NAMES, OWNER_NONE, Ts)
 
 
 @dataclass(frozen=True)

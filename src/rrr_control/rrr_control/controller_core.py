@@ -5,8 +5,7 @@ decides what happens in sample k is here, unit-tested without DDS:
 
 - :class:`RefBuffer`: the joint references q_r[k] (9 values) by sample index, in a
   preallocated ring (references arrive ahead of the plant; no per-sample allocation).
-- :class:`Schedule`: torque ownership, "the entry with the largest k_from <= k names the
-  owner of sample k" (ties: the one received last).
+- torque ownership: :class:`rrr_common.protocol.Schedule` (the protocol's one home).
 - :func:`parse_u_ilc`: a whole-trial ILC feedforward (N, 3) with its first sample k0.
 - :class:`ControllerCore`: per /joint_states sample, decide (not owner / refuse / wait
   for the reference / answer) and compute tau with :class:`ComputedTorque`.
@@ -69,18 +68,15 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
+from rrr_common.protocol import (FEEDBACK_NAMES, OWNER_CONTROLLER, OWNER_NAMES, ProtocolError,
+                                 Schedule)
 
 from .computed_torque import ComputedTorque
 from .homing import PHASES, PHASE_INDEX
 
-NONE, HOMING, CONTROLLER = 0, 1, 2
-OWNER_NAMES = {NONE: "none", HOMING: "homing", CONTROLLER: "controller"}
-FEEDBACK_NAMES = {0: "pd", 1: "hinf"}
-FEEDBACK_IDS = {v: k for k, v in FEEDBACK_NAMES.items()}
 DONE = PHASE_INDEX["done"]
 
 REORDER_MARGIN = 20
@@ -153,33 +149,6 @@ class RefBuffer:
     def clear(self) -> None:
         self._tag = [-1] * self.capacity
         self.k_max = -1
-
-
-# ----------------------------------------------------------------------------- schedule
-class Schedule:
-    """Owner of sample k: the entry with the largest k_from <= k (ties: latest received)."""
-
-    def __init__(self):
-        self.k_from: list[int] = []
-        self.owners: list[int] = []
-
-    def add(self, k_from: int, owner: int) -> None:
-        if owner not in OWNER_NAMES:
-            raise ControllerError(f"schedule owner {owner} is not one of {sorted(OWNER_NAMES)}")
-        i = bisect_right(self.k_from, k_from)
-        self.k_from.insert(i, int(k_from))
-        self.owners.insert(i, int(owner))
-
-    def owner(self, k: int) -> int:
-        i = bisect_right(self.k_from, k) - 1
-        return self.owners[i] if i >= 0 else NONE
-
-    def prune(self, k: int) -> None:
-        """Forget entries that no sample >= k can select (keeps the one in force at k)."""
-        i = bisect_right(self.k_from, k) - 1
-        if i > 0:
-            del self.k_from[:i]
-            del self.owners[:i]
 
 
 # --------------------------------------------------------------------------- trial, ILC
@@ -351,13 +320,13 @@ class ControllerCore:
             self.homing_offset = off.copy()
 
     def add_schedule(self, k_from: int, owner: int) -> None:
-        self.schedule.add(k_from, owner)
-        # late: its k_from has passed, or is the current sample and already decided (the
-        # controller answered it, or it names the controller, which cannot answer a sample
-        # it has let pass); [k, other owner] for the current unanswered sample is in time
-        # (e.g. [0, homing] while the plant waits at sample 0 for its first command)
-        if k_from < self.k_last or (k_from == self.k_last and (
-                self._answered or owner == CONTROLLER)):
+        try:
+            self.schedule.add(k_from, owner)
+        except ProtocolError as ex:
+            raise ControllerError(f"schedule {ex}") from None
+        # late (Schedule.late): the controller cannot answer a sample it has let pass
+        if Schedule.late(k_from, owner, self.k_last, self._answered, OWNER_CONTROLLER,
+                         revisits=False):
             self.n["late_schedule"] += 1
             self._event("error", "schedule", f"schedule entry [k_from {k_from}, owner "
                         f"{OWNER_NAMES[owner]}] arrived late, at sample {self.k_last} (a fault: "
@@ -558,7 +527,7 @@ class ControllerCore:
         if k > self._lost_min:  # forget the rejections of past samples
             self._lost = {j: w for j, w in self._lost.items() if j >= k}
             self._lost_min = min(self._lost, default=1 << 62)
-        if self.schedule.owner(k) != CONTROLLER:
+        if self.schedule.owner(k) != OWNER_CONTROLLER:
             self._wait_since = None
             if self.owning:
                 self.owning = False

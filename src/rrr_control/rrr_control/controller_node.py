@@ -69,21 +69,16 @@ from rrr_common import qos as Q
 from rrr_common import topics as T
 from rrr_common.msgs import MessageError, unpack_array, unpack_joint_state
 from rrr_common.node import publisher, report_exit, run, subscription
+from rrr_common.protocol import FEEDBACK_HINF, FEEDBACK_IDS, FEEDBACK_PD, LOAD_CASES, Ts
 from rrr_common.raw import RawArray, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
 from rrr_common.samples import REJECT, RESYNCED, SampleGate, reason_of
 
 from rrr_control.computed_torque import ComputedTorque, load_model_params
-from rrr_control.controller_core import (ANSWER, FEEDBACK_IDS, REFERENCE_TIMEOUT, REPEAT,
-                                         ControllerCore, ControllerError, make_trial,
-                                         parse_u_ilc)
+from rrr_control.controller_core import (ANSWER, REFERENCE_TIMEOUT, REPEAT, ControllerCore,
+                                         ControllerError, make_trial, parse_u_ilc)
 from rrr_control.estimator import JointKalman
 from rrr_control.feedback import PD, DiscreteSISO
-
-try:
-    from rrr_kinematics.description import LOAD_CASES
-except ImportError:  # pragma: no cover
-    LOAD_CASES = ("no_rod", "rod", "rod_payload")
 
 NAME = "controller_node"
 
@@ -117,7 +112,7 @@ def _vec3(text: str, pred):
 
 PARAMS = (
     Param("feedback", "pd", "feedback law when no /trial says otherwise (a trial's feedback "
-          "field overrides it per trial: 0 PD, 1 H-inf)", one_of("pd", "hinf")),
+          "field overrides it per trial: 0 PD, 1 H-inf)", one_of(*FEEDBACK_IDS)),
     Param("kp", [1000.0] * 3, "PD proportional gains per joint [1/s²] (SPEC §4.1)",
           _vec3(">= 0", lambda x: x >= 0)),
     Param("kd", [2.0 * math.sqrt(1000.0)] * 3, "PD derivative gains per joint [1/s]",
@@ -175,8 +170,8 @@ class ControllerNode(Node):
         problem = tau_max_problem(p.tau_max, desc)
         if problem:
             raise ParameterError("tau_max", problem)
-        est = JointKalman(T.Ts, p.encoder_resolution, p.accel_std, delay=p.delay_samples)
-        feedbacks = {0: PD(p.kp, p.kd), 1: _load_hinf(p.hinf_config)}
+        est = JointKalman(Ts, p.encoder_resolution, p.accel_std, delay=p.delay_samples)
+        feedbacks = {FEEDBACK_PD: PD(p.kp, p.kd), FEEDBACK_HINF: _load_hinf(p.hinf_config)}
         self.ct = ComputedTorque(reg, params, feedbacks[FEEDBACK_IDS[p.feedback]], est, tau_max)
         self.core = ControllerCore(self.ct, feedbacks, FEEDBACK_IDS[p.feedback],
                                    p.reference_timeout)

@@ -19,6 +19,7 @@ from collections import deque
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
+from rrr_common.protocol import Ts
 
 
 class EstimatorError(ValueError):
@@ -43,7 +44,7 @@ class JointKalman:
     command a (3,) issued at sample k (or None), returns (q̂, q̂d) at sample k.
     """
 
-    def __init__(self, Ts: float = 1e-3, resolution=1e-5, accel_std=(10.0, 10.0, 10.0),
+    def __init__(self, Ts: float = Ts, resolution=1e-5, accel_std=(10.0, 10.0, 10.0),
                  delay: int = 2, use_input: bool = True):
         accel_std = np.broadcast_to(np.asarray(accel_std, dtype=float), (3,))
         resolution = np.broadcast_to(np.asarray(resolution, dtype=float), (3,))

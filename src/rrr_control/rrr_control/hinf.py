@@ -48,8 +48,8 @@ from typing import Any
 
 import numpy as np
 import yaml
+from rrr_common.protocol import Ts
 
-Ts = 1e-3
 JOINTS = (1, 2, 3)
 #: default frequency grid of the discrete loop analysis [Hz]: 0.01 Hz .. just below Nyquist
 _F_MIN, _N_GRID = 0.01, 4000

@@ -94,11 +94,11 @@ turn takes 3 s; see config/homing.yaml.
 """
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass, field, fields
 
 import numpy as np
+from rrr_common.protocol import LOAD_CASES, Schedule, Ts
 
 PHASES = ("idle", "search_sensor", "hold_sensor", "search_z", "hold_z", "move_home",
           "hold_home", "done", "failed")
@@ -116,14 +116,13 @@ homing_node's handover_timeout. Larger than the runner's guard (the samples befo
 which a schedule entry is too late to publish; rrr_bringup.trial.GUARD_MAX)."""
 
 
-def handover_pending(k: int, trial_k0: int | None, sched_k) -> bool:
+def handover_pending(k: int, trial_k0: int | None, schedule: Schedule) -> bool:
     """True if homing, holding home at sample ``k``, must wait before answering it: a
-    trial starts at ``trial_k0`` within HANDOVER_WAIT samples, and no schedule entry with
-    k < k_from <= trial_k0 is among ``sched_k`` (sorted k_from of the schedule) yet."""
+    trial starts at ``trial_k0`` within HANDOVER_WAIT samples, and ``schedule`` has no
+    entry with k < k_from <= trial_k0 yet."""
     if trial_k0 is None or not trial_k0 - HANDOVER_WAIT <= k < trial_k0:
         return False
-    i = bisect.bisect_right(sched_k, k)
-    return i >= len(sched_k) or sched_k[i] > trial_k0
+    return not schedule.has_entry_between(k, trial_k0)
 
 # Joint 3 without its rod (load no_rod) is the bare rotor, 1.2e-3 kg·m² instead of 0.071:
 # the rod gains are unstable with the 2-sample delay (kd/J ≈ 3000 rad/s), and friction's
@@ -132,7 +131,7 @@ def handover_pending(k: int, trial_k0: int | None, sched_k) -> bool:
 # Gains for J = 1.2e-3: crossover ~150 rad/s, damping ~0.4 (bench/bench_homing.py).
 NO_ROD_JOINT3 = {"kp": 25.0, "kd": 0.15, "kp_hold": 30.0, "kd_hold": 0.15, "ki_hold": 300.0,
                  "pulse_amp": 0.01}
-LOADS = ("", "no_rod", "rod", "rod_payload")
+LOADS = ("", *LOAD_CASES)  # "": the parameters as given
 _STICK = ("hold_home", "done")  # stick-slip aware integral
 
 
@@ -337,7 +336,7 @@ class Homing:
     ``reason`` says why at ``failed``. ``start()`` (re)starts from wherever the arm is.
     """
 
-    def __init__(self, config: HomingConfig | None = None, Ts: float = 1e-3):
+    def __init__(self, config: HomingConfig | None = None, Ts: float = Ts):
         self.cfg = config if config is not None else HomingConfig()
         self.cfg.validate()
         self.Ts = float(Ts)

@@ -46,7 +46,6 @@ exit as ``finished at sample N: {json}``; its rejection fields: ``"rejected":
 """
 from __future__ import annotations
 
-import bisect
 import json
 import math
 import sys
@@ -64,6 +63,7 @@ from rrr_common.msgs import (ArrayPacker, CommandPacker, MessageError, stamp_to_
 from rrr_common.node import publisher, report_exit, run, subscription
 from rrr_common.raw import RawArray, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, length, one_of
+from rrr_common.protocol import OWNER_HOMING, OWNER_NONE, ProtocolError, Schedule, Ts
 from rrr_common.samples import REJECT, RESYNCED, SampleGate
 
 from rrr_control.estimator import EstimatorError, JointKalman
@@ -71,8 +71,6 @@ from rrr_control.homing import (DESCRIPTIONS, LOADS, PHASE_INDEX, PHASES,
                                 Homing, HomingConfig, HomingError, handover_pending)
 
 NAME = "homing_node"
-OWNER_NONE, OWNER_HOMING, OWNER_CONTROLLER = 0, 1, 2
-OWNERS = (OWNER_NONE, OWNER_HOMING, OWNER_CONTROLLER)
 SCHEDULE_DEPTH = 16   # reader history of /schedule (a late joiner gets what the writer keeps)
 TAU_WRITER_DEPTH = 2000  # writer history of /tau (as controller_node's)
 PAIR_BUFFER = 64      # samples an input waits for its partner on the other topic
@@ -128,16 +126,15 @@ class HomingNode(Node):
         if problem:  # the limit must protect the motors: never silently above them
             raise ParameterError("tau_max", problem)
         try:
-            self.kf = JointKalman(T.Ts, cfg.resolution, p.accel_std, delay=2, use_input=False)
+            self.kf = JointKalman(Ts, cfg.resolution, p.accel_std, delay=2, use_input=False)
         except EstimatorError as ex:
             raise ParameterError("accel_std", str(ex)) from None
-        self.homing = Homing(cfg, Ts=T.Ts)
+        self.homing = Homing(cfg, Ts=Ts)
         self.cfg = cfg
         self.log = self.get_logger()
 
-        # schedule: sorted k_from with owners (ties: the later entry wins)
-        self.sched_k: list[int] = [0]
-        self.sched_owner: list[int] = [OWNER_HOMING if p.own_at_start else OWNER_NONE]
+        # the implicit first entry [0, homing] (own_at_start) or [0, none]
+        self.schedule = Schedule([(0, OWNER_HOMING if p.own_at_start else OWNER_NONE)])
         self.owning = False
         self.k_last = -1                       # last sample processed
         self.k_answered = -1                   # last sample /tau was published for
@@ -206,8 +203,7 @@ class HomingNode(Node):
             self.log.error(text)
 
     def owner(self, k: int) -> int:
-        i = bisect.bisect_right(self.sched_k, k) - 1
-        return self.sched_owner[i] if i >= 0 else OWNER_NONE
+        return self.schedule.owner(k)
 
     # --- subscriptions -------------------------------------------------------------------
     def _on_joint_states(self, raw: bytes) -> None:
@@ -297,21 +293,20 @@ class HomingNode(Node):
     def _on_schedule(self, msg) -> None:
         try:
             k_from, v = unpack_array(msg, T.SCHEDULE, name=self.n_sched)
-            owner = v[0]
-            if owner not in OWNERS:
-                raise MessageError(self.n_sched, "data[1] (owner)", f"= {owner!r} is not one "
-                                   f"of {list(OWNERS)} (none, homing, controller)", k=k_from)
+            try:
+                self.schedule.add(k_from, v[0])
+            except ProtocolError as ex:
+                raise MessageError(self.n_sched, "data[1] (owner)",
+                                   str(ex).removeprefix("owner "), k=k_from) from None
         except MessageError as ex:
             self.sched_rejected += 1
             self._error(self.n_sched, f"rejected {ex}; schedule unchanged")
             return
-        owner = int(owner)
-        i = bisect.bisect_right(self.sched_k, k_from)
-        self.sched_k.insert(i, k_from)
-        self.sched_owner.insert(i, owner)
+        owner = int(v[0])
         self.log.info(f"schedule: from sample {k_from} owner {owner}")
         k = self.k_last
-        if k_from < k or (k_from == k and self.k_answered == k):
+        # late (Schedule.late): homing answers a sample it now owns at once (below)
+        if Schedule.late(k_from, owner, k, self.k_answered == k, OWNER_HOMING, revisits=True):
             self.n["late_schedule"] += 1
             self._error("late_schedule", f"{self.n_sched}: entry [k_from {k_from}, owner "
                         f"{owner}] arrived at sample {k}, after its k_from (a fault); it "
@@ -319,12 +314,9 @@ class HomingNode(Node):
         elif k_from == k and k >= 0 and owner == OWNER_HOMING:
             self._sample(k, self.last_q, self.last_v)  # the plant waits for it: answer now
         if self.deferred_k >= 0 and not handover_pending(self.deferred_k, self.trial_k0,
-                                                         self.sched_k):
+                                                         self.schedule):
             self._answer_deferred()  # the runner's entry for the trial came
-        # forget entries that no future sample can select
-        j = bisect.bisect_right(self.sched_k, max(self.k_last, 0)) - 1
-        if j > 0:
-            del self.sched_k[:j], self.sched_owner[:j]
+        self.schedule.prune(max(self.k_last, 0))  # entries no future sample can select
 
     def _on_trial(self, msg) -> None:
         """/trial [trial_id, k0, n, feedback]: only k0 matters here (the hand-over)."""
@@ -418,7 +410,7 @@ class HomingNode(Node):
                 self.tau = h.step(k, q, self.kf.qd, self.sensor, self.z_pulse, self.z_latch)
             if self.p.hold_pace > 0.0 and h.phase == "done":
                 if self.trial_k0 != self.gave_up_k0 and handover_pending(
-                        k, self.trial_k0, self.sched_k):
+                        k, self.trial_k0, self.schedule):
                     # the plant waits for this answer until the runner's entry comes
                     # (_on_schedule) or handover_timeout passes (_on_handover_timer)
                     self.deferred_k, self.t_deferred = k, time.monotonic()

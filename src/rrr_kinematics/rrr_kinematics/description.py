@@ -12,8 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-
-LOAD_CASES = ("no_rod", "rod", "rod_payload")
+from rrr_common.protocol import JOINT_NAMES, LOAD_CASES
 
 
 class DescriptionError(ValueError):
@@ -147,7 +146,7 @@ def load_description(path: str | Path | None = None, load: str | None = None) ->
         alpha=_vec(dh, "alpha", src + ": dh"),
         a=_vec(dh, "a", src + ": dh"),
         d=_vec(dh, "d", src + ": dh"),
-        joints=tuple(doc.get("joints", ["joint1", "joint2", "joint3"])),
+        joints=tuple(doc.get("joints", list(JOINT_NAMES))),
         tau_max=_vec(doc, "tau_max", src),
         home=_vec(doc, "home", src),
         f_c=_vec(fr, "f_c", src + ": friction"),

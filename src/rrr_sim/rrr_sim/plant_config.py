@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 import yaml
+from rrr_common.protocol import LOAD_CASES, Ts
 from rrr_kinematics.description import read_yaml
 
-LOAD_CASES = ("no_rod", "rod", "rod_payload")
 EFFECTS = ("gravity", "friction", "stribeck", "flexibility", "delay", "quantisation",
            "random_start", "saturation", "disturbance", "tip_sensor")
 
@@ -100,7 +100,7 @@ def _vec3(lo=None, lo_open=False, nullable=False):
 
 
 SCHEMA: dict[str, Any] = {
-    "Ts": _float(0.0, lo_open=True, hi=1.0),
+    "Ts": _float(Ts, lo_open=False, hi=Ts),  # the graph's sample time (rrr_common.protocol)
     "robot": {"description": _path_or_null, "load": _choice(*LOAD_CASES, nullable=True)},
     "effects": {name: _bool for name in EFFECTS},
     "integration": {"method": _choice("rk4", "heun"), "substeps": _int(1)},

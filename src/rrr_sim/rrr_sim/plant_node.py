@@ -41,8 +41,9 @@ from rrr_common.msgs import MessageError, unpack_command
 from rrr_common.node import publisher, run, wait_acked
 from rrr_common.raw import RawArray, RawClock, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
+from rrr_common.protocol import LOAD_CASES
 from rrr_sim.plant import Plant, PlantConfig, PlantConfigError
-from rrr_sim.plant_config import EFFECTS, LOAD_CASES
+from rrr_sim.plant_config import EFFECTS
 
 NAME = "plant_node"
 START_REPUBLISH = 0.1  # [s] wall: sample 0 is republished this often until a command comes

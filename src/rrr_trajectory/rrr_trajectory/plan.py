@@ -38,6 +38,7 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from rrr_common.protocol import Ts
 from rrr_kinematics.description import read_yaml
 from rrr_kinematics import (KinematicsError, Margins, default_kinematics, forward, inverse,
                             tip_to_joint)
@@ -48,7 +49,6 @@ from .checks import vec3 as _vec3
 from .profiles import JointMove, Line
 from .writing import Writing
 
-Ts = 1e-3
 TWO_PI = 2.0 * math.pi
 PATH_TYPES = ("circle", "writing")
 ELBOWS = ("down", "up")

@@ -42,11 +42,11 @@ from typing import NamedTuple
 
 import numpy as np
 
+from rrr_common.protocol import Ts
 from rrr_common.samples import SampleError, SampleWindow
 
 from .errors import TrajectoryError
 
-Ts = 1e-3
 P_ROW = 11   # [k, x, y, z, xd, yd, zd, xdd, ydd, zdd, ik]
 Q_ROW = 10   # [k, q1, q2, q3, qd1, qd2, qd3, qdd1, qdd2, qdd3]
 

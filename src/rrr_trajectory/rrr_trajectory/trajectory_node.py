@@ -108,12 +108,7 @@ WRITER_MARGIN = 1000  # writer history = lead + this: a reader may lag that far 
 FRESH_TIMEOUT = 0.5   # [s] the k0 check waits this long for a pacing message newer than the
                       # /trial, then uses the latest (a lock-step plant may be waiting)
 
-# /p_r with its trailing ik flag (docs/architecture.md); kept here should topics.py lose it
-P_R = T.P_R if T.P_R.fields[-1:] == ("ik",) else dataclasses.replace(
-    T.P_R, fields=T.P_R.fields + ("ik",))
-TRIAL_STATUS = getattr(T, "TRIAL_STATUS", None) or T.Topic(
-    "/trial/status", String, T.PLANT_STATUS.qos,
-    description="JSON: trial accepted/refused by trajectory_node")
+P_R, TRIAL_STATUS = T.P_R, T.TRIAL_STATUS  # (rrr_common.topics: their one home)
 
 NODE_PARAMS = (
     Param("lead", 200, "publish /p_r and /q_r at most this many samples ahead of the "
