@@ -11,6 +11,7 @@ CONSOLE_SCRIPTS = [
     "rrr-offline = rrr_bringup.offline:main",
     "rrr-bringup = rrr_bringup.bringup:main",
     "rrr-trial = rrr_bringup.trial:main",
+    "rrr-hinf-design = rrr_bringup.hinf_design:main",
 ]
 
 setup(

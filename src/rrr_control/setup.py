@@ -8,7 +8,6 @@ PACKAGE = "rrr_control"
 # Console scripts: each is a node/tool, found by `ros2 run rrr_control <name>` on a ROS install.
 CONSOLE_SCRIPTS = [
     "homing_node = rrr_control.homing_node:main",
-    "rrr-hinf-design = rrr_control.hinf_design:main",
     "controller_node = rrr_control.controller_node:main",
 ]
 

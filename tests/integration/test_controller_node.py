@@ -226,7 +226,7 @@ def offline_errors(refs: np.ndarray, n: int, feedback: int = 0) -> np.ndarray:
     from rrr_control.computed_torque import ComputedTorque
     from rrr_control.estimator import JointKalman
     from rrr_control.feedback import PD, DiscreteSISO
-    from rrr_control.hinf import load_controllers
+    from rrr_control.hinf.config import load_controllers
     from rrr_kinematics.regressor import BaseRegressor
     from rrr_sim.plant import Plant, PlantConfig
     desc = load_description()

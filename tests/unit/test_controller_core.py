@@ -458,7 +458,7 @@ def _plant_loop(reg, feedback: int, seed: int = 0):
     est = JointKalman(Ts, 1e-5, 10.0, delay=2)
     feedbacks = {0: PD()}
     if feedback == 1:
-        from rrr_control.hinf import load_controllers
+        from rrr_control.hinf.config import load_controllers
         feedbacks[1] = DiscreteSISO(load_controllers())
     ct = ComputedTorque(reg, reg.base_params(), feedbacks[feedback], est, DESC.tau_max)
     core = ControllerCore(ct, feedbacks, feedback)

@@ -5,7 +5,13 @@ import warnings
 import numpy as np
 import pytest
 
-from rrr_control import hinf, hinf_design
+import rrr_control.hinf.compare
+import rrr_control.hinf.config
+import rrr_control.hinf.metrics
+import rrr_control.hinf.model
+import rrr_control.hinf.synthesis
+from rrr_bringup import hinf_design, hinf_plant_check
+from rrr_control import hinf
 from rrr_control.feedback import DiscreteSISO
 
 ct = pytest.importorskip("control")
@@ -14,22 +20,22 @@ from rrr_common.protocol import Ts  # noqa: E402
 
 @pytest.fixture(scope="module")
 def stored():
-    return hinf.load_controllers()
+    return hinf.config.load_controllers()
 
 
 @pytest.fixture(scope="module")
 def results():
-    return hinf.load_results()
+    return hinf.config.load_results()
 
 
 @pytest.fixture(scope="module")
 def settings():
-    return hinf.load_settings()
+    return hinf.config.load_settings()
 
 
 @pytest.fixture(scope="module")
 def designs(settings):
-    return {j: hinf.synthesize(j, settings[j][1], settings[j][0]) for j in hinf.JOINTS}
+    return {j: hinf.synthesis.synthesize(j, settings[j][1], settings[j][0]) for j in hinf.JOINTS}
 
 
 def _ss(ctl):
@@ -65,7 +71,7 @@ def _simulate_double_integrator(ctl, n, r=0.0, d=0.0, delay=2, sign=1.0):
 
 def test_discrete_plant_delay_convention():
     # impulse of w at k = 0 first shows in q at k = 3 (two samples of delay + ZOH)
-    Pd = hinf.discrete_plant(2)
+    Pd = hinf.model.discrete_plant(2)
     _, y = ct.impulse_response(Pd, T=np.arange(8) * Ts)
     y = np.asarray(y).reshape(-1) * Ts  # impulse_response scales discrete impulses by 1/Ts
     assert np.all(np.abs(y[:3]) < 1e-15)
@@ -74,8 +80,8 @@ def test_discrete_plant_delay_convention():
 
 
 def test_joint1_flexibility_resonance_and_antiresonance():
-    m = hinf.default_settings()[1][0]
-    P = hinf._flex_tf(m.flex_hz, m.flex_ratio, m.flex_zeta)
+    m = hinf.model.default_settings()[1][0]
+    P = hinf.model._flex_tf(m.flex_hz, m.flex_ratio, m.flex_zeta)
     fp = np.abs(P.poles()) / (2 * np.pi)
     fz = np.abs(P.zeros()) / (2 * np.pi)
     assert fp == pytest.approx([m.flex_hz] * 2, rel=1e-9)
@@ -88,28 +94,28 @@ def test_joint1_flexibility_resonance_and_antiresonance():
 def test_pole_shift_does_not_change_frf_above_0p1hz(joint):
     f = np.logspace(-1, np.log10(500), 400)
     s = 2j * np.pi * f
-    P0 = hinf.design_model(joint, shift=0.0)(s)
-    P1 = hinf.design_model(joint)(s)
+    P0 = hinf.model.design_model(joint, shift=0.0)(s)
+    P1 = hinf.model.design_model(joint)(s)
     rel = np.abs(P1 / P0 - 1)
     assert np.max(rel) < 0.01
     assert np.max(rel[f >= 1.0]) < 1e-3
     # and it is a shift: the design model has no poles on the imaginary axis
-    assert np.max(hinf.design_model(joint).poles().real) < 0
+    assert np.max(hinf.model.design_model(joint).poles().real) < 0
 
 
 def test_plain_mixsyn_needs_the_shift():
     # SPEC §7: mixsyn on the pure double integrator fails (imaginary-axis poles)
-    m, w = hinf.default_settings()[2]
+    m, w = hinf.model.default_settings()[2]
     plain = dataclasses.replace(w, wd=0.0, gamma_rel=1.0)
     with pytest.raises(hinf.HinfError, match="joint 2"):
-        hinf.synthesize(2, plain, dataclasses.replace(m, pole_shift=0.0))
+        hinf.synthesis.synthesize(2, plain, dataclasses.replace(m, pole_shift=0.0))
 
 
 def test_plain_mixsyn_cancels_the_plant_poles_input_disturbance_channel_does_not():
-    m, w = hinf.default_settings()[2]
+    m, w = hinf.model.default_settings()[2]
     eps = m.pole_shift
-    plain = hinf.synthesize(2, dataclasses.replace(w, wd=0.0, gamma_rel=1.0), m)
-    ours = hinf.synthesize(2, w, m)
+    plain = hinf.synthesis.synthesize(2, dataclasses.replace(w, wd=0.0, gamma_rel=1.0), m)
+    ours = hinf.synthesis.synthesize(2, w, m)
     # plain S/KS/T: controller zeros sit on the plant poles at -eps ...
     assert np.min(np.abs(plain.K_full.zeros() + eps)) < 5 * eps
     # ... so the closed loop keeps a mode of time constant ~1/eps (or drifts unstable)
@@ -124,8 +130,8 @@ def test_plain_mixsyn_cancels_the_plant_poles_input_disturbance_channel_does_not
 @pytest.mark.parametrize("joint", hinf.JOINTS)
 def test_stored_controller_stabilises_discrete_loop(stored, joint):
     Kd = _ss(stored[joint - 1])
-    plants = [hinf.discrete_plant(joint)]
-    plants += [hinf.discrete_plant(joint, **kw) for kw in hinf.family(joint)]
+    plants = [hinf.model.discrete_plant(joint)]
+    plants += [hinf.model.discrete_plant(joint, **kw) for kw in hinf.model.family(joint)]
     for Pd in plants:
         cl = ct.feedback(Pd * Kd, 1)  # negative feedback, w = K e
         assert np.max(np.abs(cl.poles())) < 1.0
@@ -143,7 +149,7 @@ BOUNDS = {1: (15.0, 35.0, 0.55, (3.0, 5.0)), 2: (15.0, 40.0, 0.6, (7.0, 10.0)),
 @pytest.mark.parametrize("joint", hinf.JOINTS)
 def test_stored_controller_margins(stored, joint):
     gm, pm, mm, (f_lo, f_hi) = BOUNDS[joint]
-    m, robust = hinf.analyse(joint, _ss(stored[joint - 1]))
+    m, robust = hinf.metrics.analyse(joint, _ss(stored[joint - 1]))
     assert m["stable"]
     assert m["gm_db"] >= gm
     assert m["pm_deg"] >= pm
@@ -163,8 +169,8 @@ def test_stored_controller_margins(stored, joint):
 
 def test_hinf_is_more_robust_than_pd_on_joint1(stored):
     # the source's PD on the same joint-1 family: barely stable; the H-inf controller is not
-    _, pd_worst = hinf.analyse(1, hinf.pd_controller())
-    _, hinf_worst = hinf.analyse(1, _ss(stored[0]))
+    _, pd_worst = hinf.metrics.analyse(1, hinf.metrics.pd_controller())
+    _, hinf_worst = hinf.metrics.analyse(1, _ss(stored[0]))
     assert pd_worst["modulus_margin"] < 0.2
     assert hinf_worst["modulus_margin"] > 2.5 * pd_worst["modulus_margin"]
 
@@ -173,9 +179,9 @@ def test_stored_results_match_stored_matrices(stored):
     # the result block of hinf.yaml describes the stored controller (not a stale one)
     import yaml
 
-    data = yaml.safe_load(hinf.default_config_path().read_text())
+    data = yaml.safe_load(hinf.config.default_config_path().read_text())
     for j in hinf.JOINTS:
-        m, _ = hinf.analyse(j, _ss(stored[j - 1]))
+        m, _ = hinf.metrics.analyse(j, _ss(stored[j - 1]))
         res = data[f"joint{j}"]["result"]
         assert res["order"] == stored[j - 1][0].shape[0]
         assert res["pm_deg"] == pytest.approx(m["pm_deg"], abs=0.05)
@@ -187,10 +193,10 @@ def test_stored_results_match_stored_matrices(stored):
 @pytest.mark.parametrize("joint", hinf.JOINTS)
 def test_rederive_reproduces_stored_design(stored, results, designs, joint):
     # the properties a user relies on (order, gamma, stability, crossover, margins nominal
-    # and worst case, closed-loop S/T), within hinf.CHECK_TOLERANCES (their comment gives
+    # and worst case, closed-loop S/T), within hinf.compare.CHECK_TOLERANCES (their comment gives
     # the spread measured over BLAS kernels) - not the realisation or the controller's FRF
     d = designs[joint]
-    items = hinf.compare_design(d, stored[joint - 1], results[joint])
+    items = hinf.compare.compare_design(d, stored[joint - 1], results[joint])
     assert {"order", "gamma", "gamma_opt", "fc_hz", "pm_deg", "gm_db", "modulus_margin"} <= {
         it.name for it in items}
     assert any(it.name.startswith("closed-loop S/T") for it in items)
@@ -199,15 +205,15 @@ def test_rederive_reproduces_stored_design(stored, results, designs, joint):
     assert not bad, f"joint {joint}: " + "; ".join(bad)
     assert d.gamma >= d.gamma_opt
     # the central controller's bound holds up to the round-off slack of its low-frequency part
-    assert d.gamma_achieved <= d.gamma * (1 + hinf._NORM_SLACK)
+    assert d.gamma_achieved <= d.gamma * (1 + hinf.synthesis._NORM_SLACK)
 
 
 def _generalized_plant(joint, settings):
     model, weights = settings[joint]
-    G = hinf.design_model(joint, model, flexible=model.synth_flex)
+    G = hinf.model.design_model(joint, model, flexible=model.synth_flex)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return hinf.generalized_plant(G, *hinf.make_weights(weights), weights.wd)
+        return hinf.model.generalized_plant(G, *hinf.model.make_weights(weights), weights.wd)
 
 
 @pytest.mark.parametrize("joint", [1, 2])
@@ -218,11 +224,11 @@ def test_admissibility_is_monotone_around_gamma_opt(designs, settings, joint):
     P = _generalized_plant(joint, settings)
     g_opt = designs[joint].gamma_opt
     for x in (-3e-2, -1e-2, -1e-3, -1e-4):
-        assert hinf._central(P, g_opt * (1 + x), 1, 1) is None, x
+        assert hinf.synthesis._central(P, g_opt * (1 + x), 1, 1) is None, x
     for x in np.geomspace(1e-5, 0.1, 25):
-        res = hinf._central(P, g_opt * (1 + x), 1, 1)
+        res = hinf.synthesis._central(P, g_opt * (1 + x), 1, 1)
         assert res is not None, x
-        assert res[1] < g_opt * (1 + x) * (1 + hinf._NORM_SLACK)
+        assert res[1] < g_opt * (1 + x) * (1 + hinf.synthesis._NORM_SLACK)
 
 
 @pytest.mark.parametrize("joint", hinf.JOINTS)
@@ -243,25 +249,25 @@ def test_check_flags_a_small_design_change(stored, results, designs, settings):
     # the tolerances are tight enough to see a material change: gamma 0.05 % higher, or
     # a loop gain 1 % higher, is flagged by several properties
     m, w = settings[2]
-    d = hinf.synthesize(2, dataclasses.replace(w, gamma_rel=w.gamma_rel * 1.0005), m)
-    bad = {it.name for it in hinf.compare_design(d, stored[1], results[2]) if not it.ok}
+    d = hinf.synthesis.synthesize(2, dataclasses.replace(w, gamma_rel=w.gamma_rel * 1.0005), m)
+    bad = {it.name for it in hinf.compare.compare_design(d, stored[1], results[2]) if not it.ok}
     assert {"gamma", "pm_deg"} <= bad and any(n.startswith("closed-loop S/T") for n in bad)
     for j in (1, 2):
         A, B, C, D = stored[j - 1]
         louder = (A, B, 1.01 * C, 1.01 * D)
-        bad = {it.name for it in hinf.compare_design(designs[j], louder, results[j]) if not it.ok}
+        bad = {it.name for it in hinf.compare.compare_design(designs[j], louder, results[j]) if not it.ok}
         assert "gm_db" in bad and any(n.startswith("closed-loop S/T") for n in bad), (j, bad)
     # and the same design passes (the test of the comparison itself)
-    assert all(it.ok for it in hinf.compare_design(designs[2], stored[1], results[2]))
+    assert all(it.ok for it in hinf.compare.compare_design(designs[2], stored[1], results[2]))
 
 
 @pytest.mark.parametrize("joint", hinf.JOINTS)
 def test_reduction_keeps_the_frequency_response(designs, joint):
     d = designs[joint]
     full = ct.c2d(d.K_full, Ts, "tustin")
-    f = hinf.freq_grid(500)
-    ref = hinf.dfreq(full, f)
-    assert np.max(np.abs(hinf.dfreq(d.discrete(), f) - ref) / np.abs(ref)) < d.weights.reduce_tol
+    f = hinf.metrics.freq_grid(500)
+    ref = hinf.metrics.dfreq(full, f)
+    assert np.max(np.abs(hinf.metrics.dfreq(d.discrete(), f) - ref) / np.abs(ref)) < d.weights.reduce_tol
     assert d.order <= d.order_full
 
 
@@ -269,7 +275,7 @@ def test_reduction_keeps_the_frequency_response(designs, joint):
 def test_continuous_sign_convention(designs, joint):
     # mixsyn/augw convention: measurement e = r - y, u = K e -> negative feedback of P K
     d = designs[joint]
-    P = hinf.design_model(joint, d.model, flexible=d.model.synth_flex)
+    P = hinf.model.design_model(joint, d.model, flexible=d.model.synth_flex)
     assert np.max(ct.feedback(P * d.K_full, 1).poles().real) < 0
     assert np.max(ct.feedback(P * d.K_full, -1).poles().real) > 0
 
@@ -279,14 +285,14 @@ def test_continuous_sign_convention(designs, joint):
 def test_joint1_design_model_is_the_plant_linearisation_at_the_reference_posture():
     # rrr_sim's column mode at reference_q (0, 0, 90 deg), w -> q1 = (G Dbar)_11
     f = np.array([1.0, 5.0, 10.0, 13.0, 20.0, 26.0, 28.0, 30.0, 40.0, 100.0])
-    P = hinf.plant_frf(1, (0.0, 90.0), f)
-    M = hinf.design_model(1, shift=0.0, delay=False)(2j * np.pi * f)
+    P = hinf_plant_check.plant_frf(1, (0.0, 90.0), f)
+    M = hinf.model.design_model(1, shift=0.0, delay=False)(2j * np.pi * f)
     assert np.max(np.abs(P / M - 1)) < 0.01
 
 
 @pytest.mark.parametrize("case", [{}, {"gain": 2.0}, {"gain": 0.5}, {"extra_delay": 1}])
 def test_stored_controllers_stabilise_the_linearised_arm_at_every_posture(stored, case):
-    r = hinf.plant_check(stored, **case)
+    r = hinf_plant_check.plant_check(stored, **case)
     assert r["n"] == 576
     assert r["unstable"] == 0 and r["rho"] < 1.0
 
@@ -294,11 +300,11 @@ def test_stored_controllers_stabilise_the_linearised_arm_at_every_posture(stored
 def test_plant_check_finds_the_pd_unstable_postures():
     # the check can fail: the source PD destabilises the torsion mode with the upper arm
     # vertical and the elbow stretched or folded
-    pd = hinf.pd_controller()
+    pd = hinf.metrics.pd_controller()
     ctl = (pd.A, pd.B.ravel(), pd.C.ravel(), float(pd.D.item()))
-    r = hinf.plant_check([ctl] * 3)
+    r = hinf_plant_check.plant_check([ctl] * 3)
     assert r["unstable"] > 0 and r["posture_deg"][0] in (90, 270)
-    assert hinf.plant_check([ctl] * 3, extra_delay=1)["unstable"] > 100
+    assert hinf_plant_check.plant_check([ctl] * 3, extra_delay=1)["unstable"] > 100
 
 
 # ----------------------------------------------------------------------------- time domain
@@ -329,8 +335,8 @@ def test_step_on_flexible_joint1_family(stored):
     # the torsion mode does not ring: step through the discrete plant of every posture
     Kd = _ss(stored[0])
     t = np.arange(4000) * Ts
-    for kw in [{}] + hinf.family(1):
-        T = ct.feedback(hinf.discrete_plant(1, **kw) * Kd, 1)
+    for kw in [{}] + hinf.model.family(1):
+        T = ct.feedback(hinf.model.discrete_plant(1, **kw) * Kd, 1)
         _, y = ct.step_response(T, T=t)
         y = np.asarray(y).reshape(-1)
         assert abs(y[-1] - 1) < 1e-3
@@ -361,7 +367,7 @@ def test_load_controllers_default_is_the_packaged_file(stored):
 
 
 def test_load_controllers_minimal_valid_file(tmp_path):
-    ctl = hinf.load_controllers(_write(tmp_path, _cfg()))
+    ctl = hinf.config.load_controllers(_write(tmp_path, _cfg()))
     assert ctl[1][0].shape == (1, 1)
 
 
@@ -382,7 +388,7 @@ def test_load_controllers_minimal_valid_file(tmp_path):
 def test_bad_config_raises_clear_error(tmp_path, text, words):
     path = _write(tmp_path, text)
     with pytest.raises(hinf.HinfError) as info:
-        hinf.load_controllers(path)
+        hinf.config.load_controllers(path)
     msg = str(info.value)
     assert str(path) in msg
     for w in words:
@@ -392,20 +398,20 @@ def test_bad_config_raises_clear_error(tmp_path, text, words):
 
 def test_missing_config_file(tmp_path):
     with pytest.raises(hinf.HinfError, match="cannot read"):
-        hinf.load_controllers(tmp_path / "nope.yaml")
+        hinf.config.load_controllers(tmp_path / "nope.yaml")
 
 
 def test_bad_settings_name_the_key(tmp_path):
     path = _write(tmp_path, "Ts: 0.001\njoint3: {weights: {fb_hz: -1}}\n")
     with pytest.raises(hinf.HinfError, match=r"joint3\.weights\.fb_hz must be > 0"):
-        hinf.load_settings(path)
+        hinf.config.load_settings(path)
     path = _write(tmp_path, "Ts: 0.001\njoint1: {model: {flexx: 1}}\n")
     with pytest.raises(hinf.HinfError, match=r"joint1\.model\.flexx is not a known key"):
-        hinf.load_settings(path)
+        hinf.config.load_settings(path)
     # a partial settings file takes the defaults for everything else
     path = _write(tmp_path, "Ts: 0.001\njoint2: {weights: {fb_hz: 4.0}}\n")
-    s = hinf.load_settings(path)
-    assert s[2][1].fb_hz == 4.0 and s[3] == hinf.default_settings()[3]
+    s = hinf.config.load_settings(path)
+    assert s[2][1].fb_hz == 4.0 and s[3] == hinf.model.default_settings()[3]
 
 
 # ----------------------------------------------------------------------------- the command
@@ -415,9 +421,9 @@ def test_cli_writes_a_loadable_config(tmp_path, designs, capsys):
     assert hinf_design.main(["--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "gamma" in text and "PM[deg]" in text and "worst of 15 postures" in text
-    fresh, fresh_results = hinf.load_controllers(out), hinf.load_results(out)
+    fresh, fresh_results = hinf.config.load_controllers(out), hinf.config.load_results(out)
     for j in hinf.JOINTS:  # the written design is the synthesised one (and so the stored one)
-        items = hinf.compare_design(designs[j], fresh[j - 1], fresh_results[j])
+        items = hinf.compare.compare_design(designs[j], fresh[j - 1], fresh_results[j])
         assert all(it.ok for it in items), [str(it) for it in items if not it.ok]
         assert fresh_results[j]["order"] == fresh[j - 1][0].shape[0]
     # --check against the file just written: matches, says so per joint
@@ -431,7 +437,7 @@ def test_cli_writes_a_loadable_config(tmp_path, designs, capsys):
 def test_cli_check_detects_a_changed_controller(tmp_path, capsys):
     import yaml
 
-    data = yaml.safe_load(hinf.default_config_path().read_text())
+    data = yaml.safe_load(hinf.config.default_config_path().read_text())
     data["joint3"]["controller"]["D"] *= 1.1
     path = tmp_path / "changed.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -466,3 +472,22 @@ def test_cli_bad_config_exit_2(tmp_path, capsys):
     path = _write(tmp_path, "Ts: 0.001\njoint2: {weights: {kmax: zero}}\n")
     assert hinf_design.main(["--config", str(path)]) == 2
     assert "joint2.weights.kmax" in capsys.readouterr().err
+
+
+def test_rrr_control_does_not_import_rrr_sim():
+    """The plant check (rrr_sim) lives with the tools (rrr_bringup.hinf_plant_check):
+    rrr_control's modules import no rrr_sim, at the top or inside a function."""
+    import ast
+    from pathlib import Path
+
+    import rrr_control
+    root = Path(rrr_control.__file__).parent
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            mods = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                    [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            found += [f"{path.name}:{node.lineno} {m}" for m in mods
+                      if m.split(".")[0] == "rrr_sim"]
+    assert root.name == "rrr_control" and (root / "hinf" / "config.py").exists()
+    assert not found, found

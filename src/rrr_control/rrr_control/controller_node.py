@@ -117,7 +117,7 @@ PARAMS = (
           _vec3(">= 0", lambda x: x >= 0)),
     Param("kd", [2.0 * math.sqrt(1000.0)] * 3, "PD derivative gains per joint [1/s]",
           _vec3(">= 0", lambda x: x >= 0)),
-    Param("hinf_config", "", "H-inf controllers YAML for rrr_control.hinf.load_controllers "
+    Param("hinf_config", "", "H-inf controllers YAML for rrr_control.hinf.config.load_controllers "
           "('' = the packaged rrr_control/config/hinf.yaml)"),
     Param("model_params", "", "base-parameter YAML (computed_torque.load_model_params; "
           "'' = robot.yaml's physical values for `load`)"),
@@ -144,9 +144,9 @@ PARAMS = (
 
 
 def _load_hinf(path: str):
-    from rrr_control import hinf  # imported here: the design module pulls in python-control
+    from rrr_control.hinf.config import load_controllers
     try:
-        ctrls = hinf.load_controllers(path or None)
+        ctrls = load_controllers(path or None)
         return DiscreteSISO(ctrls)
     except (ValueError, OSError, KeyError, TypeError) as ex:
         raise ParameterError("hinf_config", f"= {path!r}: {ex}") from None

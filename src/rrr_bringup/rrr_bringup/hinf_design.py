@@ -4,13 +4,13 @@
 
 Reads the design settings (model, weights) per joint from ``--config`` (default: the
 packaged config/hinf.yaml; joints or keys it lacks take the defaults of
-:func:`rrr_control.hinf.default_settings`), synthesises, prints per joint the order, γ
+:func:`rrr_control.hinf.model.default_settings`), synthesises, prints per joint the order, γ
 and the margins of the discrete loop with the two-sample delay (and the source's PD on
 the same loops for comparison), and writes the YAML to ``--out`` (default
 out/hinf.yaml) or, with ``--write-config``, over the packaged file. ``--check`` writes
 nothing and compares the re-derived design with the one stored in the config, by the
-properties a user relies on (:func:`rrr_control.hinf.compare_design`: order, γ, stability,
-crossover, margins, closed-loop S/T, within :data:`rrr_control.hinf.CHECK_TOLERANCES`),
+properties a user relies on (:func:`rrr_control.hinf.compare.compare_design`: order, γ, stability,
+crossover, margins, closed-loop S/T, within :data:`rrr_control.hinf.compare.CHECK_TOLERANCES`),
 and runs the MIMO check below on the stored controllers too. The controllers' matrices
 and FRFs are not compared: round-off of another machine changes them without changing
 the loop.
@@ -30,6 +30,14 @@ import math
 import sys
 import time
 from pathlib import Path
+
+from rrr_bringup.hinf_plant_check import plant_check
+from rrr_control.hinf import JOINTS, HinfError
+from rrr_control.hinf.compare import compare_design
+from rrr_control.hinf.config import (default_config_path, load_controllers, load_results,
+                                     load_settings, write_config)
+from rrr_control.hinf.metrics import analyse, pd_controller
+from rrr_control.hinf.synthesis import check_design, synthesize
 
 
 def _fmt(v, spec):
@@ -72,47 +80,40 @@ def format_table(designs, pd_rows=None) -> str:
     return "\n".join(lines)
 
 
-#: perturbations of the MIMO plant check: (label, kwargs of hinf.plant_check)
+#: perturbations of the MIMO plant check: (label, kwargs of hinf_plant_check.plant_check)
 PLANT_CASES = (("nominal", {}), ("gain x2", {"gain": 2.0}), ("gain x0.5", {"gain": 0.5}),
                ("+1 sample", {"extra_delay": 1}), ("+2 samples", {"extra_delay": 2}))
 
 
 def plant_check_report(controllers) -> tuple[str, int | None]:
-    """(text, unstable postures of the nominal case or None if skipped): the MIMO loop on
+    """(text, unstable postures of the nominal case): the MIMO loop on
     rrr_sim's linearised arm, H∞ vs the source PD."""
-    from rrr_control import hinf
-
-    pd = hinf.pd_controller()
+    pd = pd_controller()
     pd_ctl = (pd.A, pd.B.ravel(), pd.C.ravel(), float(pd.D.item()))
-    try:
-        rows, nominal_bad = [], None
-        for label, kw in PLANT_CASES:
-            h = hinf.plant_check(controllers, **kw)
-            p = hinf.plant_check([pd_ctl] * 3, **kw)
-            if not kw:
-                nominal_bad = h["unstable"]
-            rows.append(f"  {label:<11} H-inf {h['unstable']:>3}/{h['n']} unstable (worst radius "
-                        f"{h['rho']:.4f} at {h['posture_deg']})   PD {p['unstable']:>3}/{p['n']} "
-                        f"(worst {p['rho']:.4f} at {p['posture_deg']})")
-    except hinf.HinfError as exc:
-        return f"MIMO plant check skipped: {exc}", None
+    rows, nominal_bad = [], None
+    for label, kw in PLANT_CASES:
+        h = plant_check(controllers, **kw)
+        p = plant_check([pd_ctl] * 3, **kw)
+        if not kw:
+            nominal_bad = h["unstable"]
+        rows.append(f"  {label:<11} H-inf {h['unstable']:>3}/{h['n']} unstable (worst radius "
+                    f"{h['rho']:.4f} at {h['posture_deg']})   PD {p['unstable']:>3}/{p['n']} "
+                    f"(worst {p['rho']:.4f} at {p['posture_deg']})")
     return ("MIMO check on rrr_sim's linearised arm (torsion mode, couplings; tau = Dbar w; "
             "postures (0, q2, q3) [deg], 15 deg grid):\n" + "\n".join(rows)), nominal_bad
 
 
 def _check(prog: str, config, designs) -> int:
     """--check: the stored design against the re-derived one (exit 0, 2 or 3)."""
-    from rrr_control import hinf
-
     try:
-        stored = hinf.load_controllers(config)
-        results = hinf.load_results(config)
-    except hinf.HinfError as exc:
+        stored = load_controllers(config)
+        results = load_results(config)
+    except HinfError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     bad = []
     for d, ctl in zip(designs, stored):
-        items = hinf.compare_design(d, ctl, results[d.joint])
+        items = compare_design(d, ctl, results[d.joint])
         differ = [it for it in items if not it.ok]
         if not differ:
             closest = max((it for it in items if it.tol > 0 and not it.name.startswith("spectral")),
@@ -125,18 +126,15 @@ def _check(prog: str, config, designs) -> int:
         for it in differ:
             print(f"check joint {d.joint}: {it}")
             bad.append(f"joint {d.joint} {it.name.split(' (')[0]}")
-    try:
-        mimo = hinf.plant_check(stored)
-    except hinf.HinfError as exc:
-        print(f"check MIMO, stored controllers: skipped: {exc}")
-    else:
-        print(f"check MIMO, stored controllers: {mimo['unstable']}/{mimo['n']} postures "
-              f"unstable (worst radius {mimo['rho']:.4f} at {mimo['posture_deg']})")
-        if mimo["unstable"]:
-            bad.append(f"stored controllers: {mimo['unstable']} unstable postures")
+    mimo = plant_check(stored)
+    print(f"check MIMO, stored controllers: {mimo['unstable']}/{mimo['n']} postures "
+          f"unstable (worst radius {mimo['rho']:.4f} at {mimo['posture_deg']})")
+    if mimo["unstable"]:
+        bad.append(f"stored controllers: {mimo['unstable']} unstable postures")
     if bad:
         print(f"{prog}: the stored design differs from the re-derived one ({', '.join(bad)}; "
-              "tolerances: rrr_control.hinf.CHECK_TOLERANCES); re-run with --write-config",
+              "tolerances: rrr_control.hinf.compare.CHECK_TOLERANCES); re-run with "
+              "--write-config",
               file=sys.stderr)
         return 3
     return 0
@@ -156,25 +154,23 @@ def main(argv=None) -> int:
                     help="write nothing; compare the re-derived controllers with the stored ones")
     args = ap.parse_args(argv)
 
-    from rrr_control import hinf
-
     prog = "rrr-hinf-design"
     try:
-        settings = hinf.load_settings(args.config)
-    except hinf.HinfError as exc:
+        settings = load_settings(args.config)
+    except HinfError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
 
     designs = []
     t0 = time.perf_counter()
-    for j in hinf.JOINTS:
+    for j in JOINTS:
         model, weights = settings[j]
         try:
-            d = hinf.synthesize(j, weights, model)
-        except hinf.HinfError as exc:
+            d = synthesize(j, weights, model)
+        except HinfError as exc:
             print(f"{prog}: synthesis failed: {exc}", file=sys.stderr)
             return 1
-        bad = hinf.check_design(d)
+        bad = check_design(d)
         if bad:
             print(f"{prog}: synthesis failed: " + "; ".join(bad), file=sys.stderr)
             return 1
@@ -182,8 +178,8 @@ def main(argv=None) -> int:
     elapsed = time.perf_counter() - t0
 
     pd_rows = []
-    for j in hinf.JOINTS:
-        nominal, robust = hinf.analyse(j, hinf.pd_controller(), settings[j][0])
+    for j in JOINTS:
+        nominal, robust = analyse(j, pd_controller(), settings[j][0])
         pd_rows.append((j, nominal, robust))
     print("H-infinity joint controllers, discrete loop L = ZOH(P) z^-2 K(z), Ts = 1 ms "
           f"(synthesis {elapsed:.1f} s)")
@@ -198,9 +194,9 @@ def main(argv=None) -> int:
     if args.check:
         return _check(prog, args.config, designs)
 
-    out = hinf.default_config_path() if args.write_config else (args.out or Path("out/hinf.yaml"))
+    out = default_config_path() if args.write_config else (args.out or Path("out/hinf.yaml"))
     try:
-        hinf.write_config(designs, out)
+        write_config(designs, out)
     except OSError as exc:
         print(f"{prog}: cannot write {out}: {exc}", file=sys.stderr)
         return 2
