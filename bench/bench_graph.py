@@ -108,7 +108,7 @@ def _realtime():
     g = Graph(mode="realtime", seed=0, overrides=RT_CIRCLE, namespace=NS + "_rt",
               log_dir=OUT / "realtime" / "logs", echo="none")
     n = plan_n(trajectory_params(g))
-    with g, TrialRunner(g, progress=False, lead=2000) as runner:
+    with g, TrialRunner(g, progress=False, start_delay=2000) as runner:
         g.start(wait=False)
         try:
             r = runner.run_trial(TrialSpec("circle", "pd", n=n), OUT / "realtime",

@@ -37,6 +37,6 @@ nodes:                    # in this order; wait: true = start once the nodes bef
     params_file: config/homing.yaml
     wait: true              # start once the others are up: homing starts the clock
 trial:                    # defaults of the trial runner (rrr-trial, the demo)
-  lead: 500               # k0 = k_done + lead [samples] (docs/architecture.md)
+  start_delay: 500        # k0 = k_done + start_delay [samples] (docs/architecture.md)
   margin: 500             # hand back to homing at k0 + n + margin [samples]
   fault_timeout: 5.0      # [s] wall without /e progress that aborts a trial

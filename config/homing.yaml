@@ -10,7 +10,7 @@
                               # graph homes by itself
     hold_pace: 0.001          # [s] lock-step: once done, hold at this wall pace per sample
                               # (real time, 1 kHz): an idle graph does not spin the CPU and
-                              # the trial runner meets k0 = k_done + lead reproducibly
+                              # the trial runner meets k0 = k_done + start_delay reproducibly
                               # (0: as fast as the loop; bringup sets 0 in real-time mode)
     handover_timeout: 2.0     # [s] lock-step: holding home 250 samples before a trial's k0,
                               # wait this long for the runner's schedule entry (the plant
@@ -67,7 +67,7 @@
     # --- geometry (robot calibration; rrr_sim's plant.yaml places its Z-pulses so) ---
     delta: [0.0437, 0.0281, 0.0619]   # δθ = home − homing Z-pulse angle [rad]
     home: [0.0, -1.5707963267948966, 0.0]   # SPEC §4.3 home pose (links hanging) [rad]
-    resolution: [1.0e-5, 1.0e-5, 1.0e-5]   # encoder count [rad]
+    encoder_resolution: [1.0e-5, 1.0e-5, 1.0e-5]   # encoder count [rad]
 
     # --- precision phases (move_home, hold_home, done) ---
     # Stiff PID: kp·e is still only 0.01 N·m per count (the integral does the fine work);

@@ -204,10 +204,10 @@ def test_killed_composed_loop_aborts_the_trial_naming_its_nodes(request, ns, tmp
 def test_bad_parameter_stops_bringup_naming_node_and_parameter(request, ns):
     # the CLI: exit code 2, the node's one-line message on stderr
     cmd = [str(Path(sys.executable).parent / "rrr-bringup"), "--config", CONFIG,
-           "--namespace", ns, "--quiet", "--set", "controller_node.kp=[1.0, 2.0]"]
+           "--namespace", ns, "--quiet", "--set", "controller_node.pd_kp=[1.0, 2.0]"]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=90, cwd=ROOT)
     assert p.returncode == 2, p.stdout + p.stderr
-    assert "controller_node" in p.stderr and "'kp'" in p.stderr, p.stderr
+    assert "controller_node" in p.stderr and "'pd_kp'" in p.stderr, p.stderr
     # the API: GraphError naming the node, its exit code and the parameter
     g = _graph(request, ns + "x", "api", ["plant_node.command_timeout=-1.0"])
     with pytest.raises(GraphError) as ei:

@@ -199,11 +199,11 @@ def test_foreign_malformed_joint_states_do_not_break_the_trial(request, ns, tmp_
     assert td.seen["/e"].all() and td.seen["/tau"].all()
 
 
-def test_slow_trial_acceptance_is_waited_for_not_a_lost_lead(request, ns, tmp_path):
+def test_slow_trial_acceptance_is_waited_for_not_a_lost_start_delay(request, ns, tmp_path):
     """trajectory_node stopped (SIGSTOP) from before homing is done until 1 s after the
-    runner published the /trial: the acceptance comes long after lead x hold_pace
+    runner published the /trial: the acceptance comes long after start_delay x hold_pace
     (0.5 s). Lock-step homing holds the arm 250 samples before k0 until the runner's
-    schedule entry comes, so the trial starts at k0 = k_done + lead all the same."""
+    schedule entry comes, so the trial starts at k0 = k_done + start_delay all the same."""
     from rrr_control.homing import PHASE_INDEX
 
     stopped = {}
@@ -230,7 +230,7 @@ def test_slow_trial_acceptance_is_waited_for_not_a_lost_lead(request, ns, tmp_pa
         if "pid" in stopped:
             os.kill(stopped["pid"], signal.SIGCONT)
     assert res.status == "finished", res.reason
-    assert res.k0 == res.meta["k_done"] + res.meta["lead"], res.meta
+    assert res.k0 == res.meta["k_done"] + res.meta["start_delay"], res.meta
     homing = [ln for ln in (LOGS / request.node.name / "slow" / "loop.log").read_text()
               .splitlines() if "finished at sample" in ln and '"node": "homing_node"' in ln]
     assert homing, "no final status of homing_node"

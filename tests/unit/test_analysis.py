@@ -380,7 +380,7 @@ def test_a_duplicated_k_never_replaces_or_averages_the_controllers_row(tmp_path)
 
 
 RUNNER_META = {"name": "01_circle_pd", "trial_id": 1, "trajectory": "circle", "feedback": "pd",
-               "k_done": 2500, "offset": [0.01, -0.02, 0.03], "lead": 500, "margin": 500,
+               "k_done": 2500, "offset": [0.01, -0.02, 0.03], "start_delay": 500, "margin": 500,
                "namespace": "", "mode": "lockstep", "seed": 4, "duration_s": 0.06,
                "plan_duration_s": 0.06, "status": "finished", "reason": "",
                "wall_time_s": 1.25, "rate_hz": 1800.5, "note": "a note",

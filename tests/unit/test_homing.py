@@ -305,5 +305,5 @@ def test_runner_guard_is_below_the_handover_wait():
     from rrr_bringup.trial import GUARD_MAX
     from rrr_control.homing import HANDOVER_WAIT
 
-    # homing holds at k0 - HANDOVER_WAIT, so an accepted trial is never "lead too short"
+    # homing holds at k0 - HANDOVER_WAIT, so an accepted trial is never "start_delay too short"
     assert GUARD_MAX < HANDOVER_WAIT

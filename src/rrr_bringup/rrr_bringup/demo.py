@@ -85,8 +85,8 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
     summaries: dict[str, dict] = {}
     data = {}
     t0 = time.monotonic()
-    lead = 2000 if graph.mode == "realtime" else 500
-    with graph, TrialRunner(graph, lead=lead) as runner:
+    start_delay = 2000 if graph.mode == "realtime" else 500
+    with graph, TrialRunner(graph, start_delay=start_delay) as runner:
         try:
             graph.start(wait=False)  # the runner watches start-up and homing
             results = []

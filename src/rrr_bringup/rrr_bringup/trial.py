@@ -1,18 +1,18 @@
 """The trial runner: home, run a trial, record it to a bag, hand back to homing, summarise.
 
     rrr-trial [--attach | --bringup] --trajectory writing|circle [--feedback pd|hinf[,...]]
-              [--trials N] [--out out/trials/<name>] [--lead 500] [--margin 500]
+              [--trials N] [--out out/trials/<name>] [--start-delay 500] [--margin 500]
               [--fault-timeout 5] [bringup options: --mode --seed --set node.param=value]
 
 An rclpy node in this process follows docs/architecture.md "A trial, sample by sample":
 
 1. wait for /homing/state = done at sample k_done (for the 2nd and later trials: a done
    after the previous hand-back);
-2. k0 = k_done + lead; publish /trial [trial_id, k0, n, feedback] (n = the plan's sample
-   count, computed here from the trajectory node's parameters, or 0 if unknown);
+2. k0 = k_done + start_delay; publish /trial [trial_id, k0, n, feedback] (n = the plan's
+   sample count, computed here from the trajectory node's parameters, or 0 if unknown);
 3. wait for trajectory_node's /trial/status: refused -> error naming the sample and the
    reason, nothing run, exit 2; accepted -> publish /schedule [k0, 2] (if k0 is already
-   too close the trial is not started: "lead too short", the arm stays with homing);
+   too close the trial is not started: "start_delay too short", the arm stays with homing);
 4. record every 1 kHz topic (/joint_states, /tau, /p_r, /q_r, /e, /controller/state,
    /homing_sensors, /sim/joint_states_true, /sim/tip_true) for k0 … k0+n−1, plus the event
    topics (/trial, /schedule, /homing/state, /plant/status, /trial/status), into a
@@ -75,8 +75,8 @@ EVENTS = (T.TRIAL, T.SCHEDULE, T.HOMING_STATE, T.PLANT_STATUS, T.TRIAL_STATUS,
 REQUIRED = (T.JOINT_STATES.name, T.TAU.name, T.Q_R.name, T.E.name)
 """Streams a finished trial has every sample k0 … k0+n−1 of (else: incomplete, exit 1)."""
 GUARD_MAX = 200
-"""[samples] The runner does not start a trial accepted less than min(max(20, lead/10),
-GUARD_MAX) samples before its k0 (the schedule entry would be late). Below
+"""[samples] The runner does not start a trial accepted less than
+min(max(20, start_delay/10), GUARD_MAX) samples before its k0 (the schedule entry would be late). Below
 rrr_control.homing.HANDOVER_WAIT, where lock-step homing waits for that entry."""
 MAX_JUMP = 1000
 """The runner's window for its stream gates (rrr_common.samples.SampleGate): a sample
@@ -270,14 +270,14 @@ class TrialRunner:
     """
 
     def __init__(self, graph: Graph | None = None, namespace: str | None = None,
-                 lead: int = 500, margin: int = 500, fault_timeout: float = 5.0,
+                 start_delay: int = 500, margin: int = 500, fault_timeout: float = 5.0,
                  homing_timeout: float = 180.0, accept_timeout: float = 30.0,
                  progress: bool = True, name: str = "trial_runner", streams=None):
         ensure_env()
         self.graph = graph
         ns = graph.namespace if (graph is not None and namespace is None) else (namespace or "")
         self.namespace = ns
-        self.lead, self.margin = int(lead), int(margin)
+        self.start_delay, self.margin = int(start_delay), int(margin)
         self.fault_timeout, self.homing_timeout = float(fault_timeout), float(homing_timeout)
         self.accept_timeout = float(accept_timeout)
         self.progress = progress
@@ -339,7 +339,8 @@ class TrialRunner:
         self.handback_k: int | None = None   # k_from of the last hand-back to homing
         # A graph this runner will see start: homing waits for the runner's schedule entry
         # [0, homing] (published once the plant is seen), so the runner is listening when
-        # homing ends and k0 = k_done + lead is met on every run (reproducible hand-over)
+        # homing ends and k0 = k_done + start_delay is met on every run (reproducible
+        # hand-over)
         self._start_homing = False
         if graph is not None and not graph.procs and "homing_node" in graph.names:
             graph.set_param("homing_node", "own_at_start", False)
@@ -605,7 +606,7 @@ class TrialRunner:
 
         ``analyse=False``: only close the bag; :meth:`summarise` later (the analysis takes
         seconds, during which the next homing's ``done`` would pass unseen: a trial
-        following at once keeps k0 = k_done + lead only if the runner is waiting)."""
+        following at once keeps k0 = k_done + start_delay only if the runner is waiting)."""
         trial_id = spec.trial_id if spec.trial_id is not None else self.next_id
         self.next_id = trial_id + 1
         name = spec.name or f"{trial_id:02d}_{spec.trajectory}_{spec.feedback}"
@@ -637,11 +638,11 @@ class TrialRunner:
                         "feedback": spec.feedback, "status": res.status, "reason": res.reason}
             self.summarise(res, plots=False)
             raise
-        k0 = k_done + self.lead
+        k0 = k_done + self.start_delay
         late_note = ""
-        if self.k_now > k0 - self.lead // 2:
+        if self.k_now > k0 - self.start_delay // 2:
             # attached long after homing finished: start from the current sample instead
-            k0 = self.k_now + 2 * self.lead
+            k0 = self.k_now + 2 * self.start_delay
             late_note = (f"homing was done at sample {k_done}, the plant is at {self.k_now}: "
                          f"k0 = {k0} from the current sample (not reproducible)")
         rec = _Recording(k0, n_req or None)
@@ -659,7 +660,8 @@ class TrialRunner:
         t_wall0 = time.monotonic()
         meta = {"name": name, "trial_id": trial_id, "trajectory": spec.trajectory,
                 "feedback": spec.feedback, "k0": k0, "k_done": k_done, "offset": offset,
-                "lead": self.lead, "margin": self.margin, "namespace": self.namespace}
+                "start_delay": self.start_delay, "margin": self.margin,
+                "namespace": self.namespace}
         if self.graph is not None:
             meta.update(mode=self.graph.mode, seed=self.graph.seed)
         if late_note:
@@ -697,12 +699,12 @@ class TrialRunner:
             meta["duration_s"] = n * T.Ts
             if isinstance(st.get("duration"), (int, float)):
                 meta["plan_duration_s"] = float(st["duration"])
-            guard = min(max(20, self.lead // 10), GUARD_MAX)
+            guard = min(max(20, self.start_delay // 10), GUARD_MAX)
             if self.k_now >= k0 - guard:
-                raise TrialError(f"lead too short: trial {trial_id} accepted when the plant was "
-                                 f"at sample {self.k_now}, {k0 - self.k_now} samples before "
+                raise TrialError(f"start_delay too short: trial {trial_id} accepted when the "
+                                 f"plant was at sample {self.k_now}, {k0 - self.k_now} samples before "
                                  f"k0 = {k0}; not started (the arm stays with homing). Use a "
-                                 "larger --lead.")
+                                 "larger --start-delay.")
             sch = Float64MultiArray()
             sch.data = [float(k0), float(OWNER_CONTROLLER)]
             self.pub_schedule.publish(sch)
@@ -1043,7 +1045,8 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=None,
                     help="samples per trial (default: the plan's length)")
     ap.add_argument("--out", default=None, help="output folder (default out/trials/<traj>-<time>)")
-    ap.add_argument("--lead", type=int, default=None, help="k0 = k_done + lead [samples] (500)")
+    ap.add_argument("--start-delay", type=int, default=None,
+                    help="k0 = k_done + start_delay [samples] (500)")
     ap.add_argument("--margin", type=int, default=None,
                     help="hand back to homing at k0 + n + margin [samples] (500)")
     ap.add_argument("--fault-timeout", type=float, default=None,
@@ -1063,7 +1066,13 @@ def main(argv=None) -> int:
     if tcfg is None:
         print(f"rrr-trial: --config {args.config}: bringup config not found", file=sys.stderr)
         return EXIT_REFUSED
-    lead = args.lead if args.lead is not None else int(tcfg.get("lead", 500))
+    unknown = sorted(set(tcfg) - set(TRIAL_KEYS))
+    if unknown:  # e.g. a renamed key (lead is start_delay now): never silently ignored
+        print(f"rrr-trial: the trial: block of the bringup config has unknown key(s) "
+              f"{unknown}; known: {list(TRIAL_KEYS)}", file=sys.stderr)
+        return EXIT_REFUSED
+    start_delay = (args.start_delay if args.start_delay is not None
+                   else int(tcfg.get("start_delay", 500)))
     margin = args.margin if args.margin is not None else int(tcfg.get("margin", 500))
     fault = args.fault_timeout if args.fault_timeout is not None else \
         float(tcfg.get("fault_timeout", 5.0))
@@ -1079,11 +1088,11 @@ def main(argv=None) -> int:
             graph = Graph(args.config, mode=args.mode, seed=args.seed, overrides=overrides,
                           namespace=args.namespace, log_dir=args.log_dir or out / "logs",
                           echo="warn", compose=args.compose)
-            if graph.mode == "realtime" and args.lead is None:
-                lead = max(lead, 2000)
+            if graph.mode == "realtime" and args.start_delay is None:
+                start_delay = max(start_delay, 2000)
             n = n or plan_n(trajectory_params(graph))
-        runner = TrialRunner(graph, namespace=args.namespace, lead=lead, margin=margin,
-                             fault_timeout=fault, progress=not args.quiet)
+        runner = TrialRunner(graph, namespace=args.namespace, start_delay=start_delay,
+                             margin=margin, fault_timeout=fault, progress=not args.quiet)
         with runner:
             if graph is not None:  # the runner listens before homing can finish
                 print(f"[trial] starting the graph ({graph.mode}, seed {graph.seed}): "
@@ -1131,6 +1140,10 @@ def main(argv=None) -> int:
               f"{bad[0].reason}", file=sys.stderr)
         return EXIT_ABORTED
     return EXIT_OK
+
+
+TRIAL_KEYS = ("start_delay", "margin", "fault_timeout")
+"""Keys of the ``trial:`` block of the bringup config (defaults of the runner's options)."""
 
 
 def _trial_defaults(config) -> dict | None:

@@ -113,9 +113,11 @@ def _vec3(text: str, pred):
 PARAMS = (
     Param("feedback", "pd", "feedback law when no /trial says otherwise (a trial's feedback "
           "field overrides it per trial: 0 PD, 1 H-inf)", one_of(*FEEDBACK_IDS)),
-    Param("kp", [1000.0] * 3, "PD proportional gains per joint [1/s²] (SPEC §4.1)",
+    Param("pd_kp", [1000.0] * 3, "PD outer-loop proportional gains per joint: acceleration "
+          "per angle error [1/s²] (not homing's torque gains kp [N·m/rad]) (SPEC §4.1)",
           _vec3(">= 0", lambda x: x >= 0)),
-    Param("kd", [2.0 * math.sqrt(1000.0)] * 3, "PD derivative gains per joint [1/s]",
+    Param("pd_kd", [2.0 * math.sqrt(1000.0)] * 3, "PD outer-loop derivative gains per joint: "
+          "acceleration per speed error [1/s]",
           _vec3(">= 0", lambda x: x >= 0)),
     Param("hinf_config", "", "H-inf controllers YAML for rrr_control.hinf.config.load_controllers "
           "('' = the packaged rrr_control/config/hinf.yaml)"),
@@ -171,7 +173,7 @@ class ControllerNode(Node):
         if problem:
             raise ParameterError("tau_max", problem)
         est = JointKalman(Ts, p.encoder_resolution, p.accel_std, delay=p.delay_samples)
-        feedbacks = {FEEDBACK_PD: PD(p.kp, p.kd), FEEDBACK_HINF: _load_hinf(p.hinf_config)}
+        feedbacks = {FEEDBACK_PD: PD(p.pd_kp, p.pd_kd), FEEDBACK_HINF: _load_hinf(p.hinf_config)}
         self.ct = ComputedTorque(reg, params, feedbacks[FEEDBACK_IDS[p.feedback]], est, tau_max)
         self.core = ControllerCore(self.ct, feedbacks, FEEDBACK_IDS[p.feedback],
                                    p.reference_timeout)
@@ -232,7 +234,7 @@ class ControllerNode(Node):
         self.create_timer(min(0.02, p.reference_timeout / 5), self._on_check, clock=steady)
         self.create_timer(p.status_period, lambda: self._publish_status("period"), clock=steady)
         self.t_start = time.monotonic()
-        self.log.info(f"ready: feedback {p.feedback} (PD kp {p.kp}, kd {p.kd}; H-inf orders "
+        self.log.info(f"ready: feedback {p.feedback} (PD pd_kp {p.pd_kp}, pd_kd {p.pd_kd}; H-inf orders "
                       f"{feedbacks[1].orders}), model "
                       f"{p.model_params or 'robot.yaml ' + desc.load}, tau_max "
                       f"{np.array2string(np.asarray(tau_max))}, delay {p.delay_samples}, "

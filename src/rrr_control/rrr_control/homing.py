@@ -110,7 +110,7 @@ HANDOVER_WAIT = 250
 """[samples] Lock-step hand-over: homing, holding home, answers samples up to this many
 before a trial's k0 (from /trial) and then waits for the runner's schedule entry for the
 trial (a k_from in (k, k0]) before it answers the next one: the plant waits with it. The
-runner's time for /trial -> accepted -> /schedule is then no longer lead x hold_pace of
+runner's time for /trial -> accepted -> /schedule is then no longer start_delay x hold_pace of
 wall time (0.5 s at the defaults, which two CPU hogs could use up) but bounded by
 homing_node's handover_timeout. Larger than the runner's guard (the samples before k0 at
 which a schedule entry is too late to publish; rrr_bringup.trial.GUARD_MAX)."""
@@ -167,7 +167,7 @@ DESCRIPTIONS = {
     "search_timeout": "a search phase longer than this fails homing [s]",
     "delta": "δθ: home − homing Z-pulse angle per joint [rad] (robot calibration)",
     "home": "absolute home pose [rad] (SPEC §4.3: 0, −π/2, 0)",
-    "resolution": "encoder count per joint [rad]",
+    "encoder_resolution": "encoder count per joint [rad] (as controller_node's)",
     "kp_hold": "precision phases (move_home, hold_home, done): proportional gain [N·m/rad]",
     "kd_hold": "precision phases: derivative gain [N·m·s/rad]",
     "ki_hold": "precision phases: integral gain [N·m/(rad·s)]",
@@ -217,7 +217,7 @@ class HomingConfig:
     # --- geometry ---
     delta: np.ndarray = _v3(0.0437, 0.0281, 0.0619)
     home: np.ndarray = _v3(0.0, -math.pi / 2, 0.0)
-    resolution: np.ndarray = _v3(1e-5, 1e-5, 1e-5)
+    encoder_resolution: np.ndarray = _v3(1e-5, 1e-5, 1e-5)
     # --- precision phases ---
     kp_hold: np.ndarray = _v3(1000.0, 1000.0, 400.0)
     kd_hold: np.ndarray = _v3(20.0, 8.0, 2.0)
@@ -291,9 +291,10 @@ class HomingConfig:
                 if not isinstance(v, (bool, np.bool_)):
                     raise HomingError(name, f"must be true or false, got {v!r}")
                 setattr(self, name, bool(v))
-        if self.tol >= self.resolution.min():
-            raise HomingError("tol", f"must be below one encoder count ({self.resolution.min():g} "
-                              f"rad): the final hold ends at zero counts, got {self.tol!r}")
+        count = self.encoder_resolution.min()
+        if self.tol >= count:
+            raise HomingError("tol", f"must be below one encoder count ({count:g} rad): the "
+                              f"final hold ends at zero counts, got {self.tol!r}")
 
 
 _KINDS = {
@@ -301,7 +302,7 @@ _KINDS = {
     "search_accel": "pos3", "sequential": "bool", "gate_tol": "pos",
     "i_rate_search": "nonneg3", "tol_search": "pos", "tol_z": "pos", "v_rest": "pos",
     "settle_search": "count", "search_timeout": "pos", "delta": "any3", "home": "any3",
-    "resolution": "pos3", "kp_hold": "pos3", "kd_hold": "nonneg3", "ki_hold": "pos3",
+    "encoder_resolution": "pos3", "kp_hold": "pos3", "kd_hold": "nonneg3", "ki_hold": "pos3",
     "move_time": "pos", "tol": "pos", "settle_samples": "count", "hold_timeout": "pos",
     "i_rate_min": "pos3", "i_rate_fast": "pos3", "stick_samples": "count",
     "preload_margin": "nonneg3", "release_ratio": "ratio", "brake_drop": "nonneg3",
@@ -365,7 +366,7 @@ class Homing:
         self._brk = [[math.nan, math.nan] for _ in range(3)]  # breakaway torque [−, +]
         self._release_at = [-1.0, -1.0, -1.0]  # |e| at which to release (-1: not armed)
         self.n_breakaways = [0, 0, 0]
-        self._res = [float(r) for r in self.cfg.resolution]
+        self._res = [float(r) for r in self.cfg.encoder_resolution]
         self._extra = np.zeros(3)            # one-sample pulse torque (pulse mode)
         self._pulsing = False
         self._pulse_k = [-1, -1, -1]         # sample of the last pulse

@@ -88,8 +88,8 @@ def _params() -> tuple[Param, ...]:
         Param("hold_pace", 0.001, "lock-step: once done and holding home, answer at most one "
               "sample per hold_pace wall seconds (0: as fast as the loop runs; real time: 0). "
               "An idle graph then holds at real-time pace instead of spinning the CPU, and a "
-              "trial runner that schedules k0 = k_done + lead has lead x hold_pace seconds to do "
-              "so, whatever the loop speed: the hand-over stays reproducible [s]", at_least(0.0)),
+              "trial runner that schedules k0 = k_done + start_delay has start_delay x hold_pace "
+              "seconds to do so, whatever the loop speed: the hand-over stays reproducible [s]", at_least(0.0)),
         Param("handover_timeout", 2.0, "lock-step: how long, holding home HANDOVER_WAIT "
               "samples before a trial's k0, to wait for the runner's schedule entry of the "
               "trial before answering anyway with a warning (keep below the plant's "
@@ -126,7 +126,8 @@ class HomingNode(Node):
         if problem:  # the limit must protect the motors: never silently above them
             raise ParameterError("tau_max", problem)
         try:
-            self.kf = JointKalman(Ts, cfg.resolution, p.accel_std, delay=2, use_input=False)
+            self.kf = JointKalman(Ts, cfg.encoder_resolution, p.accel_std, delay=2,
+                                  use_input=False)
         except EstimatorError as ex:
             raise ParameterError("accel_std", str(ex)) from None
         self.homing = Homing(cfg, Ts=Ts)
@@ -350,7 +351,7 @@ class HomingNode(Node):
         self.log.warning(f"no schedule entry for the trial at k0 = {self.trial_k0} within "
                          f"handover_timeout {self.p.handover_timeout:g} s of sample "
                          f"{self.deferred_k}: holding home on (the runner will find the "
-                         "lead too short)")
+                         "start_delay too short)")
         self._answer_deferred()
 
     def _reject(self, gate: SampleGate, ex: MessageError) -> None:
