@@ -24,7 +24,9 @@ from pathlib import Path
 
 from bench import Row
 from rrr_bringup.bringup import Graph
-from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec, plan_n, trajectory_params
+from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec
+from rrr_bringup.trial_plan import plan_n, trajectory_params
+from rrr_bringup.trial_summary import summarise
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "out" / "bench-logs" / "graph"
@@ -88,7 +90,7 @@ def _lockstep() -> tuple[list, dict, dict]:
             if not r.ok:
                 break
         for r in results:
-            runner.summarise(r, plots=False)
+            summarise(r, plots=False)
     return results, meter.shares(), _plant_timing(results[0]) if results else {}
 
 
@@ -118,7 +120,7 @@ def _realtime():
             r, err = None, str(ex)
         last = runner.plant_statuses[-1] if runner.plant_statuses else {}
     if r is not None:
-        runner.summarise(r, plots=False)
+        summarise(r, plots=False)
     return r, err, last
 
 

@@ -10,7 +10,7 @@ CONSOLE_SCRIPTS = [
     "rrr-demo = rrr_bringup.demo:main",
     "rrr-offline = rrr_bringup.offline:main",
     "rrr-bringup = rrr_bringup.bringup:main",
-    "rrr-trial = rrr_bringup.trial:main",
+    "rrr-trial = rrr_bringup.trial_cli:main",
     "rrr-hinf-design = rrr_bringup.hinf_design:main",
 ]
 

@@ -27,7 +27,9 @@ import pytest
 from rrr_bringup import analysis
 from rrr_bringup.bringup import Graph, GraphError
 from rrr_bringup.recorder import read_back_counts
-from rrr_bringup.trial import STREAMS, TrialRunner, TrialSpec, plan_n, trajectory_params
+from rrr_bringup.trial import TrialRunner, TrialSpec
+from rrr_bringup.trial_plan import plan_n, trajectory_params
+from rrr_bringup.trial_streams import STREAMS
 from rrr_common import topics as T
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -27,7 +27,8 @@ from rclpy.context import Context
 from rclpy.node import Node
 
 from rrr_bringup.bringup import Graph
-from rrr_bringup.trial import TrialRunner, TrialSpec, plan_n, trajectory_params
+from rrr_bringup.trial import TrialRunner, TrialSpec
+from rrr_bringup.trial_plan import plan_n, trajectory_params
 from rrr_common import topics as T
 from rrr_common.msgs import ArrayPacker, JointStatePacker
 from rrr_common.testing.recorder import Recorder

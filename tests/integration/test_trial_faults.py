@@ -25,7 +25,8 @@ import pytest
 
 from rrr_bringup import analysis
 from rrr_bringup.bringup import Graph
-from rrr_bringup.trial import TrialRunner, TrialSpec, plan_n, trajectory_params
+from rrr_bringup.trial import TrialRunner, TrialSpec
+from rrr_bringup.trial_plan import plan_n, trajectory_params
 from rrr_common import topics as T
 
 ROOT = Path(__file__).resolve().parents[2]

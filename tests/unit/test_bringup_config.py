@@ -82,11 +82,27 @@ def test_missing_config_is_exit_code_2(tmp_path):
 
 
 def test_rrr_trial_missing_config_exits_2(tmp_path, capsys):
-    from rrr_bringup import trial
+    from rrr_bringup import trial_cli
 
-    code = trial.main(["--config", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "o")])
+    code = trial_cli.main(["--config", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "o")])
     assert code == 2
     assert "nope.yaml" in capsys.readouterr().err
+
+
+def test_rrr_trial_unknown_trial_key_exits_2(tmp_path, capsys):
+    """A key of the trial: block that the runner does not know (e.g. the old name lead of
+    start_delay) is an error naming it, never silently ignored."""
+    from rrr_bringup import trial_cli
+
+    doc = yaml.safe_load((ROOT / "config" / "bringup.yaml").read_text())
+    assert set(doc["trial"]) <= set(trial_cli.TRIAL_KEYS), "the shipped file is valid"
+    doc["trial"]["lead"] = 500
+    path = tmp_path / "bringup.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    code = trial_cli.main(["--config", str(path), "--out", str(tmp_path / "o")])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "unknown key(s) ['lead']" in err and "start_delay" in err
 
 
 def test_homing_handover_wait_is_below_the_plant_command_timeout():

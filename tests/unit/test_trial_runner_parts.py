@@ -8,8 +8,8 @@ import signal
 import numpy as np
 import pytest
 
-from rrr_bringup.trial import (MAX_JUMP, REQUIRED, Interrupted, _Recording, _take,
-                               exit_code_of, signals_held)
+from rrr_bringup.signals import Interrupted, exit_code_of, signals_held
+from rrr_bringup.trial_streams import MAX_JUMP, REQUIRED, Recording, take
 from rrr_common.samples import RESYNC, SampleGate
 
 
@@ -19,37 +19,37 @@ def _gate():
 
 def test_runner_takes_its_stream_and_late_samples():
     g = _gate()
-    assert all(_take(g, k) for k in range(100, 200))
+    assert all(take(g, k) for k in range(100, 200))
     assert g.k_last == 199 and g.total() == 0
-    assert _take(g, 199) and g.k_last == 199      # a duplicate: no progress, not foreign
-    assert _take(g, 150) and g.k_last == 199      # behind: recorded (in window), no progress
+    assert take(g, 199) and g.k_last == 199      # a duplicate: no progress, not foreign
+    assert take(g, 150) and g.k_last == 199      # behind: recorded (in window), no progress
 
 
 @pytest.mark.parametrize("repeat", [1, 50])
 def test_one_far_future_sample_never_moves_the_runners_view(repeat):
     g = _gate()
     for k in range(0, 10):
-        _take(g, k)
+        take(g, k)
     for _ in range(repeat):
-        assert not _take(g, 1_000_000)           # the same foreign message again and again
+        assert not take(g, 1_000_000)           # the same foreign message again and again
     assert g.k_last == 9 and g.rejected["future"] == repeat
-    assert _take(g, 10) and g.k_last == 10
-    assert not _take(g, -5)                      # not a sample index at all
+    assert take(g, 10) and g.k_last == 10
+    assert not take(g, -5)                      # not a sample index at all
 
 
 def test_a_genuine_jump_is_taken_once_the_stream_confirms_it():
     g = _gate()
-    _take(g, 5)
+    take(g, 5)
     far = 5 + MAX_JUMP + 100
     for i in range(RESYNC - 1):
-        assert not _take(g, far + i) and g.k_last == 5
+        assert not take(g, far + i) and g.k_last == 5
     last = far + RESYNC - 1
-    assert _take(g, last) and g.k_last == last    # RESYNC consecutive samples: a real jump
-    assert _take(g, last + MAX_JUMP) and g.k_last == last + MAX_JUMP  # window: progress
+    assert take(g, last) and g.k_last == last    # RESYNC consecutive samples: a real jump
+    assert take(g, last + MAX_JUMP) and g.k_last == last + MAX_JUMP  # window: progress
 
 
 def test_recording_missing_names_count_and_first_sample():
-    rec = _Recording(k0=1000, n=None)
+    rec = Recording(k0=1000, n=None)
     rec.set_length(50, REQUIRED)
     for s in REQUIRED:
         rec.have[s][:] = True

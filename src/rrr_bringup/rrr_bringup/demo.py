@@ -59,7 +59,9 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
     """Bring up the graph, run the writing task with PD and H∞; returns (summaries, data)."""
     from rrr_bringup import analysis
     from rrr_bringup.bringup import Graph, GraphError
-    from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec, plan_n, trajectory_params
+    from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec
+    from rrr_bringup.trial_plan import plan_n, trajectory_params
+    from rrr_bringup.trial_summary import summarise
 
     overrides = ["trajectory_node.type=writing", *args.overrides]
     if args.text is not None:
@@ -95,7 +97,7 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
                                      analyse=False)  # analysed below: homing goes on meanwhile
                 results.append((fb, r))
                 if not r.ok:
-                    runner.summarise(r, plots=False)
+                    summarise(r, plots=False)
                     raise DemoError(f"trial {nm} {r.status}: {r.reason} (bag and summary in "
                                     f"{r.folder})")
                 print(f"[demo]     {nm}: recorded {r.n} samples at {r.meta['rate_hz']:.0f} "
@@ -107,7 +109,7 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
     print(f"[demo]     graph stopped; {time.monotonic() - t0:.0f} s for homing and both trials",
           flush=True)
     for fb, r in results:  # ROS-free: after the graph stopped
-        s = runner.summarise(r)
+        s = summarise(r)
         summaries[fb] = s
         print(f"[demo]     {r.folder.name}: {s['samples']}/{s['n']} samples, tip RMS "
               + "/".join(f"{v * 1e3:.3f}" for v in s["tip_error"]["rms"]) + " mm", flush=True)
@@ -155,7 +157,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     files: list[str] = []
-    from rrr_bringup.trial import exit_code_of, install_signal_handlers
+    from rrr_bringup.signals import exit_code_of, install_signal_handlers
 
     install_signal_handlers()  # SIGTERM like Ctrl-C: the bag closed, the summary written
     try:

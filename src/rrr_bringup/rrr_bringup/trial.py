@@ -1,10 +1,6 @@
-"""The trial runner: home, run a trial, record it to a bag, hand back to homing, summarise.
+"""The trial runner node: home, run a trial, record it to a bag, hand back to homing.
 
-    rrr-trial [--attach | --bringup] --trajectory writing|circle [--feedback pd|hinf[,...]]
-              [--trials N] [--out out/trials/<name>] [--start-delay 500] [--margin 500]
-              [--fault-timeout 5] [bringup options: --mode --seed --set node.param=value]
-
-An rclpy node in this process follows docs/architecture.md "A trial, sample by sample":
+:class:`TrialRunner` (an rclpy node in its own context, spun in a thread) follows docs/architecture.md "A trial, sample by sample":
 
 1. wait for /homing/state = done at sample k_done (for the 2nd and later trials: a done
    after the previous hand-back);
@@ -29,116 +25,53 @@ aborted is published, and the arm is NOT handed back to homing (the plant goes t
 torque after its command_timeout: safe by default). Exit codes: 0 all trials finished,
 1 a trial aborted (or the graph failed), 2 a trial refused / bad arguments.
 
-Output folder ``--out`` (default out/trials/<trajectory>-<time>): one sub-folder per trial
-``NN_<trajectory>_<feedback>/`` with ``bag/`` (metadata.yaml + bag_0.mcap), summary.json,
-summary.md, errors.png, tip_path.png; plus summary.json / summary.md of all trials and
-(with --bringup) logs/<node>.log. docs/trials.md has the details.
+The parts: the recorded streams and their bookkeeping (:mod:`rrr_bringup.trial_streams`),
+the plan length (:mod:`rrr_bringup.trial_plan`), the summaries
+(:mod:`rrr_bringup.trial_summary`), signal handling (:mod:`rrr_bringup.signals`) and the
+``rrr-trial`` command (:mod:`rrr_bringup.trial_cli`).
 """
 from __future__ import annotations
 
-import argparse
 import collections
 import json
 import math
-import signal
 import sys
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import rclpy
-import yaml
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String
 
-from rrr_bringup import analysis
-from rrr_bringup.bringup import Graph, GraphError, add_graph_arguments, ensure_env, repo_root
-from rrr_bringup.recorder import (BagWriter, float64_array_values, k_of_float64_array,
-                                  k_of_joint_state)
+from rrr_bringup.bringup import Graph, ensure_env
+from rrr_bringup.recorder import BagWriter, k_of_float64_array, k_of_joint_state
+from rrr_bringup.signals import Interrupted, signals_held
+from rrr_bringup.trial_plan import PLAN_KEYS
+from rrr_bringup.trial_streams import (EVENTS, MAX_JUMP, OPTIONAL, READER_DEPTH, REQUIRED,
+                                       STREAM_NAMES, STREAMS, Recording, event_values,
+                                       k_or_none, status_id, status_json, status_kind, take)
+from rrr_bringup.trial_summary import summarise, summarise_all
 from rrr_common import topics as T
 from rrr_common.node import spin
 from rrr_common.protocol import FEEDBACK_IDS, OWNER_CONTROLLER, OWNER_HOMING
-from rrr_common.samples import REJECT, SampleGate
+from rrr_common.samples import SampleGate
 from rrr_control.homing import PHASE_INDEX, PHASES
+
 
 DONE, FAILED = PHASE_INDEX["done"], PHASE_INDEX["failed"]
 
-STREAMS = (T.JOINT_STATES, T.TAU, T.P_R, T.Q_R, T.E, T.CONTROLLER_STATE, T.HOMING_SENSORS,
-           T.JOINT_STATES_TRUE, T.TIP_TRUE)
-EVENTS = (T.TRIAL, T.SCHEDULE, T.HOMING_STATE, T.PLANT_STATUS, T.TRIAL_STATUS,
-          T.CONTROLLER_STATUS)
-REQUIRED = (T.JOINT_STATES.name, T.TAU.name, T.Q_R.name, T.E.name)
-"""Streams a finished trial has every sample k0 … k0+n−1 of (else: incomplete, exit 1)."""
+
 GUARD_MAX = 200
 """[samples] The runner does not start a trial accepted less than
 min(max(20, start_delay/10), GUARD_MAX) samples before its k0 (the schedule entry would be late). Below
 rrr_control.homing.HANDOVER_WAIT, where lock-step homing waits for that entry."""
-MAX_JUMP = 1000
-"""The runner's window for its stream gates (rrr_common.samples.SampleGate): a sample
-more than this many samples past the stream's latest is not taken as its progress (a
-foreign or corrupt message) until RESYNC consecutive samples confirm the jump. Wider
-than the nodes' (100): the runner only watches, and a busy runner may lag a burst."""
-_STREAM_NAMES = frozenset(t.name for t in STREAMS)
-OPTIONAL = {T.TIP_TRUE.name, T.JOINT_STATES_TRUE.name}  # only if the plant publishes them
-READER_DEPTH = 10000
+
+
 EXIT_OK, EXIT_ABORTED, EXIT_REFUSED = 0, 1, 2
-
-
-class Interrupted(KeyboardInterrupt):
-    """SIGTERM (``timeout``, CI, ``docker stop``), raised in the main thread like Ctrl-C's
-    KeyboardInterrupt so every exit path closes the bag and writes the summary."""
-
-    def __init__(self, signum: int = signal.SIGTERM):
-        self.signum = signum
-        super().__init__(signal.Signals(signum).name)
-
-
-def _on_sigterm(signum, _frame):
-    raise Interrupted(signum)
-
-
-def install_signal_handlers() -> None:
-    """SIGTERM -> :class:`Interrupted` in the main thread (SIGINT stays KeyboardInterrupt).
-    Call before rclpy.init in a command's main()."""
-    signal.signal(signal.SIGTERM, _on_sigterm)
-
-
-def exit_code_of(ex: KeyboardInterrupt) -> int:
-    """128 + the signal number, as a shell reports a process that a signal ended."""
-    return 128 + (ex.signum if isinstance(ex, Interrupted) else signal.SIGINT)
-
-
-class signals_held:
-    """Context manager: SIGINT / SIGTERM that arrive inside are held and raised (as
-    KeyboardInterrupt / Interrupted) when it exits. Main thread only (elsewhere: no-op)."""
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __enter__(self):
-        self.got: list[int] = []
-        self.saved = None
-        if threading.current_thread() is threading.main_thread():
-            self.saved = {s: signal.getsignal(s) for s in self.SIGNALS}
-            for s in self.SIGNALS:
-                signal.signal(s, lambda signum, _f: self.got.append(signum))
-        return self
-
-    def __exit__(self, *exc):
-        if self.saved is not None:
-            for s, h in self.saved.items():
-                signal.signal(s, h)
-        if self.got and exc[0] is None:
-            sig = self.got[0]
-            if sig == signal.SIGINT:
-                raise KeyboardInterrupt
-            if self.saved.get(sig) not in (signal.SIG_IGN, None):
-                raise Interrupted(sig)
-        return False
 
 
 class TrialError(RuntimeError):
@@ -176,92 +109,6 @@ class TrialResult:
         return self.status == "finished"
 
 
-class _Recording:
-    """The trial being recorded: window [k0, k_end) and a queue the callbacks fill;
-    ``have[stream]``: which samples of the window the bag holds (once n is known)."""
-
-    def __init__(self, k0: int, n: int | None):
-        self.k0 = k0
-        self.k_end = k0 + n if n else 1 << 62
-        self.q: collections.deque = collections.deque()
-        self.t_first = self.t_last = None   # wall time the first / last /e of the window came
-        self.k_first = self.k_last = None
-        self.have: dict = {}
-        self.duplicates: collections.Counter = collections.Counter()
-
-    def set_length(self, n: int, streams) -> None:
-        self.k_end = self.k0 + n
-        self.have = {s: np.zeros(n, dtype=bool) for s in streams}
-
-    def missing(self, streams=REQUIRED) -> dict[str, dict]:
-        """{stream: {"count": missing samples, "first_k": the first}} of the window."""
-        out = {}
-        for s in streams:
-            h = self.have.get(s)
-            if h is None or h.all():
-                continue
-            idx = (~h).nonzero()[0]
-            out[s] = {"count": int(idx.size), "first_k": int(self.k0 + idx[0])}
-        return out
-
-
-def _take(gate: SampleGate, k: int) -> bool:
-    """Whether a stream message of sample ``k`` is the stream's own (record it if it lies
-    in the trial's window): its gate accepts it (new, duplicate, a confirmed jump), or it
-    is only behind the stream's latest sample. A k far ahead (a foreign or corrupt
-    message), negative or unreadable is not: counted by the gate, not recorded, and it
-    does not move the stream's progress."""
-    return gate.admit(k) != REJECT or gate.reason == "past"
-
-
-def _k_or_none(kf, data):
-    """The sample index of a message, or None if it is not a readable integer."""
-    try:
-        k = kf(data)
-    except Exception:  # NaN or Inf k (ValueError, OverflowError), a short buffer
-        return None
-    return k if isinstance(k, int) else None
-
-
-def _values(data) -> tuple[float, ...]:
-    """data of an event Float64MultiArray; () if the bytes are not one."""
-    try:
-        return float64_array_values(data)
-    except Exception:
-        return ()
-
-
-def _json(data: bytes) -> dict:
-    try:
-        s = deserialize_message(data, String).data
-        v = json.loads(s)
-        return v if isinstance(v, dict) else {"value": v}
-    except Exception:  # malformed status: keep the text
-        return {"raw": repr(data[:80])}
-
-
-def _status_kind(st: dict) -> str:
-    for key in ("status", "state", "event", "result"):
-        v = st.get(key)
-        if isinstance(v, str):
-            return v.lower()
-    if st.get("accepted") is True:
-        return "accepted"
-    if st.get("accepted") is False or st.get("refused"):
-        return "refused"
-    return ""
-
-
-def _status_id(st: dict):
-    for key in ("trial_id", "trial", "id"):
-        v = st.get(key)
-        if isinstance(v, (int, float)) and not isinstance(v, bool):
-            return int(v)
-        if isinstance(v, dict) and isinstance(v.get("id"), (int, float)):
-            return int(v["id"])
-    return None
-
-
 class TrialRunner:
     """The runner node (its own rclpy context, spun in a thread) and the trial protocol.
 
@@ -287,7 +134,7 @@ class TrialRunner:
                          start_parameter_services=False)
         self.node.exit_code = None
         self.log = self.node.get_logger()
-        self._rec: _Recording | None = None
+        self._rec: Recording | None = None
         self.k_seen: dict[str, int] = {}
         self.gates: dict[str, SampleGate] = {}
         self.unreadable: collections.Counter = collections.Counter()  # stream: no k
@@ -360,11 +207,11 @@ class TrialRunner:
         gate = self.gates[name]
 
         def cb(data):
-            k = _k_or_none(kf, data)
+            k = k_or_none(kf, data)
             if k is None:
                 self.unreadable[name] += 1
                 return
-            if not _take(gate, k):
+            if not take(gate, k):
                 return  # far ahead of the stream: not its sample (counted in the gate)
             k_seen[name] = gate.k_last
             r = self._rec
@@ -386,15 +233,15 @@ class TrialRunner:
             r.q.append((name, int(max(k, 0)), data))
 
     def _on_trial(self, data) -> None:
-        v = _values(data)
+        v = event_values(data)
         self._record_event(T.TRIAL.name, v[1] if len(v) > 1 else None, data)
 
     def _on_schedule(self, data) -> None:
-        v = _values(data)
+        v = event_values(data)
         self._record_event(T.SCHEDULE.name, v[0] if v else None, data)
 
     def _on_homing_state(self, data) -> None:
-        v = _values(data)
+        v = event_values(data)
         if len(v) >= 2 and all(math.isfinite(x) for x in v[:2]):  # k and phase readable
             self.homing_states.append((self._next_seq(), v, data))
         else:
@@ -402,7 +249,7 @@ class TrialRunner:
         self._record_event(T.HOMING_STATE.name, v[0] if v else None, data)
 
     def _on_controller_status(self, data) -> None:
-        st = _json(data)
+        st = status_json(data)
         self.controller_statuses.append((self._next_seq(), st))
         if len(self.controller_statuses) > 2000:
             del self.controller_statuses[:1000]
@@ -423,14 +270,14 @@ class TrialRunner:
         return None
 
     def _on_plant_status(self, data) -> None:
-        st = _json(data)
+        st = status_json(data)
         self.plant_statuses.append(st)
         if len(self.plant_statuses) > 2000:
             del self.plant_statuses[:1000]
         self._record_event(T.PLANT_STATUS.name, st.get("k"), data)
 
     def _on_trial_status(self, data) -> None:
-        st = _json(data)
+        st = status_json(data)
         self.trial_statuses.append((self._next_seq(), st))
         k = st.get("k", st.get("sample"))
         self._record_event(T.TRIAL_STATUS.name, k if isinstance(k, (int, float)) else None, data)
@@ -537,12 +384,12 @@ class TrialRunner:
                 seq, st = sts[i]
                 if seq <= seq0 or st.get("by") == "trial_runner":
                     continue
-                sid = _status_id(st)
+                sid = status_id(st)
                 if sid is not None and sid != trial_id:
                     continue
                 if "k0" in st and isinstance(st["k0"], (int, float)) and int(st["k0"]) != k0:
                     continue
-                kind = _status_kind(st)
+                kind = status_kind(st)
                 if kind in ("accepted", "refused", "rejected", "invalid"):
                     return ("accepted" if kind == "accepted" else "refused"), st
             seen = len(sts)
@@ -636,7 +483,7 @@ class TrialRunner:
                           else str(ex))
             res.meta = {"name": name, "trial_id": trial_id, "trajectory": spec.trajectory,
                         "feedback": spec.feedback, "status": res.status, "reason": res.reason}
-            self.summarise(res, plots=False)
+            summarise(res, plots=False)
             raise
         k0 = k_done + self.start_delay
         late_note = ""
@@ -645,7 +492,7 @@ class TrialRunner:
             k0 = self.k_now + 2 * self.start_delay
             late_note = (f"homing was done at sample {k_done}, the plant is at {self.k_now}: "
                          f"k0 = {k0} from the current sample (not reproducible)")
-        rec = _Recording(k0, n_req or None)
+        rec = Recording(k0, n_req or None)
         self._rec = rec  # from here every message of the window goes to the bag
         seq0 = self._seq
         msg.data = [float(trial_id), float(k0), float(n_req), float(fb)]
@@ -722,7 +569,7 @@ class TrialRunner:
             self._close(rec, bag)
             res.meta = self._finish_meta(rec, meta, status, reason, t_wall0, k0, n)
             res.bag = bag_path
-            self.summarise(res)  # no next trial after a fault: at once
+            summarise(res)  # no next trial after a fault: at once
             if status == "refused":
                 raise TrialError(reason, EXIT_REFUSED) from None
             return res
@@ -740,7 +587,7 @@ class TrialRunner:
                 pass
             res.meta = self._finish_meta(rec, meta, res.status, res.reason, t_wall0, k0, n,
                                          wait=False)
-            self.summarise(res, plots=False)  # quick: a supervisor's grace period is short
+            summarise(res, plots=False)  # quick: a supervisor's grace period is short
             raise
         self._close(rec, bag)
         res.status, res.reason = status, reason
@@ -748,10 +595,10 @@ class TrialRunner:
         res.meta = self._finish_meta(rec, meta, status, reason, t_wall0, k0, n)
         res.bag = bag_path
         if analyse:
-            self.summarise(res)
+            summarise(res)
         return res
 
-    def _drain(self, rec: _Recording, bag: BagWriter) -> int:
+    def _drain(self, rec: Recording, bag: BagWriter) -> int:
         q = rec.q
         names = self.names
         w = bag.write
@@ -761,7 +608,7 @@ class TrialRunner:
         m = 0
         while q:
             base, k, data = q.popleft()
-            if base in _STREAM_NAMES:
+            if base in STREAM_NAMES:
                 if k >= k_end:
                     continue  # queued before n was known
                 h = have.get(base)
@@ -773,7 +620,7 @@ class TrialRunner:
             m += 1
         return m
 
-    def _close(self, rec: _Recording, bag: BagWriter) -> None:
+    def _close(self, rec: Recording, bag: BagWriter) -> None:
         """Write what is queued and close the bag, with SIGINT/SIGTERM held back meanwhile
         (delivered right after: a signal in the middle would leave a bag without its end)."""
         with signals_held():
@@ -781,7 +628,7 @@ class TrialRunner:
             self._drain(rec, bag)
             bag.close()
 
-    def _record(self, rec: _Recording, bag: BagWriter, name: str, k0: int, n: int,
+    def _record(self, rec: Recording, bag: BagWriter, name: str, k0: int, n: int,
                 trial_id: int = -1) -> tuple[str, str]:
         """Record until every stream has sample k0+n−1 (or a fault); hand back to homing
         ``margin`` samples before the end. Returns (status, reason): "finished" only if the
@@ -876,7 +723,7 @@ class TrialRunner:
         else:
             self._say(line)
 
-    def _finish_meta(self, rec: _Recording, meta: dict, status: str, reason: str,
+    def _finish_meta(self, rec: Recording, meta: dict, status: str, reason: str,
                      t_wall0: float, k0: int, n: int, wait: bool = True) -> dict:
         wall = time.monotonic() - t_wall0
         meta = {**meta, "status": status, "reason": reason, "wall_time_s": round(wall, 3)}
@@ -906,30 +753,6 @@ class TrialRunner:
             meta["plant"] = pc if pc is not None else self._plant_counters(k0, k0 + n - 1)
         return meta
 
-    @staticmethod
-    def summarise(res: TrialResult, plots: bool = True) -> dict:
-        """Analyse a recorded trial: summary.json, summary.md and plots in its folder
-        (ROS-free: also after the runner and the graph are gone)."""
-        meta = res.meta
-        try:
-            if not res.n:
-                raise ValueError("no samples: the trial never started")
-            s = analysis.analyse_folder(res.folder, res.bag, meta, plots=plots)
-        except ValueError as ex:  # nothing (useful) recorded: a summary of what is known
-            s = {**meta, "samples": 0, "analysis": str(ex), "bag": str(res.bag)}
-            analysis.write_summary(res.folder, s)
-        if res.status == "finished" and s.get("complete") is False:
-            # the bag has every sample, but not every one is valid (NaN, wrong size)
-            res.status = "incomplete"
-            bad = {t: v for t, v in (s.get("streams") or {}).items()
-                   if t in (s.get("required") or REQUIRED) and v.get("missing")}
-            res.reason = "the bag lacks valid samples of the trial: " + "; ".join(
-                f"{t} {v['missing']} of {res.n} (first k = {v.get('first_missing')})"
-                for t, v in bad.items())
-            s = analysis.update_meta(res.folder, {"status": res.status, "reason": res.reason})
-        res.summary = s
-        return s
-
     def close(self) -> None:
         if self._thread.is_alive():
             self.node.exit_code = 0
@@ -951,51 +774,6 @@ def _phase_name(i: int) -> str:
     return PHASES[i] if 0 <= i < len(PHASES) else f"phase {i}"
 
 
-# --- the plan length the trajectory node will accept ----------------------------------------
-PLAN_KEYS = ("type", "startup", "ik", "margins", "limits", "circle", "writing")
-
-
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
-def trajectory_params(graph: Graph | None, node: str = "trajectory_node") -> dict:
-    """The trajectory node's parameters (dotted) from its params files and overrides."""
-    if graph is None:
-        return {}
-    spec = next((s for s in graph.cfg.nodes if s.name == node), None)
-    if spec is None:
-        return {}
-    params: dict = {}
-    for f in spec.params_files:
-        doc = yaml.safe_load(Path(f).read_text()) or {}
-        for key, body in doc.items():
-            if isinstance(body, dict) and "ros__parameters" in body and \
-                    (key.endswith(node) or key in ("/**", "**")):
-                params.update(_flatten(body["ros__parameters"] or {}))
-    params.update(spec.params)
-    return params
-
-
-def plan_n(params: dict) -> int:
-    """Sample count of the plan of these trajectory parameters (0 if it cannot be built)."""
-    from rrr_trajectory.plan import make_plan
-    from rrr_trajectory.stream import plan_samples
-    cfg = {k: v for k, v in params.items() if k.split(".", 1)[0] in PLAN_KEYS
-           and not (k == "startup.q_start" and not v)}
-    try:
-        return plan_samples(make_plan(cfg, validate=False))
-    except (ValueError, TypeError, KeyError):
-        return 0
-
-
 def run_trials(runner: TrialRunner, specs: list[TrialSpec], out: str | Path,
                n: int | None = None, analyse: bool = True) -> list[TrialResult]:
     """Run ``specs`` one after the other (stops at the first abort); the analysis of all
@@ -1014,152 +792,3 @@ def run_trials(runner: TrialRunner, specs: list[TrialSpec], out: str | Path,
         if analyse:
             summarise_all(results, out)
     return results
-
-
-def summarise_all(results: list[TrialResult], out: str | Path) -> list[dict]:
-    """Summaries of every trial not yet analysed, and summary.json / summary.md of all of
-    them in ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    for r in results:
-        if not r.summary and r.bag is not None:
-            TrialRunner.summarise(r)
-    rows = [r.summary for r in results if r.summary]
-    (out / "summary.json").write_text(json.dumps(rows, indent=2,
-                                                 default=analysis._json_default) + "\n")
-    (out / "summary.md").write_text("# Trials\n\n" + analysis.trial_table(rows))
-    return rows
-
-
-# --- command line -----------------------------------------------------------------------------
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="rrr-trial", description=__doc__.splitlines()[0])
-    how = ap.add_mutually_exclusive_group()
-    how.add_argument("--attach", action="store_true",
-                     help="use a graph that is already running (default)")
-    how.add_argument("--bringup", action="store_true", help="start the graph (config/bringup.yaml)")
-    ap.add_argument("--trajectory", choices=("writing", "circle"), default="writing")
-    ap.add_argument("--feedback", default="pd",
-                    help="pd | hinf, or a comma list cycled over the trials (pd,hinf)")
-    ap.add_argument("--trials", type=int, default=1, help="number of trials (default 1)")
-    ap.add_argument("--n", type=int, default=None,
-                    help="samples per trial (default: the plan's length)")
-    ap.add_argument("--out", default=None, help="output folder (default out/trials/<traj>-<time>)")
-    ap.add_argument("--start-delay", type=int, default=None,
-                    help="k0 = k_done + start_delay [samples] (500)")
-    ap.add_argument("--margin", type=int, default=None,
-                    help="hand back to homing at k0 + n + margin [samples] (500)")
-    ap.add_argument("--fault-timeout", type=float, default=None,
-                    help="wall seconds without /e progress that abort a trial (5)")
-    ap.add_argument("--quiet", action="store_true", help="no progress lines")
-    add_graph_arguments(ap)
-    args = ap.parse_args(argv)
-    fbs = [f.strip() for f in args.feedback.split(",") if f.strip()]
-    bad = [f for f in fbs if f not in FEEDBACK_IDS]
-    if bad or not fbs:
-        ap.error(f"--feedback: {bad or args.feedback!r} not pd or hinf")
-    if args.trials < 1:
-        ap.error("--trials must be >= 1")
-    out = Path(args.out or Path("out") / "trials" /
-               f"{args.trajectory}-{time.strftime('%Y%m%d-%H%M%S')}")
-    tcfg = _trial_defaults(args.config)
-    if tcfg is None:
-        print(f"rrr-trial: --config {args.config}: bringup config not found", file=sys.stderr)
-        return EXIT_REFUSED
-    unknown = sorted(set(tcfg) - set(TRIAL_KEYS))
-    if unknown:  # e.g. a renamed key (lead is start_delay now): never silently ignored
-        print(f"rrr-trial: the trial: block of the bringup config has unknown key(s) "
-              f"{unknown}; known: {list(TRIAL_KEYS)}", file=sys.stderr)
-        return EXIT_REFUSED
-    start_delay = (args.start_delay if args.start_delay is not None
-                   else int(tcfg.get("start_delay", 500)))
-    margin = args.margin if args.margin is not None else int(tcfg.get("margin", 500))
-    fault = args.fault_timeout if args.fault_timeout is not None else \
-        float(tcfg.get("fault_timeout", 5.0))
-    specs = [TrialSpec(args.trajectory, fbs[i % len(fbs)]) for i in range(args.trials)]
-    graph = None
-    runner = None
-    results: list[TrialResult] = []
-    install_signal_handlers()
-    try:
-        n = args.n or 0
-        if args.bringup:
-            overrides = list(args.overrides) + [f"trajectory_node.type={args.trajectory}"]
-            graph = Graph(args.config, mode=args.mode, seed=args.seed, overrides=overrides,
-                          namespace=args.namespace, log_dir=args.log_dir or out / "logs",
-                          echo="warn", compose=args.compose)
-            if graph.mode == "realtime" and args.start_delay is None:
-                start_delay = max(start_delay, 2000)
-            n = n or plan_n(trajectory_params(graph))
-        runner = TrialRunner(graph, namespace=args.namespace, start_delay=start_delay,
-                             margin=margin, fault_timeout=fault, progress=not args.quiet)
-        with runner:
-            if graph is not None:  # the runner listens before homing can finish
-                print(f"[trial] starting the graph ({graph.mode}, seed {graph.seed}): "
-                      + graph.describe_processes(), flush=True)
-                graph.start(wait=False)  # start-up deaths: seen while homing
-            else:
-                params = runner.remote_params("trajectory_node")
-                if params.get("type") and params["type"] != args.trajectory:
-                    raise TrialError(f"--attach: the running trajectory_node has type "
-                                     f"{params['type']!r}, not {args.trajectory!r} (restart it "
-                                     f"with -p type:={args.trajectory})", EXIT_REFUSED)
-                n = n or plan_n(params) if params else n
-            results = run_trials(runner, specs, out, n=n or None, analyse=False)
-        if graph is not None:
-            graph.stop()  # before the analysis: it would compete with the graph for CPU
-        summarise_all(results, out)
-    except TrialError as ex:
-        print(f"rrr-trial: {ex}", file=sys.stderr)
-        return ex.code
-    except GraphError as ex:
-        print(f"rrr-trial: {ex}", file=sys.stderr)
-        return EXIT_REFUSED if ex.returncode == 2 else EXIT_ABORTED
-    except KeyboardInterrupt as ex:  # SIGINT or SIGTERM: bags closed, summaries written
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one must not cut the clean-up
-        if graph is not None:
-            graph.stop()
-        started = runner.results if runner is not None else []
-        try:
-            summarise_all(started, out) if started else None
-        except Exception as sx:  # the summaries of each trial are written already
-            print(f"rrr-trial: summary of all trials: {sx}", file=sys.stderr)
-        print(f"rrr-trial: interrupted ({ex or 'SIGINT'}); "
-              + (f"bags and summaries in {out}/" if started else "no trial started"),
-              file=sys.stderr)
-        return exit_code_of(ex)
-    finally:
-        if graph is not None:
-            graph.stop()
-    rows = [r.summary for r in results]
-    print(analysis.trial_table(rows))
-    print(f"[trial] outputs in {out}/ (summary.md, <trial>/bag, <trial>/*.png)")
-    bad = [r for r in results if not r.ok]
-    if bad:
-        print(f"rrr-trial: trial {bad[0].spec.name or bad[0].trial_id} {bad[0].status}: "
-              f"{bad[0].reason}", file=sys.stderr)
-        return EXIT_ABORTED
-    return EXIT_OK
-
-
-TRIAL_KEYS = ("start_delay", "margin", "fault_timeout")
-"""Keys of the ``trial:`` block of the bringup config (defaults of the runner's options)."""
-
-
-def _trial_defaults(config) -> dict | None:
-    """The ``trial:`` block of the bringup config ({} if none); None if an explicitly
-    given config does not exist (exit 2, like every bad argument)."""
-    path = Path(config) if config else repo_root() / "config" / "bringup.yaml"
-    if config and not path.exists() and not (repo_root() / path).exists():
-        return None
-    if not path.exists():
-        path = repo_root() / path
-    try:
-        doc = yaml.safe_load(path.read_text()) or {}
-        return dict(doc.get("trial") or {})
-    except (OSError, yaml.YAMLError):
-        return {}
-
-
-if __name__ == "__main__":
-    sys.exit(main())
