@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from bench import Row
-from rrr_bringup.bringup import Graph
+from rrr_bringup.graph import Graph
 from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec
 from rrr_bringup.trial_plan import plan_n, trajectory_params
 from rrr_bringup.trial_summary import summarise

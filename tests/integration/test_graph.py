@@ -25,7 +25,8 @@ import numpy as np
 import pytest
 
 from rrr_bringup import analysis
-from rrr_bringup.bringup import Graph, GraphError
+from rrr_bringup.graph import Graph
+from rrr_bringup.graph_config import GraphError
 from rrr_bringup.recorder import read_back_counts
 from rrr_bringup.trial import TrialRunner, TrialSpec
 from rrr_bringup.trial_plan import plan_n, trajectory_params

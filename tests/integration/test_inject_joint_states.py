@@ -26,7 +26,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 
-from rrr_bringup.bringup import Graph
+from rrr_bringup.graph import Graph
 from rrr_bringup.trial import TrialRunner, TrialSpec
 from rrr_bringup.trial_plan import plan_n, trajectory_params
 from rrr_common import topics as T

@@ -41,8 +41,6 @@ from test_reference_nodes import (CIRCLE, IK, IK_CFG, LEAD, TRIAL_STATUS, Driver
                                   by_k, counters, driver, ik_rows, start_traj,  # noqa: F401
                                   status_of, wait_for)
 
-from rrr_common.protocol import Ts  # noqa: E402
-
 
 class ClockThread:
     """The plant's /clock, k = k_start, k_start + 1, ... at ``rate`` samples/s (a thread)."""

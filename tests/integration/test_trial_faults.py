@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from rrr_bringup import analysis
-from rrr_bringup.bringup import Graph
+from rrr_bringup.graph import Graph
 from rrr_bringup.trial import TrialRunner, TrialSpec
 from rrr_bringup.trial_plan import plan_n, trajectory_params
 from rrr_common import topics as T

@@ -7,9 +7,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from rrr_bringup.bringup import (EXIT_CONFIG, LOCKSTEP_CHAINS, LOCKSTEP_WAITS, Graph, GraphError,
-                                 check_waits,
-                                 load_config, node_param, parse_overrides, parse_value)
+from rrr_bringup.graph import Graph
+from rrr_bringup.graph_config import (EXIT_CONFIG, LOCKSTEP_CHAINS, LOCKSTEP_WAITS, GraphError,
+                                      check_waits, load_config, node_param, parse_overrides,
+                                      parse_value)
 
 ROOT = Path(__file__).resolve().parents[2]
 

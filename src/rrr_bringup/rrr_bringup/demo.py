@@ -58,7 +58,8 @@ class DemoError(RuntimeError):
 def _stage2(out: Path, args) -> tuple[dict, dict]:
     """Bring up the graph, run the writing task with PD and H∞; returns (summaries, data)."""
     from rrr_bringup import analysis
-    from rrr_bringup.bringup import Graph, GraphError
+    from rrr_bringup.graph import Graph
+    from rrr_bringup.graph_config import GraphError
     from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec
     from rrr_bringup.trial_plan import plan_n, trajectory_params
     from rrr_bringup.trial_summary import summarise

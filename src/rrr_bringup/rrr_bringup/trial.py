@@ -47,7 +47,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64MultiArray, String
 
-from rrr_bringup.bringup import Graph, ensure_env
+from rrr_bringup.graph import Graph, ensure_env
 from rrr_bringup.recorder import BagWriter, k_of_float64_array, k_of_joint_state
 from rrr_bringup.signals import Interrupted, signals_held
 from rrr_bringup.trial_plan import PLAN_KEYS

@@ -23,7 +23,9 @@ from pathlib import Path
 import yaml
 
 from rrr_bringup import analysis
-from rrr_bringup.bringup import Graph, GraphError, add_graph_arguments, repo_root
+from rrr_bringup.bringup import add_graph_arguments
+from rrr_bringup.graph import Graph
+from rrr_bringup.graph_config import GraphError, repo_root
 from rrr_bringup.signals import exit_code_of, install_signal_handlers
 from rrr_bringup.trial import (EXIT_ABORTED, EXIT_OK, EXIT_REFUSED, TrialError, TrialResult,
                                TrialRunner, TrialSpec, run_trials)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import yaml
 
-from rrr_bringup.bringup import Graph
+from rrr_bringup.graph import Graph
 
 
 PLAN_KEYS = ("type", "startup", "ik", "margins", "limits", "circle", "writing")

@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS profile of the RRR graph (rrr_bringup.bringup.Graph sets
+  Fast DDS profile of the RRR graph (rrr_bringup.graph.Graph sets
   FASTRTPS_DEFAULT_PROFILES_FILE to this file for every node and for the trial runner,
   unless it is set already). Why: with Fast DDS's default shared-memory transport (512 KB
   segment per participant, 512-message port queues) a recorder on this loaded 2-core

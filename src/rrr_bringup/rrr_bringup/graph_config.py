@@ -1,0 +1,401 @@
+"""The graph's configuration (config/bringup.yaml): nodes, their params files and
+overrides, processes (composed groups), per-mode and per-seed parameters, loaded and
+checked before anything starts (a bad value raises :class:`GraphError` naming the file
+and key; the lock-step waits must nest, :func:`check_waits`), and a node's parameter value
+as the node will see it (:func:`node_param`)."""
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+
+EXIT_NODE_DIED, EXIT_CONFIG = 1, 2
+
+
+class GraphError(RuntimeError):
+    """A node could not start or died; the message names it (with its last log lines)."""
+
+    def __init__(self, message: str, node: str | None = None, returncode: int | None = None):
+        self.node, self.returncode = node, returncode
+        super().__init__(message)
+
+
+def repo_root() -> Path:
+    """The workspace root (holds config/): $RRR_ROOT, the cwd or an ancestor, or the
+    checkout this file lives in (editable install)."""
+    env = os.environ.get("RRR_ROOT")
+    if env:
+        return Path(env).resolve()
+    for p in (Path.cwd(), *Path.cwd().parents):
+        if (p / "config" / "bringup.yaml").exists():
+            return p
+    here = Path(__file__).resolve()
+    for p in here.parents:
+        if (p / "config").is_dir() and (p / "src").is_dir():
+            return p
+    return Path.cwd()
+
+
+def default_config_path() -> Path:
+    return repo_root() / "config" / "bringup.yaml"
+
+
+def parse_value(text: str):
+    """A --set value as YAML (1 -> int, 1.5 -> float, true, [1, 2], text); an empty value
+    is the empty string (YAML would read it as null, which no ROS parameter can hold)."""
+    if text.strip() == "":
+        return text
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def parse_overrides(items) -> dict[str, dict]:
+    """["node.param=value", ...] or {node: {param: value}} -> {node: {param: value}}.
+
+    The node is the text before the first dot; the parameter may contain dots
+    (``trajectory_node.circle.n_circles=1``)."""
+    out: dict[str, dict] = {}
+    if not items:
+        return out
+    if isinstance(items, dict):
+        for node, params in items.items():
+            out.setdefault(node, {}).update(params or {})
+        return out
+    for item in items:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise GraphError(f"--set {item!r}: expected node.param=value "
+                             "(e.g. plant_node.seed=3)")
+        key, value = item.split("=", 1)
+        node, param = key.split(".", 1)
+        v = parse_value(value)
+        if v is None:
+            raise GraphError(f"--set {item!r}: null is not a parameter value (write '' for "
+                             "an empty string)", returncode=EXIT_CONFIG)
+        out.setdefault(node, {})[param] = v
+    return out
+
+
+def _ros_value(v) -> str:
+    """A parameter value for ``-p name:=value`` (YAML, as rcl parses it)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return yaml.safe_dump(v, default_style="'").strip() if v == "" or \
+            parse_value(v) != v else v
+    return yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
+
+
+@dataclass
+class NodeSpec:
+    """One node of the graph: console script, parameter files, overrides."""
+
+    name: str
+    exe: str
+    params_files: list[Path] = field(default_factory=list)
+    params: dict = field(default_factory=dict)
+    wait: bool = False  # start only once every node started before it is on the ROS graph
+    nice: int = 0       # niceness added to the process (> 0: yields the CPU to the others)
+    rt_priority: int = 0  # real-time mode: SCHED_FIFO priority of the process (0: none)
+
+    def command(self, bin_dir: Path, namespace: str = "") -> list[str]:
+        return [_exe_path(bin_dir, self.exe)] + self.ros_args(namespace)
+
+    def describe(self) -> str:
+        return self.name
+
+    def ros_args(self, namespace: str = "") -> list[str]:
+        args = ["--ros-args"]
+        if namespace:
+            args += ["-r", f"__ns:={namespace}"]
+        if self.name != self.exe:
+            args += ["-r", f"__node:={self.name}"]
+        for f in self.params_files:
+            args += ["--params-file", str(f)]
+        for k, v in self.params.items():
+            args += ["-p", f"{k}:={_ros_value(v)}"]
+        return args
+
+
+def _exe_path(bin_dir: Path, exe: str) -> str:
+    p = bin_dir / exe
+    return str(p) if p.exists() else (shutil.which(exe) or str(p))
+
+
+@dataclass
+class ProcessSpec:
+    """One process of the graph: a node alone, or a group composed by rrr-container."""
+
+    name: str
+    nodes: list[NodeSpec]
+
+    @property
+    def composed(self) -> bool:
+        return len(self.nodes) > 1 or self.name != self.nodes[0].name
+
+    @property
+    def wait(self) -> bool:
+        return any(n.wait for n in self.nodes)
+
+    @property
+    def nice(self) -> int:
+        return max(n.nice for n in self.nodes)
+
+    @property
+    def rt_priority(self) -> int:
+        return max(n.rt_priority for n in self.nodes)
+
+    @property
+    def exe(self) -> str:
+        return "rrr-container" if self.composed else self.nodes[0].exe
+
+    def command(self, bin_dir: Path, namespace: str = "") -> list[str]:
+        if not self.composed:
+            return self.nodes[0].command(bin_dir, namespace)
+        args = [_exe_path(bin_dir, "rrr-container")]
+        for n in self.nodes:
+            args += ["--node", n.exe] + n.ros_args(namespace)
+        return args
+
+    def describe(self) -> str:
+        names = [n.name for n in self.nodes]
+        return self.name if names == [self.name] else f"{self.name} ({', '.join(names)})"
+
+
+@dataclass
+class GraphConfig:
+    nodes: list[NodeSpec]
+    mode: str = "lockstep"
+    seed: int = 0
+    namespace: str = ""
+    startup_timeout: float = 60.0
+    startup_settle: float = 0.5
+    stop_grace: float = 5.0
+    source: str = ""
+    processes: dict[str, list[str]] = field(default_factory=dict)
+
+    def process_specs(self) -> list[ProcessSpec]:
+        """The processes in start order: a group starts where its last member is listed
+        (so the nodes before it are up first), a node of no group where it is listed."""
+        group_of = {n: g for g, members in self.processes.items() for n in members}
+        by_name = {n.name: n for n in self.nodes}
+        out: list[ProcessSpec] = []
+        for spec in self.nodes:
+            g = group_of.get(spec.name)
+            if g is None:
+                out.append(ProcessSpec(spec.name, [spec]))
+                continue
+            members = [m for m in self.processes[g] if m in by_name]
+            if spec.name == max(members, key=lambda m: self.nodes.index(by_name[m])):
+                out.append(ProcessSpec(g, [by_name[m] for m in members]))
+        return out
+
+
+def load_config(config=None, mode: str | None = None, seed: int | None = None,
+                overrides=None, namespace: str | None = None,
+                only: list[str] | None = None, compose: bool | None = None) -> GraphConfig:
+    """The graph of ``config`` (a path or a dict; default config/bringup.yaml) with the
+    mode, seed, namespace and parameter overrides applied; ``compose`` False: every node
+    in its own process (ignore ``processes``), True/None: as configured."""
+    root = repo_root()
+    src = ""
+    if config is None or isinstance(config, (str, Path)):
+        path = Path(config) if config is not None else default_config_path()
+        if not path.is_absolute() and not path.exists():
+            path = root / path
+        if not path.exists():
+            raise GraphError(f"bringup config {path} not found")
+        src = str(path)
+        try:
+            doc = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as ex:
+            raise GraphError(f"{path}: not valid YAML: {ex}") from None
+    else:
+        doc = dict(config)
+        src = "<dict>"
+    known = {"mode", "seed", "namespace", "nodes", "mode_params", "seed_params",
+             "startup_timeout", "startup_settle", "stop_grace", "trial", "mode_overrides",
+             "processes"}
+    bad = sorted(set(doc) - known)
+    if bad:
+        raise GraphError(f"{src}: unknown key(s) {bad}; known: {sorted(known)}")
+    mode = mode or doc.get("mode", "lockstep")
+    if mode not in ("lockstep", "realtime"):
+        raise GraphError(f"mode must be lockstep or realtime, got {mode!r}")
+    seed = int(doc.get("seed", 0) if seed is None else seed)
+    if seed < 0:
+        raise GraphError(f"seed must be >= 0, got {seed}")
+    ovr = parse_overrides(overrides)
+    nodes: list[NodeSpec] = []
+    for i, nd in enumerate(doc.get("nodes") or []):
+        if isinstance(nd, str):
+            nd = {"name": nd}
+        if "name" not in nd:
+            raise GraphError(f"{src}: nodes[{i}] has no name")
+        files = nd.get("params_file", nd.get("params_files", []))
+        files = [files] if isinstance(files, str) else list(files or [])
+        paths = []
+        for f in files:
+            p = Path(f)
+            p = p if p.is_absolute() else root / p
+            if not p.exists():
+                raise GraphError(f"{src}: params file {p} of {nd['name']} not found")
+            paths.append(p)
+        bad = sorted(set(nd) - {"name", "exe", "params_file", "params_files", "params", "wait",
+                                "nice", "rt_priority"})
+        if bad:
+            raise GraphError(f"{src}: nodes[{i}] ({nd['name']}): unknown key(s) {bad}")
+        nice = nd.get("nice", 0)
+        if not isinstance(nice, int) or isinstance(nice, bool) or not 0 <= nice <= 19:
+            raise GraphError(f"{src}: nodes[{i}] ({nd['name']}): nice must be an integer in "
+                             f"[0, 19], got {nice!r}")
+        nodes.append(NodeSpec(name=nd["name"], exe=nd.get("exe", nd["name"]),
+                              params_files=paths, params=dict(nd.get("params") or {}),
+                              wait=bool(nd.get("wait", False)), nice=nice,
+                              rt_priority=_rt_priority(nd, src, i) if mode == "realtime" else 0))
+    if not nodes:
+        raise GraphError(f"{src}: no nodes")
+    by_name = {n.name: n for n in nodes}
+    for target in doc.get("mode_params", ["plant_node.mode"]):
+        node, param = target.split(".", 1)
+        if node in by_name:
+            by_name[node].params[param] = mode
+    for target in doc.get("seed_params", ["plant_node.seed"]):
+        node, param = target.split(".", 1)
+        if node in by_name:
+            by_name[node].params[param] = seed
+    mode_ovr = (doc.get("mode_overrides") or {}).get(mode) or []
+    for node, params in parse_overrides(mode_ovr).items():
+        if node in by_name:
+            by_name[node].params.update(params)
+    for node, params in ovr.items():
+        if node not in by_name:
+            raise GraphError(f"--set {node}.…: no node {node!r} in the graph (nodes: "
+                             + ", ".join(by_name) + ")")
+        by_name[node].params.update(params)
+    if only is not None:
+        missing = [n for n in only if n not in by_name]
+        if missing:
+            raise GraphError(f"no node(s) {missing} in the graph (nodes: {', '.join(by_name)})")
+        nodes = [n for n in nodes if n.name in only]
+    check_waits(nodes, mode, src)
+    processes = _load_processes(doc.get("processes"), list(by_name), [n.name for n in nodes],
+                                src) if compose is not False else {}
+    ns = doc.get("namespace", "") if namespace is None else namespace
+    if ns and not ns.startswith("/"):
+        ns = "/" + ns
+    return GraphConfig(nodes=nodes, mode=mode, seed=seed, namespace=ns or "",
+                       startup_timeout=float(doc.get("startup_timeout", 60.0)),
+                       startup_settle=float(doc.get("startup_settle", 0.5)),
+                       stop_grace=float(doc.get("stop_grace", 5.0)), source=src,
+                       processes=processes)
+
+
+def node_param(spec: NodeSpec, name: str):
+    """The value ``name`` (dotted) will have in node ``spec`` as far as the graph config
+    says: a ``params`` override, else the last params file that sets it (keys ``/**``,
+    ``/**/<node>``, ``<node>``, ``/<ns>/<node>``); None if neither does (the node's default)."""
+    if name in spec.params:
+        return spec.params[name]
+    found = None
+    for path in spec.params_files:
+        try:
+            doc = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError):
+            continue
+        for key, val in doc.items() if isinstance(doc, dict) else ():
+            last = str(key).rstrip("/").rsplit("/", 1)[-1]
+            if last not in ("**", "*", spec.name) or not isinstance(val, dict):
+                continue
+            cur = val.get("ros__parameters")
+            for part in name.split("."):
+                cur = cur.get(part) if isinstance(cur, dict) else None
+            if cur is None and isinstance(val.get("ros__parameters"), dict):
+                cur = val["ros__parameters"].get(name)  # written as a dotted key
+            if cur is not None:
+                found = cur
+    return found
+
+
+# Lock-step waits, inner to outer: an upstream wait must end before the one downstream of
+# it gives up, or the downstream node substitutes / aborts although the input was coming
+# (docs/architecture.md, "Timing"). (node, parameters) pairs, each wait < the next; a
+# node's wait is the sum of its parameters (ik_node: the seed wait, then the match hold).
+LOCKSTEP_WAITS = (("ik_node", ("seed_timeout", "match_timeout")),
+                  ("controller_node", ("reference_timeout",)),
+                  ("plant_node", ("command_timeout",)))
+
+
+LOCKSTEP_CHAINS = (LOCKSTEP_WAITS,
+                   (("homing_node", ("handover_timeout",)), ("plant_node", ("command_timeout",))))
+"""Every chain of nested lock-step waits: homing holds a sample back for the runner's
+hand-over entry (rrr_control.homing.handover_pending) while the plant waits for it."""
+
+
+def check_waits(nodes: list[NodeSpec], mode: str, src: str) -> None:
+    """GraphError (exit code 2) if the lock-step waits of a chain of
+    :data:`LOCKSTEP_CHAINS` that the config sets are not strictly increasing (real time:
+    the plant does not wait)."""
+    if mode != "lockstep":
+        return
+    by_name = {n.name: n for n in nodes}
+    for chain in LOCKSTEP_CHAINS:
+        vals = []
+        for node, params in chain:
+            if node not in by_name:
+                continue
+            got = [(p, node_param(by_name[node], p)) for p in params]
+            got = [(p, float(v)) for p, v in got if isinstance(v, (int, float))
+                   and not isinstance(v, bool) and v > 0]  # (v <= 0: the node refuses it)
+            if got:
+                vals.append((" + ".join(f"{node}.{p}" for p, _ in got),
+                             sum(v for _, v in got)))
+        for (na, a), (nb, b) in zip(vals, vals[1:]):
+            if not a < b:
+                raise GraphError(f"{src}: {na} = {a:g} s must be below {nb} = {b:g} s in "
+                                 f"lock-step (the wait downstream would end first; order: "
+                                 + " < ".join(" + ".join(f"{n}.{p}" for p in ps)
+                                              for n, ps in chain) + ")",
+                                 returncode=EXIT_CONFIG)
+
+
+def _rt_priority(nd: dict, src: str, i: int) -> int:
+    v = nd.get("rt_priority", 0)
+    if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v <= 99:
+        raise GraphError(f"{src}: nodes[{i}] ({nd['name']}): rt_priority must be an integer in "
+                         f"[0, 99], got {v!r}")
+    return v
+
+
+def _load_processes(doc, all_names: list[str], node_names: list[str],
+                    src: str) -> dict[str, list[str]]:
+    """``processes: {group: [node, ...]}`` checked: known nodes, each in one group, group
+    names not clashing with node names. Members not in the graph (``only``) are left out;
+    a group left with one member runs it alone."""
+    if not doc:
+        return {}
+    if not isinstance(doc, dict):
+        raise GraphError(f"{src}: processes must be a mapping group: [node, ...]")
+    seen: dict[str, str] = {}
+    out: dict[str, list[str]] = {}
+    for g, members in doc.items():
+        if not isinstance(members, list) or not all(isinstance(m, str) for m in members):
+            raise GraphError(f"{src}: processes.{g} must be a list of node names")
+        if g in all_names:
+            raise GraphError(f"{src}: processes.{g}: a group cannot be named like a node")
+        for m in members:
+            if m not in all_names:
+                raise GraphError(f"{src}: processes.{g}: no node {m!r} in the graph (nodes: "
+                                 + ", ".join(all_names) + ")")
+            if m in seen:
+                raise GraphError(f"{src}: processes: {m} is in both {seen[m]} and {g}")
+            seen[m] = g
+        kept = [m for m in members if m in node_names]
+        if len(kept) > 1:
+            out[str(g)] = kept
+    return out
