@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[2]
 HOME = ROOT / "src" / "rrr_common" / "rrr_common" / "protocol.py"
 NAMES = {"Ts", "TS", "JOINT_NAMES", "LOAD_CASES", "OWNER_NONE", "OWNER_HOMING",
          "OWNER_CONTROLLER", "OWNER_NAMES", "OWNERS", "FEEDBACK_PD", "FEEDBACK_HINF",
-         "FEEDBACK_NAMES", "FEEDBACK_IDS"}
+         "FEEDBACK_NAMES", "FEEDBACK_IDS", "NS_PER_SAMPLE"}
 VALUES = [P.JOINT_NAMES, P.LOAD_CASES, ("", *P.LOAD_CASES), P.OWNER_NAMES, P.FEEDBACK_NAMES,
           P.FEEDBACK_IDS]
 
@@ -121,9 +121,12 @@ def test_the_home_defines_them_and_topics_re_exports_them():
     assert T.Ts is P.Ts and T.JOINT_NAMES is P.JOINT_NAMES and T.LOAD_CASES is P.LOAD_CASES
 
 
-def test_protocol_is_ros_free():
+def test_protocol_and_cdr_are_ros_free():
+    """The cores, the recorder and the bag analysis import them without ROS."""
     from test_core_is_ros_free import modules_importing_rclpy
-    offenders, errors = modules_importing_rclpy(["rrr_common.protocol"])
+    offenders, errors = modules_importing_rclpy(["rrr_common.protocol", "rrr_common.cdr",
+                                                 "rrr_bringup.recorder",
+                                                 "rrr_bringup.analysis"])
     assert not errors and offenders == []
 
 

@@ -62,8 +62,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rrr_common.protocol import OWNER_NAMES, Ts
-from rrr_bringup.recorder import NS_PER_SAMPLE, float64_array_data_offset, joint_state_fields
+from rrr_bringup.recorder import joint_state_fields
+from rrr_common.cdr import f64_array_offset
+from rrr_common.protocol import NS_PER_SAMPLE, OWNER_NAMES, Ts
 
 _NAN3 = (math.nan,) * 3
 
@@ -279,11 +280,10 @@ def _where(base: str, j: int, t: int) -> str:
 
 
 def _f64(buf) -> np.ndarray:
-    """data of a CDR Float64MultiArray, read straight from the bytes (raises if malformed)."""
-    pos, cnt = float64_array_data_offset(buf)
-    if pos + 8 * cnt > len(buf):
-        raise ValueError(f"{cnt} values announced, {max(len(buf) - pos, 0)} bytes left")
-    return np.frombuffer(buf, dtype="<f8", count=cnt, offset=pos)
+    """data of a CDR Float64MultiArray, read straight from the bytes (rrr_common.cdr;
+    raises if malformed)."""
+    e, pos, cnt = f64_array_offset(buf)
+    return np.frombuffer(buf, dtype=e + "f8", count=cnt, offset=pos)
 
 
 def _values_text(v) -> str:

@@ -29,7 +29,8 @@ from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-NS_PER_SAMPLE = 1_000_000  # Ts = 1 ms
+from rrr_common.cdr import f64_array_data, f64_array_offset
+from rrr_common.protocol import NS_PER_SAMPLE
 
 _TYPESTORE = None
 
@@ -49,7 +50,6 @@ class RecorderError(RuntimeError):
 # --- sample index from CDR bytes ------------------------------------------------------------
 _U32 = struct.Struct("<I")
 _I32U32 = struct.Struct("<iI")
-_F64 = struct.Struct("<d")
 _D3 = struct.Struct("<3d")
 
 
@@ -90,40 +90,18 @@ def joint_state_fields(buf):
     return (sec, nsec, *arrays)
 
 
-def float64_array_data_offset(buf) -> tuple[int, int]:
-    """(byte offset of data[0], len(data)) in a CDR Float64MultiArray.
-
-    Layout (CDR alignment is relative to the payload, i.e. byte 4): dim sequence
-    (uint32 count; per dim: string (uint32 length incl. NUL, bytes), uint32 size,
-    uint32 stride), uint32 data_offset, uint32 data count, pad to 8, float64s.
-    """
-    pos = 4
-    (ndim,) = _U32.unpack_from(buf, pos)
-    pos += 4
-    for _ in range(ndim):
-        (slen,) = _U32.unpack_from(buf, pos)
-        pos += 4 + slen
-        pos += (-(pos - 4)) % 4
-        pos += 8  # size, stride
-    pos += 4  # data_offset
-    (n,) = _U32.unpack_from(buf, pos)
-    pos += 4
-    pos += (-(pos - 4)) % 8
-    return pos, n
-
-
 def k_of_float64_array(buf) -> int:
-    """k = data[0] of a sample-indexed CDR Float64MultiArray (-1 if data is empty)."""
-    pos, n = float64_array_data_offset(buf)
+    """k = data[0] of a sample-indexed CDR Float64MultiArray (-1 if data is empty);
+    rrr_common.cdr parses the bytes (LookupError / ValueError if they are not one)."""
+    e, pos, n = f64_array_offset(buf)
     if n == 0:
         return -1
-    return int(_F64.unpack_from(buf, pos)[0])
+    return int(struct.unpack_from(e + "d", buf, pos)[0])
 
 
 def float64_array_values(buf) -> tuple[float, ...]:
     """All of data of a CDR Float64MultiArray (for low-rate messages: /schedule, ...)."""
-    pos, n = float64_array_data_offset(buf)
-    return struct.unpack_from(f"<{n}d", buf, pos)
+    return f64_array_data(buf)
 
 
 # --- rclpy message -> rosbags message (the re-serialise fallback) ----------------------------

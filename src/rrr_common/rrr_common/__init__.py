@@ -2,6 +2,8 @@
 
 - ``protocol`` (ROS-free): ``Ts``, joint names, load cases, owner and feedback ids, the
   /schedule logic (``Schedule``): the one home of what every package shares.
+- ``cdr`` (ROS-free): the one parser of Float64MultiArray CDR bytes (raw path, recorder,
+  bag analysis).
 - ``topics``: topic names, message types, field layouts (the one place); re-exports
   ``protocol``'s constants.
 - ``qos``: the QoS profiles, and why.

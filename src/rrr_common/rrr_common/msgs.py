@@ -17,9 +17,8 @@ from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from rrr_common.protocol import NS_PER_SAMPLE as _NS_PER_SAMPLE
 from rrr_common.topics import JOINT_NAMES, TAU, Topic
-
-_NS_PER_SAMPLE = 1_000_000  # Ts = 1 ms
 
 
 class MessageError(ValueError):

@@ -5,7 +5,7 @@ literal of their own; tests/unit/test_protocol.py fails on a second definition),
 change is one edit. ``rrr_common.topics`` re-exports them beside the topic table. No ROS
 import here: the cores (numpy in, numpy out) use this module too.
 
-- Sampling: ``Ts`` (t_k = k·Ts).
+- Sampling: ``Ts`` (t_k = k·Ts), ``NS_PER_SAMPLE``.
 - Joints: ``JOINT_NAMES`` (JointState ``name``, robot.yaml ``joints``).
 - Load cases of the arm: ``LOAD_CASES``.
 - Torque owners of /schedule: ``OWNER_NONE`` / ``OWNER_HOMING`` / ``OWNER_CONTROLLER``
@@ -25,6 +25,9 @@ Ts = 1e-3
 
 JOINT_NAMES = ("joint1", "joint2", "joint3")
 """JointState ``name`` of every joint message, in this order (robot.yaml ``joints``)."""
+
+NS_PER_SAMPLE = 1_000_000
+"""Ts in nanoseconds: a stamp of sample k is (k // 1000 s, (k % 1000)·NS_PER_SAMPLE ns)."""
 
 LOAD_CASES = ("no_rod", "rod", "rod_payload")
 """Load cases of the arm (robot.yaml ``loads``): without the rod, with it, with the rod and

@@ -8,7 +8,8 @@ topic all have the same layout (rrr_common.msgs packers), so their bytes are tho
 template with the numbers at a fixed offset.
 
 - :func:`f64_array_data` / :func:`array_data`: ``data`` of any serialized
-  Float64MultiArray (any layout), parsed from the CDR bytes.
+  Float64MultiArray (any layout), parsed from the CDR bytes (the parser itself is the
+  ROS-free ``rrr_common.cdr``, which the recorder and the bag analysis use too).
 - :class:`RawArray`: the bytes of ``ArrayPacker(topic).msg`` with the data written in
   (``pack``, ``rows``), and ``read`` of a message with exactly that layout (None
   otherwise: deserialise it and validate with rrr_common.msgs, which names the error).
@@ -27,48 +28,11 @@ import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 
 from rrr_common import topics as T
+from rrr_common.cdr import f64_array_data, f64_array_offset  # the one Float64MultiArray parser
 from rrr_common.msgs import ArrayPacker, JointStatePacker, MessageError
 
 __all__ = ["RawArray", "RawClock", "RawJointState", "array_data", "f64_array_data",
            "f64_array_offset", "raw_stamp_k"]
-
-
-def f64_array_offset(raw: bytes) -> tuple[str, int, int]:
-    """(byte order, offset of data[0], len(data)) of a serialized Float64MultiArray (plain
-    CDR, either byte order). LookupError for another encoding (use deserialize_message),
-    ValueError if the bytes are inconsistent."""
-    if len(raw) < 12 or raw[0] != 0 or raw[1] not in (0, 1):
-        raise LookupError
-    e = "<" if raw[1] == 1 else ">"
-    u32 = struct.Struct(e + "I").unpack_from
-    end = len(raw)
-    pos = 4                                   # CDR alignment is relative to this origin
-    (ndim,) = u32(raw, pos)
-    pos += 4
-    if ndim > 64:
-        raise ValueError(f"{ndim} layout dimensions")
-    for _ in range(ndim):                     # MultiArrayDimension: label, size, stride
-        (n_label,) = u32(raw, pos)
-        pos += 4 + n_label
-        pos += -(pos - 4) % 4
-        pos += 8
-    pos += 4                                  # data_offset
-    if pos + 4 > end:
-        raise ValueError("truncated")
-    (count,) = u32(raw, pos)
-    pos += 4
-    pos += -(pos - 4) % 8
-    if pos + 8 * count > end:
-        raise ValueError(f"data of {count} values does not fit in {end} bytes")
-    return e, pos, count
-
-
-def f64_array_data(raw: bytes) -> tuple:
-    """``data`` of a serialized std_msgs/Float64MultiArray as a tuple of floats, read from
-    the CDR bytes without building the message (about 1 µs instead of about 18 µs for
-    deserialize_message). LookupError / ValueError: see :func:`f64_array_offset`."""
-    e, pos, count = f64_array_offset(raw)
-    return struct.unpack_from(f"{e}{count}d", raw, pos)
 
 
 def array_data(raw: bytes, msg_type) -> tuple:
