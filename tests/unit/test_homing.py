@@ -14,6 +14,7 @@ Bounds checked, and why:
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -266,12 +267,21 @@ def test_phases_and_states():
 
 
 def test_config_file_is_the_defaults():
+    """HomingConfig is the one home of the homing defaults and their descriptions:
+    homing_node declares each field as a parameter with that default and description,
+    and config/homing.yaml (the user's file, with the reasons) holds exactly the node's
+    parameters at their defaults."""
+    from rrr_control.homing_node import PARAMS
+
+    declared = {p.name: p for p in PARAMS}
+    cfg = HomingConfig().to_dict()
+    for name, f in ((f.name, f) for f in dataclasses.fields(HomingConfig)):
+        assert declared[name].default == cfg[name], name
+        assert declared[name].description == f.metadata["doc"] == DESCRIPTIONS[name], name
     doc = yaml.safe_load((ROOT / "config" / "homing.yaml").read_text())
     params = dict(doc["/**/homing_node"]["ros__parameters"])
-    for node_only in ("own_at_start", "hold_pace", "handover_timeout", "accel_std", "load"):
-        params.pop(node_only)
-    assert params == HomingConfig().to_dict()
-    assert set(DESCRIPTIONS) == set(params)
+    assert set(params) == set(declared), "homing.yaml keys vs homing_node's parameters"
+    assert params == {name: p.default for name, p in declared.items()}
 
 
 def test_delta_is_the_plant_calibration():

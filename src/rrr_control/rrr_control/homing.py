@@ -144,100 +144,97 @@ class HomingError(ValueError):
         super().__init__(f"{name} {problem}")
 
 
-def _v3(*x: float):
-    return field(default_factory=lambda: np.array(x, dtype=float))
+def _v3(*x: float, doc: str):
+    """A per-joint field: its default and its description (homing_node's parameter's)."""
+    return field(default_factory=lambda: np.array(x, dtype=float), metadata={"doc": doc})
 
 
-# what each HomingConfig field means (ROS parameter descriptions of homing_node)
-DESCRIPTIONS = {
-    "kp": "search phases: proportional gain per joint [N·m/rad] (source: 130, 130, 50)",
-    "kd": "search phases: derivative gain per joint [N·m·s/rad] (source: 2, 2, 0.7)",
-    "ki": "search phases: integral gain per joint [N·m/(rad·s)] (source: 175, 275, 175)",
-    "search_speed": "speed of the negative searches per joint [rad/s]",
-    "search_accel": "acceleration to the search speed per joint [rad/s²]",
-    "sequential": "links 2, 3 start searching once link 1 is at its sensor",
-    "gate_tol": "|e1| [rad] (and |qd1| < 10·gate_tol rad/s) at which link 1 counts as at its "
-                "sensor",
-    "i_rate_search": "least integral rate in search_sensor (stopped joints) and hold_sensor "
-                     "[N·m/s]",
-    "tol_search": "‖e‖ [rad] that ends hold_sensor (< 0.022: stay above the homing Z-pulse)",
-    "tol_z": "‖e‖ [rad] that ends hold_z (move_home starts where the joints stand)",
-    "v_rest": "‖qd‖ [rad/s] below which hold_sensor and hold_z count as at rest",
-    "settle_search": "samples that hold_sensor, hold_z criteria must hold in a row",
-    "search_timeout": "a search phase longer than this fails homing [s]",
-    "delta": "δθ: home − homing Z-pulse angle per joint [rad] (robot calibration)",
-    "home": "absolute home pose [rad] (SPEC §4.3: 0, −π/2, 0)",
-    "encoder_resolution": "encoder count per joint [rad] (as controller_node's)",
-    "kp_hold": "precision phases (move_home, hold_home, done): proportional gain [N·m/rad]",
-    "kd_hold": "precision phases: derivative gain [N·m·s/rad]",
-    "ki_hold": "precision phases: integral gain [N·m/(rad·s)]",
-    "move_time": "duration of the cosine move to home [s]",
-    "tol": "‖e‖ [rad] that ends hold_home (half a count: zero counts, SPEC ‖e‖ < 1e-5)",
-    "settle_samples": "samples that ‖e‖ < tol must hold in a row to reach done",
-    "hold_timeout": "a hold phase longer than this fails homing [s]",
-    "i_rate_min": "least integral rate at rest toward a known breakaway [N·m/s] (sub-count "
-                  "micro-steps)",
-    "i_rate_fast": "integral rate at rest while the breakaway torque in that direction is "
-                   "unknown [N·m/s]",
-    "stick_samples": "samples without a count change after which a joint is at rest",
-    "preload_margin": "preload: the integral jumps to the breakaway torque minus this [N·m]",
-    "release_ratio": "release the breakaway torque after this fraction of the error",
-    "brake_drop": "release level below the breakaway torque until the stiction band is "
-                  "learned [N·m] (about the Coulomb friction)",
-    "pulse_amp": "pulse mode per joint (0 = off): at rest near the target, one-sample torque "
-                 "pulses this far [N·m] above the breakaway torque (adapted) instead of a "
-                 "ramp: for a joint so light that friction's Stribeck drop runs it away "
-                 "within the reaction time (no rod on link 3)",
-    "release": "breakaway release on (off: plain ramp, for comparison)",
-    "preload": "preload on (off: ramp from the hold torque, for comparison)",
-    "tau_max": "torque limit per joint [N·m]",
-    "i_limit": "limit of the integral term per joint [N·m]",
-}
+def _f(default, doc: str):
+    """A scalar field: its default and its description (homing_node's parameter's)."""
+    return field(default=default, metadata={"doc": doc})
 
 
 @dataclass
 class HomingConfig:
-    """Homing parameters; defaults are config/homing.yaml's (a unit test keeps them equal,
-    the comments there say why each value). Gains in torque units."""
+    """Homing parameters: the one home of their defaults and descriptions (homing_node
+    declares each field as a ROS parameter from them; config/homing.yaml, the user's file
+    with the reasons for each value, must hold the same: a unit test). Gains in torque
+    units."""
 
     # --- search phases ---
-    kp: np.ndarray = _v3(130.0, 130.0, 50.0)
-    kd: np.ndarray = _v3(12.0, 8.0, 2.0)
-    ki: np.ndarray = _v3(175.0, 275.0, 175.0)
-    search_speed: np.ndarray = _v3(2.0, 2.0, 2.0)
-    search_accel: np.ndarray = _v3(10.0, 10.0, 10.0)
-    sequential: bool = True
-    gate_tol: float = 0.01
-    i_rate_search: np.ndarray = _v3(5.0, 5.0, 2.0)
-    tol_search: float = 0.01
-    tol_z: float = 0.03
-    v_rest: float = 0.05
-    settle_search: int = 20
-    search_timeout: float = 20.0
+    kp: np.ndarray = _v3(130.0, 130.0, 50.0,
+                         doc="search phases: proportional gain per joint [N·m/rad] (source: 130, "
+                             "130, 50)")
+    kd: np.ndarray = _v3(12.0, 8.0, 2.0,
+                         doc="search phases: derivative gain per joint [N·m·s/rad] (source: 2, 2,"
+                             " 0.7)")
+    ki: np.ndarray = _v3(175.0, 275.0, 175.0,
+                         doc="search phases: integral gain per joint [N·m/(rad·s)] (source: 175, "
+                             "275, 175)")
+    search_speed: np.ndarray = _v3(2.0, 2.0, 2.0,
+                                   doc="speed of the negative searches per joint [rad/s]")
+    search_accel: np.ndarray = _v3(10.0, 10.0, 10.0,
+                                   doc="acceleration to the search speed per joint [rad/s²]")
+    sequential: bool = _f(True, "links 2, 3 start searching once link 1 is at its sensor")
+    gate_tol: float = _f(0.01,
+                         "|e1| [rad] (and |qd1| < 10·gate_tol rad/s) at which link 1 counts as at"
+                         " its sensor")
+    i_rate_search: np.ndarray = _v3(5.0, 5.0, 2.0,
+                                    doc="least integral rate in search_sensor (stopped joints) "
+                                        "and hold_sensor [N·m/s]")
+    tol_search: float = _f(0.01,
+                           "‖e‖ [rad] that ends hold_sensor (< 0.022: stay above the homing "
+                           "Z-pulse)")
+    tol_z: float = _f(0.03, "‖e‖ [rad] that ends hold_z (move_home starts where the joints stand)")
+    v_rest: float = _f(0.05, "‖qd‖ [rad/s] below which hold_sensor and hold_z count as at rest")
+    settle_search: int = _f(20, "samples that hold_sensor, hold_z criteria must hold in a row")
+    search_timeout: float = _f(20.0, "a search phase longer than this fails homing [s]")
     # --- geometry ---
-    delta: np.ndarray = _v3(0.0437, 0.0281, 0.0619)
-    home: np.ndarray = _v3(0.0, -math.pi / 2, 0.0)
-    encoder_resolution: np.ndarray = _v3(1e-5, 1e-5, 1e-5)
+    delta: np.ndarray = _v3(0.0437, 0.0281, 0.0619,
+                            doc="δθ: home − homing Z-pulse angle per joint [rad] (robot "
+                                "calibration)")
+    home: np.ndarray = _v3(0.0, -math.pi / 2, 0.0,
+                           doc="absolute home pose [rad] (SPEC §4.3: 0, −π/2, 0)")
+    encoder_resolution: np.ndarray = _v3(1e-5, 1e-5, 1e-5,
+                                         doc="encoder count per joint [rad] (as "
+                                             "controller_node's)")
     # --- precision phases ---
-    kp_hold: np.ndarray = _v3(1000.0, 1000.0, 400.0)
-    kd_hold: np.ndarray = _v3(20.0, 8.0, 2.0)
-    ki_hold: np.ndarray = _v3(10000.0, 10000.0, 4000.0)
-    move_time: float = 0.5
-    tol: float = 5e-6
-    settle_samples: int = 100
-    hold_timeout: float = 10.0
-    i_rate_min: np.ndarray = _v3(2.0, 2.0, 1.0)
-    i_rate_fast: np.ndarray = _v3(10.0, 10.0, 5.0)
-    stick_samples: int = 10
-    preload_margin: np.ndarray = _v3(0.08, 0.05, 0.03)
-    release_ratio: float = 0.5
-    brake_drop: np.ndarray = _v3(1.2, 0.8, 0.3)
-    pulse_amp: np.ndarray = _v3(0.0, 0.0, 0.0)
-    release: bool = True
-    preload: bool = True
+    kp_hold: np.ndarray = _v3(1000.0, 1000.0, 400.0,
+                              doc="precision phases (move_home, hold_home, done): proportional "
+                                  "gain [N·m/rad]")
+    kd_hold: np.ndarray = _v3(20.0, 8.0, 2.0, doc="precision phases: derivative gain [N·m·s/rad]")
+    ki_hold: np.ndarray = _v3(10000.0, 10000.0, 4000.0,
+                              doc="precision phases: integral gain [N·m/(rad·s)]")
+    move_time: float = _f(0.5, "duration of the cosine move to home [s]")
+    tol: float = _f(5e-6,
+                    "‖e‖ [rad] that ends hold_home (half a count: zero counts, SPEC ‖e‖ < 1e-5)")
+    settle_samples: int = _f(100, "samples that ‖e‖ < tol must hold in a row to reach done")
+    hold_timeout: float = _f(10.0, "a hold phase longer than this fails homing [s]")
+    i_rate_min: np.ndarray = _v3(2.0, 2.0, 1.0,
+                                 doc="least integral rate at rest toward a known breakaway "
+                                     "[N·m/s] (sub-count micro-steps)")
+    i_rate_fast: np.ndarray = _v3(10.0, 10.0, 5.0,
+                                  doc="integral rate at rest while the breakaway torque in that "
+                                      "direction is unknown [N·m/s]")
+    stick_samples: int = _f(10, "samples without a count change after which a joint is at rest")
+    preload_margin: np.ndarray = _v3(0.08, 0.05, 0.03,
+                                     doc="preload: the integral jumps to the breakaway torque "
+                                         "minus this [N·m]")
+    release_ratio: float = _f(0.5, "release the breakaway torque after this fraction of the error")
+    brake_drop: np.ndarray = _v3(1.2, 0.8, 0.3,
+                                 doc="release level below the breakaway torque until the stiction"
+                                     " band is learned [N·m] (about the Coulomb friction)")
+    pulse_amp: np.ndarray = _v3(0.0, 0.0, 0.0,
+                                doc="pulse mode per joint (0 = off): at rest near the target, "
+                                    "one-sample torque pulses this far [N·m] above the breakaway "
+                                    "torque (adapted) instead of a ramp: for a joint so light "
+                                    "that friction's Stribeck drop runs it away within the "
+                                    "reaction time (no rod on link 3)")
+    release: bool = _f(True, "breakaway release on (off: plain ramp, for comparison)")
+    preload: bool = _f(True, "preload on (off: ramp from the hold torque, for comparison)")
     # --- limits ---
-    tau_max: np.ndarray = _v3(60.0, 30.0, 15.0)
-    i_limit: np.ndarray = _v3(20.0, 25.0, 10.0)
+    tau_max: np.ndarray = _v3(60.0, 30.0, 15.0, doc="torque limit per joint [N·m]")
+    i_limit: np.ndarray = _v3(20.0, 25.0, 10.0, doc="limit of the integral term per joint [N·m]")
 
     @classmethod
     def from_dict(cls, d: dict) -> "HomingConfig":
@@ -295,6 +292,10 @@ class HomingConfig:
         if self.tol >= count:
             raise HomingError("tol", f"must be below one encoder count ({count:g} rad): the "
                               f"final hold ends at zero counts, got {self.tol!r}")
+
+
+DESCRIPTIONS = {f.name: f.metadata["doc"] for f in fields(HomingConfig)}
+"""What each HomingConfig field means (homing_node's parameter descriptions)."""
 
 
 _KINDS = {
