@@ -48,7 +48,7 @@ CIRCLE = {"type": "circle", "circle.n_circles": 1}
 _q0 = make_plan(CIRCLE).q_start
 TURNS = {**CIRCLE, "startup.t_joint": 2.0,
          "startup.q_start": (_q0 + TWO_PI * np.array([1.0, -1.0, 1.0])).tolist()}
-TRIAL_STATUS = getattr(T, "TRIAL_STATUS", None)
+TRIAL_STATUS = T.TRIAL_STATUS
 # no controller in these tests: the recorder (node "recorder") consumes ik_node's /q_r
 IK = {"q_r_subscribers": ["recorder"]}
 

@@ -1,6 +1,7 @@
 """The trial runner node: home, run a trial, record it to a bag, hand back to homing.
 
-:class:`TrialRunner` (an rclpy node in its own context, spun in a thread) follows docs/architecture.md "A trial, sample by sample":
+:class:`TrialRunner` (an rclpy node in its own context, spun in a thread) follows
+docs/architecture.md "A trial, sample by sample":
 
 1. wait for /homing/state = done at sample k_done (for the 2nd and later trials: a done
    after the previous hand-back);

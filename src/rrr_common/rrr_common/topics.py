@@ -18,8 +18,9 @@ from std_msgs.msg import Float64MultiArray, String
 
 from rrr_common import qos as _qos
 # the shared constants (their home is the ROS-free rrr_common.protocol), re-exported here
-from rrr_common.protocol import (FEEDBACK_IDS, FEEDBACK_NAMES, JOINT_NAMES, LOAD_CASES,  # noqa: F401
-                                 OWNER_CONTROLLER, OWNER_HOMING, OWNER_NAMES, OWNER_NONE, Ts)
+from rrr_common.protocol import (FEEDBACK_IDS, FEEDBACK_NAMES, JOINT_NAMES,  # noqa: F401
+                                 LOAD_CASES, OWNER_CONTROLLER, OWNER_HOMING, OWNER_NAMES,
+                                 OWNER_NONE, Ts)
 
 
 @dataclass(frozen=True)

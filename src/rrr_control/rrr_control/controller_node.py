@@ -119,8 +119,9 @@ PARAMS = (
     Param("pd_kd", [2.0 * math.sqrt(1000.0)] * 3, "PD outer-loop derivative gains per joint: "
           "acceleration per speed error [1/s]",
           _vec3(">= 0", lambda x: x >= 0)),
-    Param("hinf_config", "", "H-inf controllers YAML for rrr_control.hinf.config.load_controllers "
-          "('' = the packaged rrr_control/config/hinf.yaml)"),
+    Param("hinf_config", "", "H-inf controllers YAML for "
+          "rrr_control.hinf.config.load_controllers ('' = the packaged "
+          "rrr_control/config/hinf.yaml)"),
     Param("model_params", "", "base-parameter YAML (computed_torque.load_model_params; "
           "'' = robot.yaml's physical values for `load`)"),
     Param("load", "", "load case of the default model ('' = robot.yaml's)",
