@@ -23,8 +23,10 @@ import time
 from pathlib import Path
 
 from bench import Row
-from rrr_bringup.bringup import Graph
-from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec, plan_n, trajectory_params
+from rrr_bringup.graph import Graph
+from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec
+from rrr_bringup.trial_plan import plan_n, trajectory_params
+from rrr_bringup.trial_summary import summarise
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "out" / "bench-logs" / "graph"
@@ -88,7 +90,7 @@ def _lockstep() -> tuple[list, dict, dict]:
             if not r.ok:
                 break
         for r in results:
-            runner.summarise(r, plots=False)
+            summarise(r, plots=False)
     return results, meter.shares(), _plant_timing(results[0]) if results else {}
 
 
@@ -108,7 +110,7 @@ def _realtime():
     g = Graph(mode="realtime", seed=0, overrides=RT_CIRCLE, namespace=NS + "_rt",
               log_dir=OUT / "realtime" / "logs", echo="none")
     n = plan_n(trajectory_params(g))
-    with g, TrialRunner(g, progress=False, lead=2000) as runner:
+    with g, TrialRunner(g, progress=False, start_delay=2000) as runner:
         g.start(wait=False)
         try:
             r = runner.run_trial(TrialSpec("circle", "pd", n=n), OUT / "realtime",
@@ -118,7 +120,7 @@ def _realtime():
             r, err = None, str(ex)
         last = runner.plant_statuses[-1] if runner.plant_statuses else {}
     if r is not None:
-        runner.summarise(r, plots=False)
+        summarise(r, plots=False)
     return r, err, last
 
 

@@ -9,6 +9,7 @@
   <!-- rrr_sim: its plant_node is started by the graph (bringup.yaml); the other rrr_* are
        imported too -->
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- import rosbags: pip rosbags, rosdep pip key (ros/rosdistro rosdep/python.yaml @8468e88) -->

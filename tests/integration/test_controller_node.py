@@ -37,6 +37,7 @@ from rrr_common import topics as T
 from rrr_common.msgs import ArrayPacker, stamp_to_k
 from rrr_common.node import spin
 from rrr_common.paths import config_path
+from rrr_common.protocol import OWNER_CONTROLLER
 from rrr_common.testing.recorder import Recorder
 from rrr_control import controller_core as cc
 from rrr_control.controller_node import CONTROLLER_STATUS
@@ -104,7 +105,7 @@ class Feeder:
         msg.data = [float(v) for v in values]
         return msg
 
-    def setup(self, homing=(cc.DONE, 0.0, 0.0, 0.0), schedule=(0, cc.CONTROLLER),
+    def setup(self, homing=(cc.DONE, 0.0, 0.0, 0.0), schedule=(0, OWNER_CONTROLLER),
               trial=(1, 0, N_TRAJ, 0), accepted_n: int | None = None) -> None:
         """Latched inputs; ``accepted_n``: also trajectory_node's /trial/status answer."""
         if homing is not None:
@@ -225,7 +226,7 @@ def offline_errors(refs: np.ndarray, n: int, feedback: int = 0) -> np.ndarray:
     from rrr_control.computed_torque import ComputedTorque
     from rrr_control.estimator import JointKalman
     from rrr_control.feedback import PD, DiscreteSISO
-    from rrr_control.hinf import load_controllers
+    from rrr_control.hinf.config import load_controllers
     from rrr_kinematics.regressor import BaseRegressor
     from rrr_sim.plant import Plant, PlantConfig
     desc = load_description()
@@ -237,7 +238,7 @@ def offline_errors(refs: np.ndarray, n: int, feedback: int = 0) -> np.ndarray:
                         JointKalman(1e-3, 1e-5, 10.0, delay=2), desc.tau_max)
     core = cc.ControllerCore(ct, fbs, 0)
     core.set_homing(0, cc.DONE, np.zeros(3))
-    core.add_schedule(0, cc.CONTROLLER)
+    core.add_schedule(0, OWNER_CONTROLLER)
     core.set_trial(cc.Trial(1, 0, len(refs), feedback))
     for k, r in enumerate(refs):
         core.put_reference(k, r)
@@ -374,7 +375,7 @@ def test_without_homing_offset_the_controller_refuses_to_drive(nodes):
 @pytest.mark.parametrize("params, message", [
     ({"reference_timeout": -1.0}, "parameter 'reference_timeout' must be > 0, got -1.0"),
     ({"feedback": "lqr"}, "parameter 'feedback' must be one of 'pd', 'hinf', got 'lqr'"),
-    ({"kp": [1000.0, 1000.0]}, "parameter 'kp' must be 3 numbers >= 0"),
+    ({"pd_kp": [1000.0, 1000.0]}, "parameter 'pd_kp' must be 3 numbers >= 0"),
     ({"hinf_config": "/nonexistent/hinf.yaml"}, "parameter 'hinf_config' = "
                                                 "'/nonexistent/hinf.yaml'"),
     ({"model_params": "/nonexistent/p.yaml"}, "parameter 'model_params' = "
@@ -409,7 +410,7 @@ def test_bad_or_foreign_joint_states_are_rejected_first_and_get_no_answer_in_pro
         node = ControllerNode()
         core = node.core
         core.set_homing(0, cc.DONE, np.zeros(3))
-        core.add_schedule(0, cc.CONTROLLER)
+        core.add_schedule(0, OWNER_CONTROLLER)
         refs = trajectory()
         for k in range(10):
             core.put_reference(k, refs[k])

@@ -29,7 +29,7 @@ import pytest
 from rrr_bringup import analysis
 from rrr_bringup.recorder import BagWriter, float64_array_values, k_of_float64_array, \
     k_of_joint_state
-from rrr_bringup.trial import EVENTS, STREAMS
+from rrr_bringup.trial_streams import EVENTS, STREAMS
 from rrr_common import topics as T
 from rrr_common.testing.recorder import Recorder
 from test_graph import _run_one

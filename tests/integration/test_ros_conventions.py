@@ -24,7 +24,7 @@ from pathlib import Path
 
 import yaml
 
-from rrr_bringup.bringup import Graph
+from rrr_bringup.graph import Graph
 from rrr_common import topics as T
 from rrr_common.diagnostics import flatten, status_level
 from rrr_common.msgs import stamp_to_k

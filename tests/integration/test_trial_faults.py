@@ -24,8 +24,9 @@ from pathlib import Path
 import pytest
 
 from rrr_bringup import analysis
-from rrr_bringup.bringup import Graph
-from rrr_bringup.trial import TrialRunner, TrialSpec, plan_n, trajectory_params
+from rrr_bringup.graph import Graph
+from rrr_bringup.trial import TrialRunner, TrialSpec
+from rrr_bringup.trial_plan import plan_n, trajectory_params
 from rrr_common import topics as T
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -208,11 +209,11 @@ def test_foreign_malformed_joint_states_do_not_break_the_trial(request, ns, tmp_
     assert td.seen["/e"].all() and td.seen["/tau"].all()
 
 
-def test_slow_trial_acceptance_is_waited_for_not_a_lost_lead(request, ns, tmp_path):
+def test_slow_trial_acceptance_is_waited_for_not_a_lost_start_delay(request, ns, tmp_path):
     """trajectory_node stopped (SIGSTOP) from before homing is done until 1 s after the
-    runner published the /trial: the acceptance comes long after lead x hold_pace
+    runner published the /trial: the acceptance comes long after start_delay x hold_pace
     (0.5 s). Lock-step homing holds the arm 250 samples before k0 until the runner's
-    schedule entry comes, so the trial starts at k0 = k_done + lead all the same.
+    schedule entry comes, so the trial starts at k0 = k_done + start_delay all the same.
 
     The hand-over wait is bounded (handover_timeout, then homing moves on and the trial is
     refused as late, visibly). This test is about the mechanism, not the default bound: it
@@ -247,7 +248,7 @@ def test_slow_trial_acceptance_is_waited_for_not_a_lost_lead(request, ns, tmp_pa
         if "pid" in stopped:
             os.kill(stopped["pid"], signal.SIGCONT)
     assert res.status == "finished", res.reason
-    assert res.k0 == res.meta["k_done"] + res.meta["lead"], res.meta
+    assert res.k0 == res.meta["k_done"] + res.meta["start_delay"], res.meta
     homing = [ln for ln in (LOGS / request.node.name / "slow" / "loop.log").read_text()
               .splitlines() if "finished at sample" in ln and '"node": "homing_node"' in ln]
     assert homing, "no final status of homing_node"

@@ -6,12 +6,13 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from rrr_bringup.bringup import (EXIT_CONFIG, Graph, GraphError, check_waits, load_config,
-                                 node_param, parse_overrides, parse_value)
+from rrr_bringup.graph import Graph
+from rrr_bringup.graph_config import (EXIT_CONFIG, GraphError, check_waits, load_config,
+                                      node_param, parse_overrides, parse_value)
+from rrr_common.paths import config_path
 from rrr_common.waits import CHAINS, TRIAL
 
 WAITS = tuple((w.node, w.params) for w in CHAINS[0] if w.node != TRIAL)  # ik < ctl < plant
-from rrr_common.paths import config_path
 
 
 
@@ -90,11 +91,27 @@ def test_missing_config_is_exit_code_2(tmp_path):
 
 
 def test_rrr_trial_missing_config_exits_2(tmp_path, capsys):
-    from rrr_bringup import trial
+    from rrr_bringup import trial_cli
 
-    code = trial.main(["--config", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "o")])
+    code = trial_cli.main(["--config", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "o")])
     assert code == 2
     assert "nope.yaml" in capsys.readouterr().err
+
+
+def test_rrr_trial_unknown_trial_key_exits_2(tmp_path, capsys):
+    """A key of the trial: block that the runner does not know (e.g. the old name lead of
+    start_delay) is an error naming it, never silently ignored."""
+    from rrr_bringup import trial_cli
+
+    doc = yaml.safe_load(config_path("rrr_bringup", "bringup.yaml").read_text())
+    assert set(doc["trial"]) <= set(trial_cli.TRIAL_KEYS), "the shipped file is valid"
+    doc["trial"]["lead"] = 500
+    path = tmp_path / "bringup.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    code = trial_cli.main(["--config", str(path), "--out", str(tmp_path / "o")])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "unknown key(s) ['lead']" in err and "start_delay" in err
 
 
 def test_homing_handover_wait_is_below_the_plant_command_timeout():
@@ -141,9 +158,9 @@ def test_the_trial_runner_wait_is_the_outermost():
 
 
 def test_rrr_trial_refuses_a_fault_timeout_below_the_plant_wait(tmp_path, capsys):
-    from rrr_bringup import trial
+    from rrr_bringup import trial_cli
 
-    code = trial.main(["--bringup", "--fault-timeout", "1.0", "--out", str(tmp_path / "o"),
+    code = trial_cli.main(["--bringup", "--fault-timeout", "1.0", "--out", str(tmp_path / "o"),
                        "--trajectory", "circle"])
     err = capsys.readouterr().err
     assert code == 2, err

@@ -95,19 +95,19 @@ def test_console_script_lookups_work_from_another_directory(tmp_path):
     profile are all found, and are the package files."""
     code = textwrap.dedent("""
         import json, os
-        from rrr_bringup import bringup, trial
-        from rrr_control import hinf
+        from rrr_bringup import graph, graph_config, trial_cli
+        from rrr_control.hinf import config as hinf
         from rrr_kinematics.description import default_description_path
         from rrr_sim.plant_config import default_config_path as plant
         from rrr_trajectory.plan import default_config_path as traj
-        cfg = bringup.load_config()
+        cfg = graph_config.load_config()
         print(json.dumps({
             "cwd": os.getcwd(), "source": cfg.source,
             "params": {n.name: [str(p) for p in n.params_files] for n in cfg.nodes},
-            "trial": trial._trial_defaults(None),
+            "trial": trial_cli._trial_defaults(None),
             "core": [str(f()) for f in (hinf.default_config_path, default_description_path,
                                         plant, traj)],
-            "dds": bringup.ensure_env({"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"})
+            "dds": graph.ensure_env({"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"})
                    ["FASTRTPS_DEFAULT_PROFILES_FILE"]}))
     """)
     env = {k: v for k, v in os.environ.items() if k != "AMENT_PREFIX_PATH"}
@@ -128,7 +128,7 @@ def test_console_script_lookups_work_from_another_directory(tmp_path):
 
 
 def test_bringup_params_files_relative_to_the_config_file(tmp_path, monkeypatch):
-    from rrr_bringup.bringup import GraphError, load_config
+    from rrr_bringup.graph_config import GraphError, load_config
     (tmp_path / "cfg").mkdir()
     (tmp_path / "cfg" / "mine.yaml").write_text(   # its waits nest with the ik_node file's
         "/**/plant_node:\n  ros__parameters: {command_timeout: 3.0}\n")

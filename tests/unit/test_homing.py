@@ -14,6 +14,7 @@ Bounds checked, and why:
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -265,12 +266,21 @@ def test_phases_and_states():
 
 
 def test_config_file_is_the_defaults():
+    """HomingConfig is the one home of the homing defaults and their descriptions:
+    homing_node declares each field as a parameter with that default and description,
+    and config/homing_node.yaml (the user's file, with the reasons) holds exactly the node's
+    parameters at their defaults."""
+    from rrr_control.homing_node import PARAMS
+
+    declared = {p.name: p for p in PARAMS}
+    cfg = HomingConfig().to_dict()
+    for name, f in ((f.name, f) for f in dataclasses.fields(HomingConfig)):
+        assert declared[name].default == cfg[name], name
+        assert declared[name].description == f.metadata["doc"] == DESCRIPTIONS[name], name
     doc = yaml.safe_load(config_path("rrr_control", "homing_node.yaml").read_text())
     params = dict(doc["/**/homing_node"]["ros__parameters"])
-    for node_only in ("own_at_start", "hold_pace", "handover_timeout", "accel_std", "load"):
-        params.pop(node_only)
-    assert params == HomingConfig().to_dict()
-    assert set(DESCRIPTIONS) == set(params)
+    assert set(params) == set(declared), "homing.yaml keys vs homing_node's parameters"
+    assert params == {name: p.default for name, p in declared.items()}
 
 
 def test_delta_is_the_plant_calibration():
@@ -281,24 +291,28 @@ def test_delta_is_the_plant_calibration():
 
 # --- the lock-step hand-over (homing_node holds a sample back for the runner's entry) ---------
 def test_handover_waits_only_just_before_an_unscheduled_trial():
+    from rrr_common.protocol import Schedule
     from rrr_control.homing import HANDOVER_WAIT, handover_pending
 
+    def sched(*k_from):  # entries [k_from, homing]: only their k_from matter here
+        return Schedule((k, 1) for k in k_from)
+
     k0 = 5000
-    sched = [0, 100]                     # [0, homing], an older entry
-    assert not handover_pending(k0 - HANDOVER_WAIT - 1, k0, sched)   # too early: answer
-    assert handover_pending(k0 - HANDOVER_WAIT, k0, sched)           # from here: wait
-    assert handover_pending(k0 - 1, k0, sched)
-    assert not handover_pending(k0, k0, sched)                       # k0 passed: no trial
-    assert not handover_pending(k0 - 10, None, sched)                # no /trial at all
-    assert not handover_pending(k0 - 10, k0, sched + [k0])           # [k0, controller] came
-    assert not handover_pending(k0 - 10, k0, sched + [k0 - 5])       # any entry up to k0
-    assert handover_pending(k0 - 10, k0, sched + [k0 + 1])           # one after k0: not it
-    assert handover_pending(k0 - 10, k0, [0, k0 - 20])               # an entry already past
+    older = (0, 100)                     # [0, homing], an older entry
+    assert not handover_pending(k0 - HANDOVER_WAIT - 1, k0, sched(*older))  # too early
+    assert handover_pending(k0 - HANDOVER_WAIT, k0, sched(*older))          # from here: wait
+    assert handover_pending(k0 - 1, k0, sched(*older))
+    assert not handover_pending(k0, k0, sched(*older))                # k0 passed: no trial
+    assert not handover_pending(k0 - 10, None, sched(*older))         # no /trial at all
+    assert not handover_pending(k0 - 10, k0, sched(*older, k0))       # [k0, controller] came
+    assert not handover_pending(k0 - 10, k0, sched(*older, k0 - 5))   # any entry up to k0
+    assert handover_pending(k0 - 10, k0, sched(*older, k0 + 1))       # one after k0: not it
+    assert handover_pending(k0 - 10, k0, sched(0, k0 - 20))           # an entry already past
 
 
 def test_runner_guard_is_below_the_handover_wait():
     from rrr_bringup.trial import GUARD_MAX
     from rrr_control.homing import HANDOVER_WAIT
 
-    # homing holds at k0 - HANDOVER_WAIT, so an accepted trial is never "lead too short"
+    # homing holds at k0 - HANDOVER_WAIT, so an accepted trial is never "start_delay too short"
     assert GUARD_MAX < HANDOVER_WAIT

@@ -53,8 +53,9 @@ DEPEND_TAGS = ("depend", "build_depend", "build_export_depend", "buildtool_depen
                "buildtool_export_depend", "exec_depend", "test_depend", "doc_depend")
 #: undeclared uses another part of issue #9 removes (reported, not failed, while present):
 #: (package, key) -> why
-PENDING = {("rrr_control", "rrr_sim"): "issue #9 item 4: the H-inf plant check moves out of "
-                                       "rrr_control (it must not import rrr_sim)"}
+PENDING: dict = {}
+"""(package, key) pairs still imported without being declared, each with the issue that
+removes the import: reported, not failed (empty: rrr_control no longer imports rrr_sim)."""
 PACKAGE_URL = re.compile(r"package://([A-Za-z0-9_]+)/")
 
 
@@ -161,7 +162,7 @@ def test_pending_entries_are_still_needed():
 def test_imports_are_found_everywhere_including_lazy_ones():
     """The known imports of the real packages are seen (module level, in functions)."""
     found = {(u.file.name, u.module) for u in uses(SRC / "rrr_control")}
-    assert ("hinf.py", "control") in found and ("hinf.py", "slycot") in found
+    assert ("__init__.py", "control") in found and ("synthesis.py", "slycot") in found
     found = {(u.file.name, u.module) for u in uses(SRC / "rrr_bringup")}
     assert ("analysis.py", "rosbags") in found and ("trial.py", "std_msgs") in found
     assert ("bringup.yaml", "rrr_sim") in found   # package:// of plant_node's params file

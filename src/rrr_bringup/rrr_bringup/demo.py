@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from rrr_bringup import offline
+from rrr_common.protocol import FEEDBACK_IDS, LOAD_CASES
 
 
 def _stage1(out: Path, text: str | None, load: str) -> list[str]:
@@ -57,8 +58,11 @@ class DemoError(RuntimeError):
 def _stage2(out: Path, args) -> tuple[dict, dict]:
     """Bring up the graph, run the writing task with PD and H∞; returns (summaries, data)."""
     from rrr_bringup import analysis
-    from rrr_bringup.bringup import Graph, GraphError
-    from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec, plan_n, trajectory_params
+    from rrr_bringup.graph import Graph
+    from rrr_bringup.graph_config import GraphError
+    from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec
+    from rrr_bringup.trial_plan import plan_n, trajectory_params
+    from rrr_bringup.trial_summary import summarise
 
     overrides = ["trajectory_node.type=writing", *args.overrides]
     if args.text is not None:
@@ -66,7 +70,7 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
     if args.load_set:
         overrides += [f"plant_node.load={args.load}", f"controller_node.load={args.load}"]
     trials_dir = out / "trials"
-    feedbacks = ["pd", "hinf"]
+    feedbacks = list(FEEDBACK_IDS)
     names = [f"{i + 1:02d}_writing_{fb}" for i, fb in enumerate(feedbacks)]
     for nm in names:  # a previous run's trial folders (bags cannot be overwritten)
         shutil.rmtree(trials_dir / nm, ignore_errors=True)
@@ -84,8 +88,8 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
     summaries: dict[str, dict] = {}
     data = {}
     t0 = time.monotonic()
-    lead = 2000 if graph.mode == "realtime" else 500
-    with graph, TrialRunner(graph, lead=lead) as runner:
+    start_delay = 2000 if graph.mode == "realtime" else 500
+    with graph, TrialRunner(graph, start_delay=start_delay) as runner:
         try:
             graph.start(wait=False)  # the runner watches start-up and homing
             results = []
@@ -94,7 +98,7 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
                                      analyse=False)  # analysed below: homing goes on meanwhile
                 results.append((fb, r))
                 if not r.ok:
-                    runner.summarise(r, plots=False)
+                    summarise(r, plots=False)
                     raise DemoError(f"trial {nm} {r.status}: {r.reason} (bag and summary in "
                                     f"{r.folder})")
                 print(f"[demo]     {nm}: recorded {r.n} samples at {r.meta['rate_hz']:.0f} "
@@ -106,7 +110,7 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
     print(f"[demo]     graph stopped; {time.monotonic() - t0:.0f} s for homing and both trials",
           flush=True)
     for fb, r in results:  # ROS-free: after the graph stopped
-        s = runner.summarise(r)
+        s = summarise(r)
         summaries[fb] = s
         print(f"[demo]     {r.folder.name}: {s['samples']}/{s['n']} samples, tip RMS "
               + "/".join(f"{v * 1e3:.3f}" for v in s["tip_error"]["rms"]) + " mm", flush=True)
@@ -142,7 +146,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="./run", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out", help="output folder (default: out/)")
     ap.add_argument("--text", help="text of the writing task (default: config)")
-    ap.add_argument("--load", choices=offline.LOAD_CASES, default=None,
+    ap.add_argument("--load", choices=LOAD_CASES, default=None,
                     help="load case of link 3 (default: rod, robot.yaml's)")
     ap.add_argument("--references-only", action="store_true",
                     help="stage 1 only (no node graph)")
@@ -154,7 +158,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     files: list[str] = []
-    from rrr_bringup.trial import exit_code_of, install_signal_handlers
+    from rrr_bringup.signals import exit_code_of, install_signal_handlers
 
     install_signal_handlers()  # SIGTERM like Ctrl-C: the bag closed, the summary written
     try:

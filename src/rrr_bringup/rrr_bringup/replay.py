@@ -298,7 +298,7 @@ class Replayer:
 
 
 def main(argv=None) -> int:
-    from rrr_bringup.bringup import ensure_env
+    from rrr_bringup.graph import ensure_env
 
     ensure_env()  # before rclpy loads: DDS on localhost, the project's domain and profile
     from rclpy.utilities import remove_ros_args

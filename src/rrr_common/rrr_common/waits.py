@@ -19,7 +19,7 @@ the last reference at rest) must come first, and ik_node's waits before it
 
 Checked where a value can be known:
 
-- ``rrr-bringup`` and every :class:`rrr_bringup.bringup.Graph` check every chain of the
+- ``rrr-bringup`` and every :class:`rrr_bringup.graph.Graph` check every chain of the
   graph before starting it (parameter files, ``--set`` and mode overrides, else the node's
   declared default), exit code 2 naming both parameters; the trial runner checks its
   ``fault_timeout`` against the graph it starts;

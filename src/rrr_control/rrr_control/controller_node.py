@@ -70,21 +70,16 @@ from rrr_common import waits
 from rrr_common.diagnostics import DiagnosticsPublisher, steady_clock
 from rrr_common.msgs import MessageError, unpack_array, unpack_joint_state
 from rrr_common.node import publisher, report_exit, run, subscription
+from rrr_common.protocol import FEEDBACK_HINF, FEEDBACK_IDS, FEEDBACK_PD, LOAD_CASES, Ts
 from rrr_common.raw import RawArray, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
 from rrr_common.samples import REJECT, RESYNCED, SampleGate, reason_of
 
 from rrr_control.computed_torque import ComputedTorque, load_model_params
-from rrr_control.controller_core import (ANSWER, FEEDBACK_IDS, REFERENCE_TIMEOUT, REPEAT,
-                                         ControllerCore, ControllerError, make_trial,
-                                         parse_u_ilc)
+from rrr_control.controller_core import (ANSWER, REFERENCE_TIMEOUT, REPEAT, ControllerCore,
+                                         ControllerError, make_trial, parse_u_ilc)
 from rrr_control.estimator import JointKalman
 from rrr_control.feedback import PD, DiscreteSISO
-
-try:
-    from rrr_kinematics.description import LOAD_CASES
-except ImportError:  # pragma: no cover
-    LOAD_CASES = ("no_rod", "rod", "rod_payload")
 
 NAME = "controller_node"
 
@@ -118,13 +113,16 @@ def _vec3(text: str, pred):
 
 PARAMS = (
     Param("feedback", "pd", "feedback law when no /trial says otherwise (a trial's feedback "
-          "field overrides it per trial: 0 PD, 1 H-inf)", one_of("pd", "hinf")),
-    Param("kp", [1000.0] * 3, "PD proportional gains per joint [1/s²] (SPEC §4.1)",
+          "field overrides it per trial: 0 PD, 1 H-inf)", one_of(*FEEDBACK_IDS)),
+    Param("pd_kp", [1000.0] * 3, "PD outer-loop proportional gains per joint: acceleration "
+          "per angle error [1/s²] (not homing's torque gains kp [N·m/rad]) (SPEC §4.1)",
           _vec3(">= 0", lambda x: x >= 0)),
-    Param("kd", [2.0 * math.sqrt(1000.0)] * 3, "PD derivative gains per joint [1/s]",
+    Param("pd_kd", [2.0 * math.sqrt(1000.0)] * 3, "PD outer-loop derivative gains per joint: "
+          "acceleration per speed error [1/s]",
           _vec3(">= 0", lambda x: x >= 0)),
-    Param("hinf_config", "", "H-inf controllers YAML for rrr_control.hinf.load_controllers "
-          "('' = the packaged rrr_control/config/hinf.yaml)"),
+    Param("hinf_config", "", "H-inf controllers YAML for "
+          "rrr_control.hinf.config.load_controllers ('' = the packaged "
+          "rrr_control/config/hinf.yaml)"),
     Param("model_params", "", "base-parameter YAML (computed_torque.load_model_params; "
           "'' = robot.yaml's physical values for `load`)"),
     Param("load", "", "load case of the default model ('' = robot.yaml's)",
@@ -150,9 +148,9 @@ PARAMS = (
 
 
 def _load_hinf(path: str):
-    from rrr_control import hinf  # imported here: the design module pulls in python-control
+    from rrr_control.hinf.config import load_controllers
     try:
-        ctrls = hinf.load_controllers(path or None)
+        ctrls = load_controllers(path or None)
         return DiscreteSISO(ctrls)
     except (ValueError, OSError, KeyError, TypeError) as ex:
         raise ParameterError("hinf_config", f"= {path!r}: {ex}") from None
@@ -177,8 +175,8 @@ class ControllerNode(Node):
         problem = tau_max_problem(p.tau_max, desc)
         if problem:
             raise ParameterError("tau_max", problem)
-        est = JointKalman(T.Ts, p.encoder_resolution, p.accel_std, delay=p.delay_samples)
-        feedbacks = {0: PD(p.kp, p.kd), 1: _load_hinf(p.hinf_config)}
+        est = JointKalman(Ts, p.encoder_resolution, p.accel_std, delay=p.delay_samples)
+        feedbacks = {FEEDBACK_PD: PD(p.pd_kp, p.pd_kd), FEEDBACK_HINF: _load_hinf(p.hinf_config)}
         self.ct = ComputedTorque(reg, params, feedbacks[FEEDBACK_IDS[p.feedback]], est, tau_max)
         self.core = ControllerCore(self.ct, feedbacks, FEEDBACK_IDS[p.feedback],
                                    p.reference_timeout)
@@ -240,7 +238,7 @@ class ControllerNode(Node):
         self.create_timer(min(0.02, p.reference_timeout / 5), self._on_check, clock=steady)
         self.create_timer(p.status_period, lambda: self._publish_status("period"), clock=steady)
         self.t_start = time.monotonic()
-        self.log.info(f"ready: feedback {p.feedback} (PD kp {p.kp}, kd {p.kd}; H-inf orders "
+        self.log.info(f"ready: feedback {p.feedback} (PD pd_kp {p.pd_kp}, pd_kd {p.pd_kd}; H-inf orders "
                       f"{feedbacks[1].orders}), model "
                       f"{p.model_params or 'robot.yaml ' + desc.load}, tau_max "
                       f"{np.array2string(np.asarray(tau_max))}, delay {p.delay_samples}, "

@@ -94,11 +94,11 @@ turn takes 3 s; see config/homing_node.yaml.
 """
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass, field, fields
 
 import numpy as np
+from rrr_common.protocol import LOAD_CASES, Schedule, Ts
 
 PHASES = ("idle", "search_sensor", "hold_sensor", "search_z", "hold_z", "move_home",
           "hold_home", "done", "failed")
@@ -110,20 +110,19 @@ HANDOVER_WAIT = 250
 """[samples] Lock-step hand-over: homing, holding home, answers samples up to this many
 before a trial's k0 (from /trial) and then waits for the runner's schedule entry for the
 trial (a k_from in (k, k0]) before it answers the next one: the plant waits with it. The
-runner's time for /trial -> accepted -> /schedule is then no longer lead x hold_pace of
+runner's time for /trial -> accepted -> /schedule is then no longer start_delay x hold_pace of
 wall time (0.5 s at the defaults, which two CPU hogs could use up) but bounded by
 homing_node's handover_timeout. Larger than the runner's guard (the samples before k0 at
 which a schedule entry is too late to publish; rrr_bringup.trial.GUARD_MAX)."""
 
 
-def handover_pending(k: int, trial_k0: int | None, sched_k) -> bool:
+def handover_pending(k: int, trial_k0: int | None, schedule: Schedule) -> bool:
     """True if homing, holding home at sample ``k``, must wait before answering it: a
-    trial starts at ``trial_k0`` within HANDOVER_WAIT samples, and no schedule entry with
-    k < k_from <= trial_k0 is among ``sched_k`` (sorted k_from of the schedule) yet."""
+    trial starts at ``trial_k0`` within HANDOVER_WAIT samples, and ``schedule`` has no
+    entry with k < k_from <= trial_k0 yet."""
     if trial_k0 is None or not trial_k0 - HANDOVER_WAIT <= k < trial_k0:
         return False
-    i = bisect.bisect_right(sched_k, k)
-    return i >= len(sched_k) or sched_k[i] > trial_k0
+    return not schedule.has_entry_between(k, trial_k0)
 
 # Joint 3 without its rod (load no_rod) is the bare rotor, 1.2e-3 kg·m² instead of 0.071:
 # the rod gains are unstable with the 2-sample delay (kd/J ≈ 3000 rad/s), and friction's
@@ -132,7 +131,7 @@ def handover_pending(k: int, trial_k0: int | None, sched_k) -> bool:
 # Gains for J = 1.2e-3: crossover ~150 rad/s, damping ~0.4 (bench/bench_homing.py).
 NO_ROD_JOINT3 = {"kp": 25.0, "kd": 0.15, "kp_hold": 30.0, "kd_hold": 0.15, "ki_hold": 300.0,
                  "pulse_amp": 0.01}
-LOADS = ("", "no_rod", "rod", "rod_payload")
+LOADS = ("", *LOAD_CASES)  # "": the parameters as given
 _STICK = ("hold_home", "done")  # stick-slip aware integral
 
 
@@ -145,100 +144,97 @@ class HomingError(ValueError):
         super().__init__(f"{name} {problem}")
 
 
-def _v3(*x: float):
-    return field(default_factory=lambda: np.array(x, dtype=float))
+def _v3(*x: float, doc: str):
+    """A per-joint field: its default and its description (homing_node's parameter's)."""
+    return field(default_factory=lambda: np.array(x, dtype=float), metadata={"doc": doc})
 
 
-# what each HomingConfig field means (ROS parameter descriptions of homing_node)
-DESCRIPTIONS = {
-    "kp": "search phases: proportional gain per joint [N·m/rad] (source: 130, 130, 50)",
-    "kd": "search phases: derivative gain per joint [N·m·s/rad] (source: 2, 2, 0.7)",
-    "ki": "search phases: integral gain per joint [N·m/(rad·s)] (source: 175, 275, 175)",
-    "search_speed": "speed of the negative searches per joint [rad/s]",
-    "search_accel": "acceleration to the search speed per joint [rad/s²]",
-    "sequential": "links 2, 3 start searching once link 1 is at its sensor",
-    "gate_tol": "|e1| [rad] (and |qd1| < 10·gate_tol rad/s) at which link 1 counts as at its "
-                "sensor",
-    "i_rate_search": "least integral rate in search_sensor (stopped joints) and hold_sensor "
-                     "[N·m/s]",
-    "tol_search": "‖e‖ [rad] that ends hold_sensor (< 0.022: stay above the homing Z-pulse)",
-    "tol_z": "‖e‖ [rad] that ends hold_z (move_home starts where the joints stand)",
-    "v_rest": "‖qd‖ [rad/s] below which hold_sensor and hold_z count as at rest",
-    "settle_search": "samples that hold_sensor, hold_z criteria must hold in a row",
-    "search_timeout": "a search phase longer than this fails homing [s]",
-    "delta": "δθ: home − homing Z-pulse angle per joint [rad] (robot calibration)",
-    "home": "absolute home pose [rad] (SPEC §4.3: 0, −π/2, 0)",
-    "resolution": "encoder count per joint [rad]",
-    "kp_hold": "precision phases (move_home, hold_home, done): proportional gain [N·m/rad]",
-    "kd_hold": "precision phases: derivative gain [N·m·s/rad]",
-    "ki_hold": "precision phases: integral gain [N·m/(rad·s)]",
-    "move_time": "duration of the cosine move to home [s]",
-    "tol": "‖e‖ [rad] that ends hold_home (half a count: zero counts, SPEC ‖e‖ < 1e-5)",
-    "settle_samples": "samples that ‖e‖ < tol must hold in a row to reach done",
-    "hold_timeout": "a hold phase longer than this fails homing [s]",
-    "i_rate_min": "least integral rate at rest toward a known breakaway [N·m/s] (sub-count "
-                  "micro-steps)",
-    "i_rate_fast": "integral rate at rest while the breakaway torque in that direction is "
-                   "unknown [N·m/s]",
-    "stick_samples": "samples without a count change after which a joint is at rest",
-    "preload_margin": "preload: the integral jumps to the breakaway torque minus this [N·m]",
-    "release_ratio": "release the breakaway torque after this fraction of the error",
-    "brake_drop": "release level below the breakaway torque until the stiction band is "
-                  "learned [N·m] (about the Coulomb friction)",
-    "pulse_amp": "pulse mode per joint (0 = off): at rest near the target, one-sample torque "
-                 "pulses this far [N·m] above the breakaway torque (adapted) instead of a "
-                 "ramp: for a joint so light that friction's Stribeck drop runs it away "
-                 "within the reaction time (no rod on link 3)",
-    "release": "breakaway release on (off: plain ramp, for comparison)",
-    "preload": "preload on (off: ramp from the hold torque, for comparison)",
-    "tau_max": "torque limit per joint [N·m]",
-    "i_limit": "limit of the integral term per joint [N·m]",
-}
+def _f(default, doc: str):
+    """A scalar field: its default and its description (homing_node's parameter's)."""
+    return field(default=default, metadata={"doc": doc})
 
 
 @dataclass
 class HomingConfig:
-    """Homing parameters; defaults are config/homing_node.yaml's (a unit test keeps them equal,
-    the comments there say why each value). Gains in torque units."""
+    """Homing parameters: the one home of their defaults and descriptions (homing_node
+    declares each field as a ROS parameter from them; config/homing_node.yaml, the user's file
+    with the reasons for each value, must hold the same: a unit test). Gains in torque
+    units."""
 
     # --- search phases ---
-    kp: np.ndarray = _v3(130.0, 130.0, 50.0)
-    kd: np.ndarray = _v3(12.0, 8.0, 2.0)
-    ki: np.ndarray = _v3(175.0, 275.0, 175.0)
-    search_speed: np.ndarray = _v3(2.0, 2.0, 2.0)
-    search_accel: np.ndarray = _v3(10.0, 10.0, 10.0)
-    sequential: bool = True
-    gate_tol: float = 0.01
-    i_rate_search: np.ndarray = _v3(5.0, 5.0, 2.0)
-    tol_search: float = 0.01
-    tol_z: float = 0.03
-    v_rest: float = 0.05
-    settle_search: int = 20
-    search_timeout: float = 20.0
+    kp: np.ndarray = _v3(130.0, 130.0, 50.0,
+                         doc="search phases: proportional gain per joint [N·m/rad] (source: 130, "
+                             "130, 50)")
+    kd: np.ndarray = _v3(12.0, 8.0, 2.0,
+                         doc="search phases: derivative gain per joint [N·m·s/rad] (source: 2, 2,"
+                             " 0.7)")
+    ki: np.ndarray = _v3(175.0, 275.0, 175.0,
+                         doc="search phases: integral gain per joint [N·m/(rad·s)] (source: 175, "
+                             "275, 175)")
+    search_speed: np.ndarray = _v3(2.0, 2.0, 2.0,
+                                   doc="speed of the negative searches per joint [rad/s]")
+    search_accel: np.ndarray = _v3(10.0, 10.0, 10.0,
+                                   doc="acceleration to the search speed per joint [rad/s²]")
+    sequential: bool = _f(True, "links 2, 3 start searching once link 1 is at its sensor")
+    gate_tol: float = _f(0.01,
+                         "|e1| [rad] (and |qd1| < 10·gate_tol rad/s) at which link 1 counts as at"
+                         " its sensor")
+    i_rate_search: np.ndarray = _v3(5.0, 5.0, 2.0,
+                                    doc="least integral rate in search_sensor (stopped joints) "
+                                        "and hold_sensor [N·m/s]")
+    tol_search: float = _f(0.01,
+                           "‖e‖ [rad] that ends hold_sensor (< 0.022: stay above the homing "
+                           "Z-pulse)")
+    tol_z: float = _f(0.03, "‖e‖ [rad] that ends hold_z (move_home starts where the joints stand)")
+    v_rest: float = _f(0.05, "‖qd‖ [rad/s] below which hold_sensor and hold_z count as at rest")
+    settle_search: int = _f(20, "samples that hold_sensor, hold_z criteria must hold in a row")
+    search_timeout: float = _f(20.0, "a search phase longer than this fails homing [s]")
     # --- geometry ---
-    delta: np.ndarray = _v3(0.0437, 0.0281, 0.0619)
-    home: np.ndarray = _v3(0.0, -math.pi / 2, 0.0)
-    resolution: np.ndarray = _v3(1e-5, 1e-5, 1e-5)
+    delta: np.ndarray = _v3(0.0437, 0.0281, 0.0619,
+                            doc="δθ: home − homing Z-pulse angle per joint [rad] (robot "
+                                "calibration)")
+    home: np.ndarray = _v3(0.0, -math.pi / 2, 0.0,
+                           doc="absolute home pose [rad] (SPEC §4.3: 0, −π/2, 0)")
+    encoder_resolution: np.ndarray = _v3(1e-5, 1e-5, 1e-5,
+                                         doc="encoder count per joint [rad] (as "
+                                             "controller_node's)")
     # --- precision phases ---
-    kp_hold: np.ndarray = _v3(1000.0, 1000.0, 400.0)
-    kd_hold: np.ndarray = _v3(20.0, 8.0, 2.0)
-    ki_hold: np.ndarray = _v3(10000.0, 10000.0, 4000.0)
-    move_time: float = 0.5
-    tol: float = 5e-6
-    settle_samples: int = 100
-    hold_timeout: float = 10.0
-    i_rate_min: np.ndarray = _v3(2.0, 2.0, 1.0)
-    i_rate_fast: np.ndarray = _v3(10.0, 10.0, 5.0)
-    stick_samples: int = 10
-    preload_margin: np.ndarray = _v3(0.08, 0.05, 0.03)
-    release_ratio: float = 0.5
-    brake_drop: np.ndarray = _v3(1.2, 0.8, 0.3)
-    pulse_amp: np.ndarray = _v3(0.0, 0.0, 0.0)
-    release: bool = True
-    preload: bool = True
+    kp_hold: np.ndarray = _v3(1000.0, 1000.0, 400.0,
+                              doc="precision phases (move_home, hold_home, done): proportional "
+                                  "gain [N·m/rad]")
+    kd_hold: np.ndarray = _v3(20.0, 8.0, 2.0, doc="precision phases: derivative gain [N·m·s/rad]")
+    ki_hold: np.ndarray = _v3(10000.0, 10000.0, 4000.0,
+                              doc="precision phases: integral gain [N·m/(rad·s)]")
+    move_time: float = _f(0.5, "duration of the cosine move to home [s]")
+    tol: float = _f(5e-6,
+                    "‖e‖ [rad] that ends hold_home (half a count: zero counts, SPEC ‖e‖ < 1e-5)")
+    settle_samples: int = _f(100, "samples that ‖e‖ < tol must hold in a row to reach done")
+    hold_timeout: float = _f(10.0, "a hold phase longer than this fails homing [s]")
+    i_rate_min: np.ndarray = _v3(2.0, 2.0, 1.0,
+                                 doc="least integral rate at rest toward a known breakaway "
+                                     "[N·m/s] (sub-count micro-steps)")
+    i_rate_fast: np.ndarray = _v3(10.0, 10.0, 5.0,
+                                  doc="integral rate at rest while the breakaway torque in that "
+                                      "direction is unknown [N·m/s]")
+    stick_samples: int = _f(10, "samples without a count change after which a joint is at rest")
+    preload_margin: np.ndarray = _v3(0.08, 0.05, 0.03,
+                                     doc="preload: the integral jumps to the breakaway torque "
+                                         "minus this [N·m]")
+    release_ratio: float = _f(0.5, "release the breakaway torque after this fraction of the error")
+    brake_drop: np.ndarray = _v3(1.2, 0.8, 0.3,
+                                 doc="release level below the breakaway torque until the stiction"
+                                     " band is learned [N·m] (about the Coulomb friction)")
+    pulse_amp: np.ndarray = _v3(0.0, 0.0, 0.0,
+                                doc="pulse mode per joint (0 = off): at rest near the target, "
+                                    "one-sample torque pulses this far [N·m] above the breakaway "
+                                    "torque (adapted) instead of a ramp: for a joint so light "
+                                    "that friction's Stribeck drop runs it away within the "
+                                    "reaction time (no rod on link 3)")
+    release: bool = _f(True, "breakaway release on (off: plain ramp, for comparison)")
+    preload: bool = _f(True, "preload on (off: ramp from the hold torque, for comparison)")
     # --- limits ---
-    tau_max: np.ndarray = _v3(60.0, 30.0, 15.0)
-    i_limit: np.ndarray = _v3(20.0, 25.0, 10.0)
+    tau_max: np.ndarray = _v3(60.0, 30.0, 15.0, doc="torque limit per joint [N·m]")
+    i_limit: np.ndarray = _v3(20.0, 25.0, 10.0, doc="limit of the integral term per joint [N·m]")
 
     @classmethod
     def from_dict(cls, d: dict) -> "HomingConfig":
@@ -292,9 +288,14 @@ class HomingConfig:
                 if not isinstance(v, (bool, np.bool_)):
                     raise HomingError(name, f"must be true or false, got {v!r}")
                 setattr(self, name, bool(v))
-        if self.tol >= self.resolution.min():
-            raise HomingError("tol", f"must be below one encoder count ({self.resolution.min():g} "
-                              f"rad): the final hold ends at zero counts, got {self.tol!r}")
+        count = self.encoder_resolution.min()
+        if self.tol >= count:
+            raise HomingError("tol", f"must be below one encoder count ({count:g} rad): the "
+                              f"final hold ends at zero counts, got {self.tol!r}")
+
+
+DESCRIPTIONS = {f.name: f.metadata["doc"] for f in fields(HomingConfig)}
+"""What each HomingConfig field means (homing_node's parameter descriptions)."""
 
 
 _KINDS = {
@@ -302,7 +303,7 @@ _KINDS = {
     "search_accel": "pos3", "sequential": "bool", "gate_tol": "pos",
     "i_rate_search": "nonneg3", "tol_search": "pos", "tol_z": "pos", "v_rest": "pos",
     "settle_search": "count", "search_timeout": "pos", "delta": "any3", "home": "any3",
-    "resolution": "pos3", "kp_hold": "pos3", "kd_hold": "nonneg3", "ki_hold": "pos3",
+    "encoder_resolution": "pos3", "kp_hold": "pos3", "kd_hold": "nonneg3", "ki_hold": "pos3",
     "move_time": "pos", "tol": "pos", "settle_samples": "count", "hold_timeout": "pos",
     "i_rate_min": "pos3", "i_rate_fast": "pos3", "stick_samples": "count",
     "preload_margin": "nonneg3", "release_ratio": "ratio", "brake_drop": "nonneg3",
@@ -337,7 +338,7 @@ class Homing:
     ``reason`` says why at ``failed``. ``start()`` (re)starts from wherever the arm is.
     """
 
-    def __init__(self, config: HomingConfig | None = None, Ts: float = 1e-3):
+    def __init__(self, config: HomingConfig | None = None, Ts: float = Ts):
         self.cfg = config if config is not None else HomingConfig()
         self.cfg.validate()
         self.Ts = float(Ts)
@@ -366,7 +367,7 @@ class Homing:
         self._brk = [[math.nan, math.nan] for _ in range(3)]  # breakaway torque [−, +]
         self._release_at = [-1.0, -1.0, -1.0]  # |e| at which to release (-1: not armed)
         self.n_breakaways = [0, 0, 0]
-        self._res = [float(r) for r in self.cfg.resolution]
+        self._res = [float(r) for r in self.cfg.encoder_resolution]
         self._extra = np.zeros(3)            # one-sample pulse torque (pulse mode)
         self._pulsing = False
         self._pulse_k = [-1, -1, -1]         # sample of the last pulse

@@ -1,5 +1,5 @@
 # The RRR node graph for rrr-bringup, rrr-trial --bringup, the main job (./run) and the
-# integration tests (rrr_bringup.bringup.Graph). Nodes start in this order (plant first),
+# integration tests (rrr_bringup.graph.Graph). Nodes start in this order (plant first),
 # each as `.venv/bin/<exe> --ros-args --params-file <params_file> -p <name>:=<value> ...`.
 # params_file: package://<pkg>/config/<file> (that package's installed config, from any
 # working directory: rrr_common.paths) or a path relative to this file. Override on the
@@ -41,6 +41,6 @@ nodes:                    # in this order; wait: true = start once the nodes bef
     params_file: package://rrr_control/config/homing_node.yaml
     wait: true              # start once the others are up: homing starts the clock
 trial:                    # defaults of the trial runner (rrr-trial, the demo)
-  lead: 500               # k0 = k_done + lead [samples] (docs/architecture.md)
+  start_delay: 500        # k0 = k_done + start_delay [samples] (docs/architecture.md)
   margin: 500             # hand back to homing at k0 + n + margin [samples]
   fault_timeout: 5.0      # [s] wall without /e progress that aborts a trial
