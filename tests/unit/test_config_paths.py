@@ -122,7 +122,7 @@ def test_console_script_lookups_work_from_another_directory(tmp_path):
             "homing_node": "rrr_control"}
     assert got["params"] == {n: [str(ROOT / f"src/{p}/{p}/config/{n}.yaml")]
                              for n, p in want.items()}
-    assert got["trial"] and {"lead", "margin", "fault_timeout"} <= set(got["trial"])
+    assert got["trial"] and {"start_delay", "margin", "fault_timeout"} <= set(got["trial"])
     assert all(Path(p).is_file() and Path(p).is_relative_to(ROOT / "src") for p in got["core"])
     assert got["dds"] == str(ROOT / "src/rrr_bringup/rrr_bringup/config/fastdds.xml")
 
