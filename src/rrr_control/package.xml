@@ -3,7 +3,7 @@
 <package format="3">
   <name>rrr_control</name>
   <version>0.1.0</version>
-  <description>Computed-torque control with PD or H-infinity feedback, state estimation, homing, identification.</description>
+  <description>Computed-torque control with PD or H-infinity feedback, state estimation, homing (identification: planned, issue #10).</description>
   <maintainer email="maintainers@rrr-robot.invalid">RRR stack maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>python3-numpy</exec_depend>

@@ -3,7 +3,7 @@
 <package format="3">
   <name>rrr_ilc</name>
   <version>0.1.0</version>
-  <description>Frequency-domain iterative learning control: FRFs, ZPETC learning filter, robustness filter, trial analysis.</description>
+  <description>Frequency-domain iterative learning control, reserved and empty today (planned: FRFs, ZPETC learning filter, robustness filter, the ILC node; issues #11, #12).</description>
   <maintainer email="maintainers@rrr-robot.invalid">RRR stack maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>python3-numpy</exec_depend>

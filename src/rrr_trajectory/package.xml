@@ -3,7 +3,7 @@
 <package format="3">
   <name>rrr_trajectory</name>
   <version>0.1.0</version>
-  <description>Operational-space tip trajectories: start-up segment, circles, writing task, exciting trajectories.</description>
+  <description>Operational-space tip trajectories: start-up segment, circles, writing task (exciting trajectories: planned, issue #10).</description>
   <maintainer email="maintainers@rrr-robot.invalid">RRR stack maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>python3-numpy</exec_depend>

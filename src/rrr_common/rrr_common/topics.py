@@ -19,7 +19,7 @@ from std_msgs.msg import Float64MultiArray, String
 from rrr_common import qos as _qos
 
 Ts = 1e-3
-"""Sample time [s] (1 kHz, SPEC intro). t_k = k·Ts."""
+"""Sample time [s] (1 kHz, docs/method.md §1.3). t_k = k·Ts."""
 
 JOINT_NAMES = ("joint1", "joint2", "joint3")
 """JointState ``name`` of every joint message, in this order (robot.yaml ``joints``)."""
@@ -83,7 +83,10 @@ PLANT_STATUS = Topic("/plant/status", String, _qos.STATUS,
 TAU = Topic("/tau", Float64MultiArray, _qos.COMMAND, fields=("k", *_j("tau")),
             description="joint torque command for sample k [N·m]")
 
-# --- planned: reserved for the next nodes (docs/interfaces.md, "Planned topics") --------
+# --- references, errors, the trial protocol (docs/interfaces.md, "Reference, error and
+# trial-protocol topics"): published by trajectory_node, ik_node, controller_node,
+# homing_node and the trial runner; /u_ilc alone has no publisher yet (controller_node
+# subscribes; the ILC node of issue #12 will publish it) --------------------------------
 P_R = Topic("/p_r", Float64MultiArray, _qos.STREAM,
             fields=("k", "x", "y", "z", "xd", "yd", "zd", "xdd", "ydd", "zdd", "ik"),
             description="tip reference p_r, pd_r, pdd_r of sample k (trajectory_node); ik = 1: "
@@ -98,7 +101,9 @@ E = Topic("/e", Float64MultiArray, _qos.STREAM, fields=("k", *_j("e")),
           description="joint error e = q_r - q of sample k (controller_node)", planned=True)
 U_ILC = Topic("/u_ilc", Float64MultiArray, _qos.TRIAL,
               description="ILC feedforward of a whole trial, (N, 3) row-major; layout dim[0] "
-                          "'k' (size N, label 'k0=<first sample>'), dim[1] 'joint' (size 3)",
+                          "'k' (size N, label 'k0=<first sample>'), dim[1] 'joint' (size 3); "
+                          "read by controller_node, published by no node yet (the ILC node, "
+                          "issue #12)",
               planned=True)
 SCHEDULE = Topic("/schedule", Float64MultiArray, _qos.TRIAL, fields=("k_from", "owner"),
                  description="torque-source hand-over: from sample k_from, owner (id) "

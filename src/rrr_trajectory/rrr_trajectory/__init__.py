@@ -1,4 +1,5 @@
-"""Operational-space tip trajectories: start-up segment, circles, writing task, exciting trajectories.
+"""Operational-space tip trajectories: start-up segment, circles, writing task (the exciting
+trajectory of identification is planned: docs/method.md §4.4, issue #10).
 
 Core API (ROS-free): ``make_plan(cfg) -> Plan`` builds a validated trial from a config dict
 (the keys of config/trajectory.yaml); ``Circle``, ``Writing`` (tip paths), ``Line`` and
