@@ -1,6 +1,6 @@
-"""Per-call cost of the dynamics core and the base regressor (SPEC §3.1, §3.2, §7).
+"""Per-call cost of the dynamics core and the base regressor (docs/method.md §4.1, §4.2, §8).
 
-Information rows only: the 1 kHz loop needs these to be a few µs, and SPEC §7 gives the
+Information rows only: the 1 kHz loop needs these to be a few µs, and docs/method.md §8 gives the
 raw pinocchio figures (rnea about 0.7 µs, aba about 1.4 µs) to compare the glue against.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Homing on the plant core (rrr_control.homing, SPEC §4.3): 20 seeds from anywhere.
+"""Homing on the plant core (rrr_control.homing, docs/method.md §5.3): 20 seeds from anywhere.
 
 Plant -> JointKalman (no input) -> Homing.step -> Plant.step, all plant effects on. Per
 seed: true start angles uniform on the whole circle (the joints are unlimited) and a
@@ -6,7 +6,7 @@ random encoder offset (PlantConfig overrides; plant.yaml's own start ranges lie 
 the sensors), the plant's seeded disturbances. Figures:
 
 - success: ``done`` within 30 s of simulated time;
-- ‖e‖ at done: what the encoders see (target: SPEC ‖e‖ < 1e-5 rad, i.e. zero counts);
+- ‖e‖ at done: what the encoders see (target: ‖e‖ < 1e-5 rad of docs/method.md §5.3, i.e. zero counts);
 - true |q − home| after homing (mod 2π), per joint, max over joints and seeds: the motor
   angles (what the encoders measure) are within one count — the reading and the Z-pulse
   latch are quantised on the same 1e-5 rad grid, so zero counts leaves less than a count

@@ -1,4 +1,4 @@
-"""Benchmarks of the kinematics core (SPEC §1.3): the vectorised tip -> joint map over a
+"""Benchmarks of the kinematics core (docs/method.md §2.4): the vectorised tip -> joint map over a
 whole trial and the per-sample IKSolver of the 1 kHz IK node."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Cost of the simulated plant per 1 ms sample (rrr_sim.plant, SPEC §6).
+"""Cost of the simulated plant per 1 ms sample (rrr_sim.plant, docs/method.md §7).
 
 A PD-like torque sequence (precomputed, so only the plant is timed) moves all joints with
 reversals, sticking and Z-pulse crossings. Best of several repetitions (shared machine).

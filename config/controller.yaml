@@ -5,7 +5,7 @@
 /**/controller_node:
   ros__parameters:
     feedback: pd                  # pd | hinf: when no /trial says otherwise (trial field: 0 PD, 1 H-inf)
-    kp: [1000.0, 1000.0, 1000.0]  # PD [1/s^2] (SPEC §4.1)
+    kp: [1000.0, 1000.0, 1000.0]  # PD [1/s^2] (docs/method.md §5.1)
     kd: [63.245553203367585, 63.245553203367585, 63.245553203367585]  # 2 sqrt(1000) [1/s]
     hinf_config: ""               # H-inf controllers YAML ("" = packaged rrr_control/config/hinf.yaml)
     model_params: ""              # base-parameter YAML ("" = robot.yaml's physical values)

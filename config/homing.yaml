@@ -1,4 +1,4 @@
-# ROS parameters of rrr_control/homing_node (SPEC §4.3; rrr_control/homing.py explains the
+# ROS parameters of rrr_control/homing_node (docs/method.md §5.3; rrr_control/homing.py explains the
 # method). Every parameter is declared with a description; a bad value stops the node with
 # a message naming it (exit code 2). The defaults in rrr_control.homing.HomingConfig are
 # these values (tests/unit/test_homing.py keeps them equal). Vectors: joints 1, 2, 3.
@@ -50,7 +50,7 @@
     # (±0.06 rad of hanging for link 2) and near the top; link 3's needs link 2 hanging at
     # its sensor first, which serialises the two searches. Shortest-way for link 2 alone
     # would save ~0.8 rad of the expected 4.2 rad of the parallel 2/3 search (~0.4 s at
-    # 2 rad/s); a wrong guess costs a turn. Every search stays negative, as in SPEC §4.3.
+    # 2 rad/s); a wrong guess costs a turn. Every search stays negative, as in docs/method.md §5.3.
     gate_tol: 0.01            # [rad] |e1| (and |qd1| < 0.1 rad/s) = link 1 at its sensor
     # Least integral rate of the soft search PID for stopped joints: its stiction deadband
     # (f_s/kp = 0.015 rad for joint 1) would otherwise need ~1 s of ki·e to cross.
@@ -66,7 +66,7 @@
 
     # --- geometry (robot calibration; rrr_sim's plant.yaml places its Z-pulses so) ---
     delta: [0.0437, 0.0281, 0.0619]   # δθ = home − homing Z-pulse angle [rad]
-    home: [0.0, -1.5707963267948966, 0.0]   # SPEC §4.3 home pose (links hanging) [rad]
+    home: [0.0, -1.5707963267948966, 0.0]   # docs/method.md §5.3 home pose (links hanging) [rad]
     resolution: [1.0e-5, 1.0e-5, 1.0e-5]   # encoder count [rad]
 
     # --- precision phases (move_home, hold_home, done) ---
@@ -78,7 +78,7 @@
     kd_hold: [20.0, 8.0, 2.0]            # [N·m·s/rad]
     ki_hold: [10000.0, 10000.0, 4000.0]  # [N·m/(rad·s)] (while moving away / far)
     move_time: 0.5            # [s] cosine move z + δ (0.3 s: more lag at the end, +0.2 s hold)
-    # ‖e‖ < 1e-5 rad (SPEC) on 1e-5-rad counts means zero counts on every joint; half a
+    # ‖e‖ < 1e-5 rad (docs/method.md §5.3) on 1e-5-rad counts means zero counts on every joint; half a
     # count keeps a one-count error (9.99…e-6 after float rounding) out.
     tol: 5.0e-6               # [rad]
     # Hysteresis: zero counts for 0.1 s; the joints are then stuck (exactly at rest).
@@ -111,5 +111,5 @@
     preload: true
 
     # --- limits ---
-    tau_max: [60.0, 30.0, 15.0]   # motor limits (SPEC §1) [N·m]
+    tau_max: [60.0, 30.0, 15.0]   # motor limits (docs/method.md §2) [N·m]
     i_limit: [20.0, 25.0, 10.0]   # |integral| [N·m]: above the gravity torques (~16, 5)

@@ -1,7 +1,7 @@
 """Trial analysis maths (rrr_bringup.analysis) and the bag writer (rrr_bringup.recorder).
 
 Expectations are derived independently of the code under test: RMS/max of signals whose
-values are known in closed form, the tip error from SPEC §1.2's forward kinematics
+values are known in closed form, the tip error from docs/method.md §2.3's forward kinematics
 written out here, saturation counts by construction, and a bag written through the
 rosbags typestore and read back.
 """
@@ -18,12 +18,12 @@ from rrr_bringup.recorder import (BagWriter, float64_array_values, joint_state_f
                                   k_of_float64_array, k_of_joint_state, read_back_counts,
                                   typestore)
 
-# SPEC §1.1 DH values
+# docs/method.md §2.2 DH values
 A2, A3, D1, O = 0.2, 0.415, 0.56, 0.169 + 0.09
 
 
 def fk_spec(q):
-    """SPEC §1.2 forward kinematics, written out independently of rrr_kinematics."""
+    """docs/method.md §2.3 forward kinematics, written out independently of rrr_kinematics."""
     q = np.atleast_2d(q)
     t1, t2, t3 = q[:, 0], q[:, 1], q[:, 2]
     rho = A3 * np.cos(t2 + t3) + A2 * np.cos(t2)
@@ -196,7 +196,7 @@ def test_existing_bag_folder_is_refused(tmp_path):
 
 
 def test_joint_state_with_empty_arrays_is_reserialised(tmp_path):
-    """SPEC §7: rclpy's CDR of a JointState with empty velocity/effort does not decode in
+    """docs/method.md §8: rclpy's CDR of a JointState with empty velocity/effort does not decode in
     rosbags; the writer detects it and writes typestore-serialised bytes instead."""
     serialization = pytest.importorskip("rclpy.serialization")
     from sensor_msgs.msg import JointState

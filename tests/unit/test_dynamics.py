@@ -1,4 +1,4 @@
-"""Dynamics core and base-parameter regressor (SPEC §3.1, §3.2)."""
+"""Dynamics core and base-parameter regressor (docs/method.md §4.1, §4.2)."""
 import re
 
 import numpy as np

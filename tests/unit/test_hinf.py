@@ -1,4 +1,4 @@
-"""H∞ joint controllers (SPEC §4.2): stored controllers, margins, re-derivation, sign, config errors."""
+"""H∞ joint controllers (docs/method.md §5.2): stored controllers, margins, re-derivation, sign, config errors."""
 import dataclasses
 import warnings
 
@@ -39,7 +39,7 @@ def _ss(ctl):
 
 
 def _simulate_double_integrator(ctl, n, r=0.0, d=0.0, delay=2, sign=1.0):
-    """Joint as a double integrator, command applied `delay` samples late (SPEC §1, §6).
+    """Joint as a double integrator, command applied `delay` samples late (docs/method.md §2, §7).
 
     w_k = sign·K e_k computed by DiscreteSISO from e_k = r − q_k; the acceleration acting
     over [k, k+1)·Ts is w_{k−delay} + d. Returns e (n,).
@@ -98,7 +98,7 @@ def test_pole_shift_does_not_change_frf_above_0p1hz(joint):
 
 
 def test_plain_mixsyn_needs_the_shift():
-    # SPEC §7: mixsyn on the pure double integrator fails (imaginary-axis poles)
+    # docs/method.md §8: mixsyn on the pure double integrator fails (imaginary-axis poles)
     m, w = hinf.default_settings()[2]
     plain = dataclasses.replace(w, wd=0.0, gamma_rel=1.0)
     with pytest.raises(hinf.HinfError, match="joint 2"):

@@ -1,10 +1,10 @@
-"""Homing core (rrr_control.homing, SPEC §4.3) closed on the plant core, no ROS:
+"""Homing core (rrr_control.homing, docs/method.md §5.3) closed on the plant core, no ROS:
 Plant -> JointKalman (no input) -> Homing.step -> Plant.step.
 
 Starts anywhere: true start angles uniform on the whole circle and a random encoder offset
 per seed (PlantConfig overrides; plant.yaml's own start ranges lie just above the sensors).
 Bounds checked, and why:
-- at done ‖e‖ < tol = half a count, i.e. zero counts on every joint (SPEC ‖e‖ < 1e-5 rad);
+- at done ‖e‖ < tol = half a count, i.e. zero counts on every joint (‖e‖ < 1e-5 rad of docs/method.md §5.3);
 - true motor angle within one count of home (mod 2π): the reading and the Z-pulse latch are
   quantised on the same count grid, so zero counts leaves |q_motor − home| < 1 count;
 - true link angle (joint 1 includes the column twist, which rings after the last

@@ -1,4 +1,4 @@
-"""rrr_kinematics core (SPEC §1.2-§1.3): FK/IK/J/J̇ against pinocchio, finite differences
+"""rrr_kinematics core (docs/method.md §2.3-§2.4): FK/IK/J/J̇ against pinocchio, finite differences
 and numerical differentiation; branches, continuity, validation errors, the scalar solver."""
 from __future__ import annotations
 
@@ -73,7 +73,7 @@ def random_q(n, seed):
 
 # ---------------------------------------------------------------------------- forward kinematics
 def test_forward_reference_pose():
-    """SPEC §1.2: q = 0 is links 2 and 3 stretched horizontally."""
+    """docs/method.md §2.3: q = 0 is links 2 and 3 stretched horizontally."""
     np.testing.assert_allclose(rk.forward([0.0, 0.0, 0.0]), [0.615, -0.259, 0.56], atol=1e-15)
     np.testing.assert_allclose(rk.forward(DESC.home), [0.0, -0.259, 0.56 - 0.615], atol=1e-15)
 
@@ -119,7 +119,7 @@ def test_jacobian_matches_finite_differences():
 
 
 def test_jacobian_determinant():
-    """det J = -a2 a3 rho sin q3 (the singularities of SPEC §1.3)."""
+    """det J = -a2 a3 rho sin q3 (the singularities of docs/method.md §2.4)."""
     q = random_q(200, 4)
     rho = DESC.a[1] * np.cos(q[:, 1]) + DESC.a[2] * np.cos(q[:, 1] + q[:, 2])
     np.testing.assert_allclose(np.linalg.det(rk.jacobian(q)),

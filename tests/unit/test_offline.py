@@ -13,7 +13,7 @@ from rrr_trajectory import make_plan
 @pytest.mark.parametrize("kind", ["writing", "circle"])
 @pytest.mark.parametrize("load", LOAD_CASES)
 def test_default_trials_fit_the_torque_limits(kind, load):
-    """SPEC §3.1: gravity and the default trials' peak torques fit the 60/30/15 N·m motors."""
+    """docs/method.md §4.1: gravity and the default trials' peak torques fit the 60/30/15 N·m motors."""
     ref = offline.reference_table(make_plan({"type": kind}))
     tau = offline.model_torques(ref["Q"], load)
     peak = np.max(np.abs(tau), axis=0)

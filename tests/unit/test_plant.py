@@ -1,6 +1,6 @@
-"""The simulated plant (rrr_sim.plant, SPEC §6). Expectations are derived independently of the
+"""The simulated plant (rrr_sim.plant, docs/method.md §7). Expectations are derived independently of the
 plant's code: scipy solve_ivp on pinocchio's ABA, finite-difference linearisations built
-here, the SPEC §1.2 closed-form kinematics, and the config's own numbers.
+here, the docs/method.md §2.3 closed-form kinematics, and the config's own numbers.
 
 Accuracy report (what chose integration.method = rk4, substeps = 1; see test names):
 - all effects off: max |q - solve_ivp(DOP853, 1e-12)| ~ 4e-8 rad over 1.5 s of a vigorous
@@ -505,7 +505,7 @@ def _friction_law(fr, i, v):
 @pytest.mark.parametrize("v_target", [0.01, 0.02, 0.3])
 def test_sliding_friction_is_stribeck_coulomb_viscous(v_target):
     """Mean torque needed to turn joint 1 at constant speed equals the configured law; at low
-    speed it is well above what a Coulomb + viscous model gives (SPEC §6)."""
+    speed it is well above what a Coulomb + viscous model gives (docs/method.md §7)."""
     plant = _joint1_only()
     fr = plant.cfg.friction
     ms = _slow_sweep(plant, 0, v_target, 3000, kp=300.0)

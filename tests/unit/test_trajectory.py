@@ -1,6 +1,6 @@
-"""rrr_trajectory core: start-up segment, circle, writing task, plan (SPEC §2.1-§2.3).
+"""rrr_trajectory core: start-up segment, circle, writing task, plan (docs/method.md §3.1-§3.3).
 
-Expected values come from the formulas (SPEC, the docstrings), never from a previous run.
+Expected values come from the formulas (docs/method.md, the docstrings), never from a previous run.
 """
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def test_rest_to_rest_laws_end_at_rest_and_derivatives_match(law):
         _, sd, sdd = law(tau)
         assert sd == pytest.approx((s_p - s_m) / (2 * h), abs=1e-8)
         assert sdd == pytest.approx((sd_p - sd_m) / (2 * h), abs=1e-6)
-    # the cycloidal law is SPEC §2.1's x(t) = x00 + λ (t − sin(wt)/w), w = 2π/T, λ = Δ/T
+    # the cycloidal law is docs/method.md §3.1's x(t) = x00 + λ (t − sin(wt)/w), w = 2π/T, λ = Δ/T
     T, d = 1.0, 0.3
     for t in (0.1, 0.37, 0.8):
         assert d * cycloidal(t / T)[0] == pytest.approx(d / T * (t - math.sin(TWO_PI / T * t) / (TWO_PI / T)),
@@ -92,7 +92,7 @@ def test_circle_phase_continuous_at_switches_and_matches_spec(k):
         a, b = c.phase(ts - eps), c.phase(ts + eps)
         assert abs(b[0] - a[0]) <= 2 * eps * c2 * (1 + 1e-6)       # φ continuous
         assert abs(b[1] - a[1]) <= 2 * eps * c1 * (1 + 1e-6)       # φ̇ continuous
-    # SPEC branches
+    # the branches of docs/method.md §3.2
     for tau in np.linspace(0, k * tf, 7):
         assert c.phase(tau) == pytest.approx((c1 * tau ** 2 / 2, c1 * tau, c1), abs=1e-12)
     for tau in np.linspace(k * tf + 1e-6, (1 - k) * tf, 7) if k < 0.5 else []:
@@ -395,10 +395,10 @@ def test_tip_held_during_joint_move_then_line_to_path_start(plan):
     np.testing.assert_allclose(X[:6], np.r_[plan.p_path, np.zeros(3)], atol=1e-15)
     if plan.name == "writing":  # the writing starts with zero acceleration too
         np.testing.assert_array_equal(X[6:], 0.0)
-    else:  # the circle's trapezoidal speed profile starts with φ̈ = c1 (SPEC §2.2)
+    else:  # the circle's trapezoidal speed profile starts with φ̈ = c1 (docs/method.md §3.2)
         c = plan.path
         np.testing.assert_allclose(X[6:], [0.0, 0.0, c.r * c.c1], atol=1e-12)
-    # SPEC §2.1 formula along the line: p = p00 + λ (t − sin(wt)/w), w = 2π/T, λ = Δ/T
+    # docs/method.md §3.1 formula along the line: p = p00 + λ (t − sin(wt)/w), w = 2π/T, λ = Δ/T
     T, w = 1.0, TWO_PI
     lam = (plan.p_path - plan.p_start) / T
     for tl in (0.1, 0.5, 0.77):

@@ -1,4 +1,4 @@
-"""Trial analysis (SPEC §5 "Analysis"): error statistics, tables and plots. ROS-free.
+"""Trial analysis (docs/method.md §6.6): error statistics, tables and plots. ROS-free.
 
 Works on arrays (:func:`summarize`) or on a trial bag read with ``rosbags``
 (:func:`load_bag` -> :class:`TrialData`). Definitions:
@@ -124,7 +124,7 @@ def max_abs(x, axis=0) -> np.ndarray:
 
 
 def tip_error(q_r, q) -> np.ndarray:
-    """FK(q_r) − FK(q), (N, 3) [m] (SPEC §1.2 via rrr_kinematics.forward)."""
+    """FK(q_r) − FK(q), (N, 3) [m] (docs/method.md §2.3 via rrr_kinematics.forward)."""
     from rrr_kinematics.kinematics import forward
 
     q_r = np.asarray(q_r, dtype=float)

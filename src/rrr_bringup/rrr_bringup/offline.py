@@ -1,7 +1,7 @@
 """Offline look at a trial's references: tip path, joint references, model torques.
 
-Builds the plan from the trajectory config (SPEC §2), runs it through the inverse
-kinematics at 1 kHz and the identified-model inverse dynamics (SPEC §3.1), and writes
+Builds the plan from the trajectory config (docs/method.md §3), runs it through the inverse
+kinematics at 1 kHz and the identified-model inverse dynamics (docs/method.md §4.1), and writes
 a CSV and plots to an output folder. Used by the main job and usable on its own:
 ``rrr-offline --type circle --out out/circle``.
 """

@@ -2,7 +2,7 @@
 
 The trial runner subscribes with ``raw=True`` and hands the serialised CDR bytes here;
 they go into the bag unchanged when ``rosbags`` decodes them. The one known exception
-(SPEC §7): rclpy's CDR of a JointState with an EMPTY velocity or effort array does not
+(docs/method.md §8): rclpy's CDR of a JointState with an EMPTY velocity or effort array does not
 decode in rosbags ("CDR message size mismatch"). The plant publishes all three arrays
 filled, so its bytes pass; but the writer does not rely on that: every topic's first
 message, and each message of a size not seen before on that topic, is test-decoded with

@@ -1,8 +1,8 @@
-"""Computed-torque control (feedback linearisation, SPEC §4.1).
+"""Computed-torque control (feedback linearisation, docs/method.md §5.1).
 
     τ = D̄(q)(q̈_r + w + u_ilc) + C̄(q, q̇) q̇ + ḡ(q) + τ̄_f(q̇) = R(q, q̇, v) p̄,   v = q̈_r + w + u_ilc
 
-The model is linear in the base parameters (SPEC §3.2), so the inverse model is the
+The model is linear in the base parameters (docs/method.md §4.2), so the inverse model is the
 base regressor evaluated at the outer-loop acceleration v, times the model parameters
 p̄: the physical ones from robot.yaml by default, or identified ones from a YAML file.
 q and q̇ come from the Kalman estimator (encoders give quantised angles only).

@@ -41,7 +41,7 @@ Decisions (documented here once, the node's docstring points here):
   set (see "Faults"): the trial runner aborts the trial.
   After the trial's last sample (k0 + n - 1) the final reference position is held at
   rest; before its k0 (ownership given early) the angle where ownership began is held.
-- u_ilc[k - k0] is applied (an acceleration, added to q̈_r + w, SPEC §4.1) only inside
+- u_ilc[k - k0] is applied (an acceleration, added to q̈_r + w, docs/method.md §5.1) only inside
   the trial and only if the /u_ilc message's k0 and length match the trial; otherwise
   zero, logged once per trial.
 - Bad or foreign /joint_states messages never reach the core: the node's sample gate

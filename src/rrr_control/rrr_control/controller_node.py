@@ -1,4 +1,4 @@
-"""controller_node: computed-torque control of the trial references (SPEC §4.1, §4.2).
+"""controller_node: computed-torque control of the trial references (docs/method.md §5.1, §5.2).
 
 Thin node (docs/development.md): parameters, topics, QoS, timers. What happens in each
 sample (ownership, calibration, waiting for references, holding, u_ilc, bad samples) is
@@ -118,7 +118,7 @@ def _vec3(text: str, pred):
 PARAMS = (
     Param("feedback", "pd", "feedback law when no /trial says otherwise (a trial's feedback "
           "field overrides it per trial: 0 PD, 1 H-inf)", one_of("pd", "hinf")),
-    Param("kp", [1000.0] * 3, "PD proportional gains per joint [1/s²] (SPEC §4.1)",
+    Param("kp", [1000.0] * 3, "PD proportional gains per joint [1/s²] (docs/method.md §5.1)",
           _vec3(">= 0", lambda x: x >= 0)),
     Param("kd", [2.0 * math.sqrt(1000.0)] * 3, "PD derivative gains per joint [1/s]",
           _vec3(">= 0", lambda x: x >= 0)),

@@ -1,4 +1,4 @@
-"""Joint state estimation from the quantised encoder signal (SPEC §3.3, §4.1).
+"""Joint state estimation from the quantised encoder signal (docs/method.md §5.4).
 
 Encoders report the angle only, quantised to ``resolution``; speeds must be
 reconstructed. Per joint a steady-state Kalman filter runs on the double integrator

@@ -1,4 +1,4 @@
-"""Feedback laws w(e) of the computed-torque loop (SPEC §4.1, §4.2).
+"""Feedback laws w(e) of the computed-torque loop (docs/method.md §5.1, §5.2).
 
 Both act per joint on the tracking error e = q_r − q and return the outer-loop
 acceleration w [rad/s²] that is added to the reference acceleration before the
@@ -16,7 +16,7 @@ class FeedbackError(ValueError):
 
 
 class PD:
-    """w = K_p e + K_d ė per joint (SPEC §4.1; source gains K_p = 1000, K_d = 2·sqrt(1000))."""
+    """w = K_p e + K_d ė per joint (docs/method.md §5.1; source gains K_p = 1000, K_d = 2·sqrt(1000))."""
 
     def __init__(self, kp=(1000.0,) * 3, kd=(2 * 1000.0**0.5,) * 3):
         self.kp = np.broadcast_to(np.asarray(kp, dtype=float), (3,)).copy()

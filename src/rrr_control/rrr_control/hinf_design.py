@@ -1,4 +1,4 @@
-"""rrr-hinf-design: re-derive the three H∞ joint controllers (SPEC §4.2) and report them.
+"""rrr-hinf-design: re-derive the three H∞ joint controllers (docs/method.md §5.2) and report them.
 
     rrr-hinf-design [--config PATH] [--out PATH | --write-config] [--check]
 

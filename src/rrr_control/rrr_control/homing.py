@@ -1,4 +1,4 @@
-"""Homing state machine: identical initial conditions for every trial (SPEC §4.3).
+"""Homing state machine: identical initial conditions for every trial (docs/method.md §5.3).
 
 Incremental encoders read an arbitrary value at power-up. Homing finds the absolute
 angle from the base sensors and the encoder Z-pulses, then drives the arm to the home
@@ -67,7 +67,7 @@ So the precision phases use stiff gains (``kp_hold``, ``kd_hold``, ``ki_hold``) 
   ``stick_samples`` gets one sample of torque at the breakaway torque plus an excess that
   tracks the threshold (lowered after a pulse that moved it, raised after one that did
   not): the pulse, not the reaction time, limits the step.
-- settle with hysteresis: ‖e‖ < ``tol`` = half a count (SPEC's 1e-5 rad on 1e-5-rad counts
+- settle with hysteresis: ‖e‖ < ``tol`` = half a count (the 1e-5 rad of docs/method.md §5.3 on 1e-5-rad counts
   means zero counts; half a count keeps a one-count error out under float rounding) for
   ``settle_samples`` consecutive samples.
 
@@ -167,13 +167,13 @@ DESCRIPTIONS = {
     "settle_search": "samples that hold_sensor, hold_z criteria must hold in a row",
     "search_timeout": "a search phase longer than this fails homing [s]",
     "delta": "δθ: home − homing Z-pulse angle per joint [rad] (robot calibration)",
-    "home": "absolute home pose [rad] (SPEC §4.3: 0, −π/2, 0)",
+    "home": "absolute home pose [rad] (docs/method.md §5.3: 0, −π/2, 0)",
     "resolution": "encoder count per joint [rad]",
     "kp_hold": "precision phases (move_home, hold_home, done): proportional gain [N·m/rad]",
     "kd_hold": "precision phases: derivative gain [N·m·s/rad]",
     "ki_hold": "precision phases: integral gain [N·m/(rad·s)]",
     "move_time": "duration of the cosine move to home [s]",
-    "tol": "‖e‖ [rad] that ends hold_home (half a count: zero counts, SPEC ‖e‖ < 1e-5)",
+    "tol": "‖e‖ [rad] that ends hold_home (half a count: zero counts, ‖e‖ < 1e-5 of docs/method.md §5.3)",
     "settle_samples": "samples that ‖e‖ < tol must hold in a row to reach done",
     "hold_timeout": "a hold phase longer than this fails homing [s]",
     "i_rate_min": "least integral rate at rest toward a known breakaway [N·m/s] (sub-count "

@@ -1,4 +1,4 @@
-"""homing_node: the homing state machine (rrr_control.homing, SPEC §4.3) on the ROS graph.
+"""homing_node: the homing state machine (rrr_control.homing, docs/method.md §5.3) on the ROS graph.
 
 Thin node (docs/development.md): parameters, topics, QoS; the behaviour is the core's.
 

@@ -1,6 +1,6 @@
 """Robot description: the DH table and inertials from one YAML file, the URDF made from it.
 
-Everything that knows the arm's geometry reads it from here (SPEC.md §1.1); the URDF is
+Everything that knows the arm's geometry reads it from here (docs/method.md §2.2); the URDF is
 generated, never edited by hand, so kinematics, pinocchio and RViz see the same robot.
 """
 from __future__ import annotations
@@ -53,7 +53,7 @@ class RobotDescription:
 
     @property
     def o(self) -> float:
-        """Lateral offset d2 + d3 of the tip from the joint-1 axis (SPEC §1.1)."""
+        """Lateral offset d2 + d3 of the tip from the joint-1 axis (docs/method.md §2.2)."""
         return float(self.d[1] + self.d[2])
 
     def with_load(self, load: str) -> "RobotDescription":

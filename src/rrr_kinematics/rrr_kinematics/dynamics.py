@@ -1,4 +1,4 @@
-"""Rigid-body dynamics of the RRR arm on pinocchio, plus the friction model (SPEC §3.1).
+"""Rigid-body dynamics of the RRR arm on pinocchio, plus the friction model (docs/method.md §4.1).
 
     D(q) qdd + C(q, qd) qd + g(q) + tau_f(qd) = tau,    tau_f = f_c sign(qd) + b qd
 
@@ -104,7 +104,7 @@ def build_model(desc: RobotDescription | None = None, load: str | None = None) -
 
 
 class Dynamics:
-    """Model of SPEC §3.1 for one load case: pinocchio rigid body + Coulomb/viscous friction.
+    """Model of docs/method.md §4.1 for one load case: pinocchio rigid body + Coulomb/viscous friction.
 
     ``f_c``/``b`` override the description's friction (e.g. identified values); change them
     later with ``set_friction``.
@@ -199,7 +199,7 @@ class Dynamics:
 
     def computed_torque(self, q, qd, v) -> np.ndarray:
         """D(q) v + c(q, qd) + g(q) + tau_f(qd), evaluated as RNEA(q, qd, v) + tau_f(qd)
-        (SPEC §4.1 with v = qdd_r + w + u_ilc): one O(n) pass, no matrices."""
+        (docs/method.md §5.1 with v = qdd_r + w + u_ilc): one O(n) pass, no matrices."""
         return self.inverse_dynamics(q, qd, v)
 
     # ---- vectorised over (N, 3) samples ------------------------------------------------

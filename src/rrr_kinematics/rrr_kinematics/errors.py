@@ -1,4 +1,4 @@
-"""Exceptions of the kinematics core (SPEC §1.3): every bad input names what and where.
+"""Exceptions of the kinematics core (docs/method.md §2.4): every bad input names what and where.
 
 All are ``ValueError`` subclasses. ``KinematicsError`` carries
 

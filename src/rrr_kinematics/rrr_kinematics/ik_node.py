@@ -1,4 +1,4 @@
-"""ik_node: turns every /p_r sample with ik = 1 into /q_r (closed-form IK, SPEC §1.3).
+"""ik_node: turns every /p_r sample with ik = 1 into /q_r (closed-form IK, docs/method.md §2.4).
 
 Thin node (docs/development.md); the core is ``rrr_kinematics.ik_stream`` (``SeededIK``
 over ``IKSolver``, about 3 µs per sample; ``check_p_r`` and ``SampleWindow`` decide which

@@ -1,4 +1,4 @@
-"""Closed-form kinematics of the RRR arm (SPEC §1.2-§1.3): FK, IK, J, dJ/dt, tip -> joint.
+"""Closed-form kinematics of the RRR arm (docs/method.md §2.3-§2.4): FK, IK, J, dJ/dt, tip -> joint.
 
 ROS-free and pinocchio-free. Geometry comes from the robot description (robot.yaml via
 ``load_description()``); the module-level functions use the packaged description, loaded
@@ -8,7 +8,7 @@ Conventions (docs/development.md): ``q``, ``qd``, ``qdd`` joint angle/speed/acce
 ``p``, ``pd``, ``pdd`` tip position/speed/acceleration in the base frame; per sample (3,)
 or (9,) = [p, pd, pdd] / [q, qd, qdd], trajectories (N, 3) / (N, 9).
 
-Branches of the inverse (SPEC §1.3): ``elbow="down"`` takes sin q3 = +sqrt(1 - K²)
+Branches of the inverse (docs/method.md §2.4): ``elbow="down"`` takes sin q3 = +sqrt(1 - K²)
 (q3 in [0, π]), ``"up"`` the negative root; ``waist="front"`` takes
 rho = +sqrt(x² + y² - o²), ``"back"`` the negative root (q1 about π further round).
 
@@ -51,7 +51,7 @@ _K_TOL = 1e-12               # |cos q3| may exceed the bound by rounding (e.g. s
 class Margins:
     """Distances from the singularities and the workspace boundary that a sample must keep.
 
-    min_sin_q3: minimum |sin q3| (elbow stretched or folded, SPEC §1.3), dimensionless.
+    min_sin_q3: minimum |sin q3| (elbow stretched or folded, docs/method.md §2.4), dimensionless.
     min_rho: minimum |rho| [m], rho = in-plane horizontal reach (tip near the joint-1 axis).
     reach: minimum distance [m] of |(rho, z - d1)| inside the outer reach sphere a2 + a3 and
         outside the inner one |a2 - a3|. Off by default: the reach spheres are exactly the
@@ -119,7 +119,7 @@ def _fmt(v) -> str:
 
 
 class Kinematics:
-    """Closed-form kinematics for one robot description (SPEC §1.1 DH structure)."""
+    """Closed-form kinematics for one robot description (docs/method.md §2.2 DH structure)."""
 
     def __init__(self, desc: RobotDescription | None = None):
         desc = load_description() if desc is None else desc
@@ -129,7 +129,7 @@ class Kinematics:
                 or abs(a[0]) > 1e-12):
             raise DescriptionError(
                 f"{desc.source or 'robot description'}: the closed-form kinematics needs "
-                f"dh.alpha = [pi/2, 0, 0] and dh.a[0] = 0 (SPEC §1.1), got alpha={alpha.tolist()}, "
+                f"dh.alpha = [pi/2, 0, 0] and dh.a[0] = 0 (docs/method.md §2.2), got alpha={alpha.tolist()}, "
                 f"a={a.tolist()}")
         if not (a[1] > 0 and a[2] > 0):
             raise DescriptionError(f"{desc.source or 'robot description'}: dh.a[1] and dh.a[2] "
@@ -161,7 +161,7 @@ class Kinematics:
         return c1, s1, rho, h, u, w3
 
     def forward(self, q) -> np.ndarray:
-        """Tip position(s) p (3,) / (N, 3) of joint angles q (3,) / (N, 3) (SPEC §1.2)."""
+        """Tip position(s) p (3,) / (N, 3) of joint angles q (3,) / (N, 3) (docs/method.md §2.3)."""
         q, single = _array(q, "q", 3)
         c1, s1, rho, h, _, _ = self._trig(q)
         p = np.empty_like(q)
@@ -362,7 +362,7 @@ class Kinematics:
 
     def inverse(self, p, elbow: str = "down", waist: str = "front", q1_ref=None,
                 margins: Margins | None = None) -> np.ndarray:
-        """Joint angles q (3,) / (N, 3) that put the tip at p (3,) / (N, 3) (SPEC §1.3).
+        """Joint angles q (3,) / (N, 3) that put the tip at p (3,) / (N, 3) (docs/method.md §2.4).
 
         Raises UnreachableError (inside the r_min = o cylinder, |K| > 1), NonFiniteError,
         and with ``margins`` also SingularityError; default margins: NO_MARGINS.
@@ -383,7 +383,7 @@ class Kinematics:
     def tip_to_joint(self, X, elbow: str = "down", waist: str = "front", q1_ref=None,
                      margins: Margins | None = None) -> np.ndarray:
         """[p, pd, pdd] (9,) / (N, 9) -> [q, qd, qdd] with qd = J⁻¹ pd and
-        qdd = J⁻¹ (pdd − J̇ qd) (SPEC §1.3). Validates every sample first (default Margins())."""
+        qdd = J⁻¹ (pdd − J̇ qd) (docs/method.md §2.4). Validates every sample first (default Margins())."""
         X, single = _array(X, "X", 9)
         m = self._strict_margins(margins)
         out = self._blocks(X, 9, single, elbow, waist, q1_ref, m, self._tip_to_joint_block)
@@ -584,13 +584,13 @@ def default_kinematics() -> Kinematics:
 
 
 def forward(q) -> np.ndarray:
-    """Tip position(s) of q (3,) / (N, 3) for the packaged description (SPEC §1.2)."""
+    """Tip position(s) of q (3,) / (N, 3) for the packaged description (docs/method.md §2.3)."""
     return default_kinematics().forward(q)
 
 
 def inverse(p, elbow: str = "down", waist: str = "front", q1_ref=None,
             margins: Margins | None = None) -> np.ndarray:
-    """Closed-form IK (SPEC §1.3) for the packaged description; see Kinematics.inverse."""
+    """Closed-form IK (docs/method.md §2.4) for the packaged description; see Kinematics.inverse."""
     return default_kinematics().inverse(p, elbow, waist, q1_ref, margins)
 
 

@@ -1,4 +1,4 @@
-"""Base-parameter regressor of the RRR arm: tau = R(q, qd, qdd) p (SPEC §3.2).
+"""Base-parameter regressor of the RRR arm: tau = R(q, qd, qdd) p (docs/method.md §4.2).
 
 Full model: tau = Y(q, qd, qdd) pi, with Y (3, 36) = [pinocchio's joint-torque regressor
 (3, 30) | diag(sign qd) | diag(qd)] and pi the 36 physical parameters (dynamics.PARAM_NAMES:

@@ -1,4 +1,4 @@
-"""The simulated RRR robot that stands in for the laboratory arm (SPEC §6). ROS-free.
+"""The simulated RRR robot that stands in for the laboratory arm (docs/method.md §7). ROS-free.
 
     plant = Plant(PlantConfig.load(), seed=0)
     m0 = plant.measure()            # Measurement at sample k = 0 (power-up)
@@ -18,7 +18,7 @@ robot.yaml model under piecewise-constant torque):
   regularisation, so no creep and no stiffness for the integrator (RK4, 1 step per sample);
 - a transport delay: the torque commanded at sample k acts during [(k+d) Ts, (k+d+1) Ts);
 - encoders: counts of ``resolution`` from a random edge phase, reading ``offset`` at
-  power-up; Z-pulses with exact latching; homing sensors with the link-1 gate (SPEC §4.3);
+  power-up; Z-pulses with exact latching; homing sensors with the link-1 gate (docs/method.md §5.3);
 - torque saturation at tau_max (counted); seeded band-limited torque noise; optional true
   tip position with a quasi-static rod bending.
 
@@ -147,7 +147,7 @@ class Plant:
             self._kin_data = self._kin.createData()
             self._tip_id = self._kin.getFrameId("tip")
             self._compliance = cfg.tip_sensor.compliance
-            # SPEC §1.2 closed form (fast) if it reproduces pinocchio's tip for this geometry
+            # docs/method.md §2.3 closed form (fast) if it reproduces pinocchio's tip for this geometry
             self._dh = (float(desc.a[1]), float(desc.a[2]), float(desc.d[0]), desc.o)
             self._tip_closed = False
             probe = [0.3, -0.7, 1.1]
@@ -615,7 +615,7 @@ class Plant:
 
 
 def _tip_closed_form(dh, link):
-    """Tip position (SPEC §1.2) and the unit direction d p / d theta_3 / a3."""
+    """Tip position (docs/method.md §2.3) and the unit direction d p / d theta_3 / a3."""
     a2, a3, d1, o = dh
     c1, s1 = math.cos(link[0]), math.sin(link[0])
     t23 = link[1] + link[2]

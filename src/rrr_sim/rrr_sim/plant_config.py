@@ -1,4 +1,4 @@
-"""Configuration of the simulated plant (SPEC §6): plant.yaml, validated, merged over defaults.
+"""Configuration of the simulated plant (docs/method.md §7): plant.yaml, validated, merged over defaults.
 
 ``PlantConfig.from_dict(d)`` merges a (possibly partial) nested dict over the packaged
 plant.yaml and checks every key; a bad or unknown key raises ``PlantConfigError`` naming its

@@ -1,4 +1,4 @@
-"""The plant's pinocchio model: robot.yaml's arm plus the torsional base flexibility (SPEC §6).
+"""The plant's pinocchio model: robot.yaml's arm plus the torsional base flexibility (docs/method.md §7).
 
 mode ``column`` (default): base_link -joint1-> rotor (motor rotor and lower column,
 ``motor_side_inertia`` about axis 1) -twist-> link1 (the rest of link 1) -joint2-> ... The

@@ -1,4 +1,4 @@
-"""Repeated circles in the vertical plane y = y_c (SPEC §2.2).
+"""Repeated circles in the vertical plane y = y_c (docs/method.md §3.2).
 
 x = r cos φ, y = y_c, z = A + r sin φ. Per circle (duration tf, local time τ) φ follows a
 trapezoidal speed profile: accelerate for k tf, constant φ̇ = c2 = V/r, decelerate for k tf,
@@ -35,7 +35,7 @@ DIRECTIONS = ("ccw", "cw", "alternate")
 
 class Circle:
     """``n_circles`` circles of radius ``r`` [m] about (0, y_c, A), each ``tf`` [s] long,
-    with acceleration fraction ``k`` ∈ (0, 0.5]. See the module docstring (SPEC §2.2).
+    with acceleration fraction ``k`` ∈ (0, 0.5]. See the module docstring (docs/method.md §3.2).
     Defaults are those of config/trajectory.yaml except n_circles (1 here, 3 there)."""
 
     def __init__(self, r: float = 0.1, tf: float = 2.0, k: float = 0.2, A: float = 0.5,
@@ -120,7 +120,7 @@ class Circle:
 
     # -- tip ----------------------------------------------------------------------------
     def sample(self, t: float) -> np.ndarray:
-        """Tip 9-vector at path time t (SPEC §2.2)."""
+        """Tip 9-vector at path time t (docs/method.md §3.2)."""
         ph, phd, phdd = self.phase(t)
         r = self.r
         c, s = math.cos(ph), math.sin(ph)

@@ -1,10 +1,10 @@
-"""A trial: start-up segment (SPEC §2.1) then a path (circle §2.2 or writing §2.3).
+"""A trial: start-up segment (docs/method.md §3.1) then a path (circle §3.2 or writing §3.3).
 
 Time line of a ``Plan`` (trial time t, 0 at the home pose):
 
     [0, t_joint)                 JointMove q_home -> q_start (quintic, joint space); the tip
                                  reference is held at p_start = forward(q_start)
-    [t_joint, t_path)            Line p_start -> path start (cycloidal, SPEC §2.1), t_path =
+    [t_joint, t_path)            Line p_start -> path start (cycloidal, docs/method.md §3.1), t_path =
                                  t_joint + t_line
     [t_path, duration]           the path, at path time t - t_path
     beyond duration              the end held at rest

@@ -1,4 +1,4 @@
-"""Rest-to-rest motion laws and the two start-up segments (SPEC §2.1).
+"""Rest-to-rest motion laws and the two start-up segments (docs/method.md §3.1).
 
 A *path* is any object with ``duration`` [s], ``sample(t) -> (9,)`` (one sample, plain
 ``math``: for the 1 kHz node) and ``evaluate(t (N,)) -> (N, 9)`` (numpy, a whole trial),
@@ -7,7 +7,7 @@ frame (m, m/s, m/s²); ``JointMove`` gives the joint 9-vector [q, qd, qdd] inste
 [0, duration] a path holds its end point at rest.
 
 Two normalised laws s(τ), τ ∈ [0, 1], s(0) = 0, s(1) = 1, with s', s'' = 0 at both ends:
-- cycloidal (SPEC §2.1's cosine velocity profile): s = τ − sin(2πτ)/(2π),
+- cycloidal (docs/method.md §3.1's cosine velocity profile): s = τ − sin(2πτ)/(2π),
   s' = 1 − cos(2πτ) (peak 2), s'' = 2π sin(2πτ) (peak 2π);
 - quintic (minimum jerk): s = 10τ³ − 15τ⁴ + 6τ⁵ (peak s' 15/8, peak s'' 10/√3).
 """
@@ -118,7 +118,7 @@ class _RestToRest:
 
 
 class Line(_RestToRest):
-    """Straight tip line p0 → p1 in ``duration`` with the cycloidal law (SPEC §2.1):
+    """Straight tip line p0 → p1 in ``duration`` with the cycloidal law (docs/method.md §3.1):
     p = p0 + (p1 − p0)(τ − sin(2πτ)/(2π)), τ = t/T; peak speed 2L/T, peak accel 2πL/T²."""
 
     def __init__(self, p0, p1, duration: float = 1.0):
@@ -130,7 +130,7 @@ class Line(_RestToRest):
 
 
 class JointMove(_RestToRest):
-    """Joint-space move q0 → q1 in ``duration`` with the quintic law (SPEC §2.1):
+    """Joint-space move q0 → q1 in ``duration`` with the quintic law (docs/method.md §3.1):
     zero qd and qdd at both ends. ``sample``/``evaluate`` give joint 9-vectors [q, qd, qdd]."""
 
     _law = staticmethod(quintic)

@@ -137,9 +137,9 @@ NODE_PARAMS = (
 
 # descriptions and rules of the trajectory parameters (defaults: the packaged yaml)
 _DOC = {
-    "type": ("path after the start-up segment: circle (SPEC §2.2) or writing (§2.3)",
+    "type": ("path after the start-up segment: circle (docs/method.md §3.2) or writing (§3.3)",
              one_of("circle", "writing")),
-    "startup.t_joint": ("[s] joint-space move home -> q_start (quintic), SPEC §2.1",
+    "startup.t_joint": ("[s] joint-space move home -> q_start (quintic), docs/method.md §3.1",
                         greater_than(0.0)),
     "startup.t_line": ("[s] straight line forward(q_start) -> path start (cycloidal)",
                        greater_than(0.0)),

@@ -1,4 +1,4 @@
-"""Writing task (SPEC §2.3): any text from a Hershey stroke font, written in the vertical
+"""Writing task (docs/method.md §3.3): any text from a Hershey stroke font, written in the vertical
 plane y = y_c with position, speed and acceleration continuous.
 
 Layout: the glyph strokes of ``text`` in ``font`` (HersheyFonts; single-stroke fonts such as

@@ -1,6 +1,6 @@
 # Robot description of the RRR direct-drive arm: the one place for geometry and inertia.
-# SI units, radians. Geometry: SPEC.md §1.1 (standard Denavit-Hartenberg, from the
-# source's C code). Inertial values are not in the source (SPEC §3.1): the values below
+# SI units, radians. Geometry: docs/method.md §2.2 (standard Denavit-Hartenberg, from the
+# source's C code). Inertial values are not in the source (docs/method.md §4.1): the values below
 # are chosen to be plausible for this geometry and these direct-drive motors, and so that
 # gravity plus the writing task's peak torques stay inside the 60/30/15 N·m limits.
 name: rrr_robot

@@ -1,4 +1,4 @@
-# Simulated RRR arm: the "laboratory robot" of SPEC §6. Loaded by rrr_sim.plant_config
+# Simulated RRR arm: the "laboratory robot" of docs/method.md §7. Loaded by rrr_sim.plant_config
 # (PlantConfig.load()); a partial dict/file given to PlantConfig.from_dict/load is merged
 # over this file, unknown keys are errors. SI units, radians. Angles called "true" are the
 # plant's ground truth (the controller never sees them: it sees encoder readings).
@@ -9,7 +9,7 @@
 #                                 angle for joints 2 and 3, joint 1 differs by the column
 #                                 twist (flexibility below).
 
-Ts: 0.001                     # sample time [s] (SPEC: 1 kHz)
+Ts: 0.001                     # sample time [s] (1 kHz, docs/method.md §1.3)
 
 robot:
   description: null           # robot.yaml path; null = rrr_kinematics' packaged file
@@ -84,7 +84,7 @@ delay_samples: 2
 # z_phase is placed so that the Z-pulse just below each homing sensor is at home - delta:
 #   delta = [0.0437, 0.0281, 0.0619] rad,  home = [0, -pi/2, 0] (robot.yaml)
 #   homing Z-pulse true angles = [-0.0437, -1.5988963267948966, -0.0619]
-# so homing (SPEC §4.3) ends at the home pose by moving +delta from that Z-pulse.
+# so homing (docs/method.md §5.3) ends at the home pose by moving +delta from that Z-pulse.
 encoder:
   resolution: [1.0e-5, 1.0e-5, 1.0e-5]
   offset: [0.0, 0.0, 0.0]
@@ -93,7 +93,7 @@ encoder:
   noise: [0.0, 0.0, 0.0]      # std [rad] of white noise on the reading before quantisation
                               # (only with effects.disturbance)
 
-# Homing sensors (SPEC §4.3): sensor i sees its link while the true link angle (mod 2 pi) is
+# Homing sensors (docs/method.md §5.3): sensor i sees its link while the true link angle (mod 2 pi) is
 # in [centre - width/2, centre + width/2]. Each window lies between two Z-pulses: its upper
 # edge (where a link moving in the negative direction is detected) is half a Z-pulse pitch
 # (pi/60 = 0.05236 rad) above the homing Z-pulse, its lower edge 0.02236 rad above it, so the

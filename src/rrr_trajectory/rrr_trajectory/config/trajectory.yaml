@@ -1,13 +1,13 @@
-# Default trajectory of a trial (SPEC §2): the packaged defaults of rrr_trajectory.make_plan.
+# Default trajectory of a trial (docs/method.md §3): the packaged defaults of rrr_trajectory.make_plan.
 # A config dict (or the ROS parameter file of the trajectory node) overrides any key; unknown
 # keys are errors. SI units, radians. Every default plan is validated with the IK at 1 kHz.
 type: writing            # circle | writing
-startup:                 # SPEC §2.1
+startup:                 # docs/method.md §3.1
   t_joint: 0.5           # [s] joint-space move home -> q_start (quintic)
   t_line: 1.0            # [s] straight line forward(q_start) -> path start (cycloidal), T = 1 s
   # q_start: [q1, q2, q3]  # optional explicit start configuration (must be on the ik branch)
   start_offset: [0.0, 0.0, -0.05]   # [m] without q_start: q_start = IK(path start + offset)
-ik:                      # branch of the inverse kinematics for the whole trial (SPEC §1.3)
+ik:                      # branch of the inverse kinematics for the whole trial (docs/method.md §2.4)
   elbow: down            # down (sin q3 > 0) | up
   waist: front           # front (rho > 0) | back
 margins:                 # distances the IK must keep from singularities / workspace boundary
@@ -19,7 +19,7 @@ limits:                  # every 1 kHz sample must keep these
   pdd_max: 15.0          # [m/s^2] tip acceleration
   qd_max: [10.0, 10.0, 10.0]        # [rad/s] joint speeds
   qdd_max: [200.0, 200.0, 200.0]    # [rad/s^2] joint accelerations
-circle:                  # SPEC §2.2: x = r cos(phi), y = y_c, z = A + r sin(phi)
+circle:                  # docs/method.md §3.2: x = r cos(phi), y = y_c, z = A + r sin(phi)
   r: 0.1                 # [m]
   tf: 2.0                # [s] one circle
   k: 0.2                 # acceleration (and deceleration) fraction of tf, in (0, 0.5]
@@ -27,7 +27,7 @@ circle:                  # SPEC §2.2: x = r cos(phi), y = y_c, z = A + r sin(ph
   y_c: -0.45             # [m] the circle's plane
   n_circles: 3
   direction: ccw         # ccw | cw | alternate
-writing:                 # SPEC §2.3
+writing:                 # docs/method.md §3.3
   text: RRR
   font: futural          # Hershey single-stroke font
   width: 0.6             # [m] ink width of the text
