@@ -32,7 +32,7 @@ def _sim_discrete(q2_deg: float, q3_deg: float):
     """ZOH discretisation (Ad, Bd, C) from w (3,) to the encoder angles at posture (0, q2, q3).
 
     The computed-torque law τ = D̄(q) w (+ the compensated terms) makes w the input;
-    gravity and friction are off because ḡ and τ̄_f cancel them (SPEC §4.1).
+    gravity and friction are off because ḡ and τ̄_f cancel them (docs/method.md §5.1).
     """
     from scipy.linalg import expm
 

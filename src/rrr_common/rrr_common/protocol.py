@@ -21,7 +21,7 @@ from __future__ import annotations
 from bisect import bisect_right
 
 Ts = 1e-3
-"""Sample time [s] (1 kHz, SPEC intro). t_k = k·Ts."""
+"""Sample time [s] (1 kHz, docs/method.md §1.3). t_k = k·Ts."""
 
 JOINT_NAMES = ("joint1", "joint2", "joint3")
 """JointState ``name`` of every joint message, in this order (robot.yaml ``joints``)."""

@@ -1,4 +1,4 @@
-"""controller_node: computed-torque control of the trial references (SPEC §4.1, §4.2).
+"""controller_node: computed-torque control of the trial references (docs/method.md §5.1, §5.2).
 
 Thin node (docs/development.md): parameters, topics, QoS, timers. What happens in each
 sample (ownership, calibration, waiting for references, holding, u_ilc, bad samples) is
@@ -115,7 +115,7 @@ PARAMS = (
     Param("feedback", "pd", "feedback law when no /trial says otherwise (a trial's feedback "
           "field overrides it per trial: 0 PD, 1 H-inf)", one_of(*FEEDBACK_IDS)),
     Param("pd_kp", [1000.0] * 3, "PD outer-loop proportional gains per joint: acceleration "
-          "per angle error [1/s²] (not homing's torque gains kp [N·m/rad]) (SPEC §4.1)",
+          "per angle error [1/s²] (not homing's torque gains kp [N·m/rad]) (docs/method.md §5.1)",
           _vec3(">= 0", lambda x: x >= 0)),
     Param("pd_kd", [2.0 * math.sqrt(1000.0)] * 3, "PD outer-loop derivative gains per joint: "
           "acceleration per speed error [1/s]",

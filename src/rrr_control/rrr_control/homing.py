@@ -1,4 +1,4 @@
-"""Homing state machine: identical initial conditions for every trial (SPEC §4.3).
+"""Homing state machine: identical initial conditions for every trial (docs/method.md §5.3).
 
 Incremental encoders read an arbitrary value at power-up. Homing finds the absolute
 angle from the base sensors and the encoder Z-pulses, then drives the arm to the home
@@ -67,7 +67,7 @@ So the precision phases use stiff gains (``kp_hold``, ``kd_hold``, ``ki_hold``) 
   ``stick_samples`` gets one sample of torque at the breakaway torque plus an excess that
   tracks the threshold (lowered after a pulse that moved it, raised after one that did
   not): the pulse, not the reaction time, limits the step.
-- settle with hysteresis: ‖e‖ < ``tol`` = half a count (SPEC's 1e-5 rad on 1e-5-rad counts
+- settle with hysteresis: ‖e‖ < ``tol`` = half a count (the 1e-5 rad of docs/method.md §5.3 on 1e-5-rad counts
   means zero counts; half a count keeps a one-count error out under float rounding) for
   ``settle_samples`` consecutive samples.
 
@@ -194,7 +194,7 @@ class HomingConfig:
                             doc="δθ: home − homing Z-pulse angle per joint [rad] (robot "
                                 "calibration)")
     home: np.ndarray = _v3(0.0, -math.pi / 2, 0.0,
-                           doc="absolute home pose [rad] (SPEC §4.3: 0, −π/2, 0)")
+                           doc="absolute home pose [rad] (docs/method.md §5.3: 0, −π/2, 0)")
     encoder_resolution: np.ndarray = _v3(1e-5, 1e-5, 1e-5,
                                          doc="encoder count per joint [rad] (as "
                                              "controller_node's)")
@@ -207,7 +207,7 @@ class HomingConfig:
                               doc="precision phases: integral gain [N·m/(rad·s)]")
     move_time: float = _f(0.5, "duration of the cosine move to home [s]")
     tol: float = _f(5e-6,
-                    "‖e‖ [rad] that ends hold_home (half a count: zero counts, SPEC ‖e‖ < 1e-5)")
+                    "‖e‖ [rad] that ends hold_home (half a count: zero counts, ‖e‖ < 1e-5 of docs/method.md §5.3)")
     settle_samples: int = _f(100, "samples that ‖e‖ < tol must hold in a row to reach done")
     hold_timeout: float = _f(10.0, "a hold phase longer than this fails homing [s]")
     i_rate_min: np.ndarray = _v3(2.0, 2.0, 1.0,

@@ -1,6 +1,6 @@
-"""H∞ feedback design, one SISO controller per joint (SPEC §4.2). ROS-free.
+"""H∞ feedback design, one SISO controller per joint (docs/method.md §5.2). ROS-free.
 
-After the computed-torque linearisation (SPEC §4.1) each joint is, from the outer-loop
+After the computed-torque linearisation (docs/method.md §5.1) each joint is, from the outer-loop
 acceleration w_i to the measured angle q_i, a double integrator with the loop delay and,
 in joint 1, the torsional base mode. Per joint this module
 

@@ -16,7 +16,7 @@ from rrr_control.hinf import HinfError, JOINTS, _ct
 
 @dataclass
 class Model:
-    """Design model of one joint (SPEC §4.1, §6).
+    """Design model of one joint (docs/method.md §5.1, §7).
 
     delay_s: continuous-time delay of the design model (2 samples + half a sample of
     ZOH = 2.5 ms); pade_order: its Padé order; pole_shift: ε [rad/s] of 1/(s+ε)²;
@@ -148,7 +148,7 @@ def _flex_tf(fp_hz: float, ratio: float, zeta: float, ratio_new: float | None = 
     """Two-mass torsion mode from w to the motor angle, normalised to 1 at low frequency.
 
     Motor inertia J_m (encoder side), link side J_l = (ratio − 1) J_m, spring k and damper
-    c between them (SPEC §6, rrr_sim's column mode). With a = J_l/J_m, k' = k/J_m,
+    c between them (docs/method.md §7, rrr_sim's column mode). With a = J_l/J_m, k' = k/J_m,
     c' = c/J_m and r = 1 + a:  q_m/w = r (a s² + c' s + k') / (s² (a s² + c' r s + k' r)).
     (fp_hz, ratio, zeta) fix k', c' at the nominal posture; ``ratio_new`` moves the link
     inertia (posture, load) at the same spring, ``damping_scale`` scales the damper.
@@ -201,7 +201,7 @@ def discrete_plant(joint: int, model: Model | None = None, *, flexible: bool = T
     """Discrete analysis plant P_d(z) = ZOH(1/s² · flex) · z^-delay_samples (no shift).
 
     The command w_k acts over [k, k+1)·Ts after ``delay_samples`` samples, so it first
-    shows in the measured angle of sample k + delay_samples + 1 (SPEC §1, §6).
+    shows in the measured angle of sample k + delay_samples + 1 (docs/method.md §2, §7).
     ``ratio``/``damping_scale`` pick a member of the joint-1 posture family.
     """
     model, _ = _settings_for(joint, model)
