@@ -90,14 +90,13 @@ P_R = Topic("/p_r", Float64MultiArray, _qos.STREAM,
             fields=("k", "x", "y", "z", "xd", "yd", "zd", "xdd", "ydd", "zdd", "ik"),
             description="tip reference p_r, pd_r, pdd_r of sample k (trajectory_node); ik = 1: "
                         "ik_node turns it into /q_r, 0: joint-space start-up sample (tip held, "
-                        "trajectory_node publishes /q_r itself)",
-            planned=True)
+                        "trajectory_node publishes /q_r itself)")
 Q_R = Topic("/q_r", Float64MultiArray, _qos.STREAM,
             fields=("k", *_j("q"), *_j("qd"), *_j("qdd")),
             description="joint reference q_r, qd_r, qdd_r of sample k (ik_node; trajectory_node "
-                        "for joint-space start-up samples)", planned=True)
+                        "for joint-space start-up samples)")
 E = Topic("/e", Float64MultiArray, _qos.STREAM, fields=("k", *_j("e")),
-          description="joint error e = q_r - q of sample k (controller_node)", planned=True)
+          description="joint error e = q_r - q of sample k (controller_node)")
 U_ILC = Topic("/u_ilc", Float64MultiArray, _qos.TRIAL,
               description="ILC feedforward of a whole trial, (N, 3) row-major; layout dim[0] "
                           "'k' (size N, label 'k0=<first sample>'), dim[1] 'joint' (size 3); "
@@ -106,25 +105,23 @@ U_ILC = Topic("/u_ilc", Float64MultiArray, _qos.TRIAL,
               planned=True)
 SCHEDULE = Topic("/schedule", Float64MultiArray, _qos.TRIAL, fields=("k_from", "owner"),
                  description="torque-source hand-over: from sample k_from, owner (id) "
-                             "publishes /tau (docs/architecture.md)", planned=True)
+                             "publishes /tau (docs/architecture.md)")
 
 TRIAL = Topic("/trial", Float64MultiArray, _qos.TRIAL,
               fields=("trial_id", "k0", "n", "feedback"),
               description="a trial: id, first sample k0, n samples, feedback (0 PD, 1 H-inf); "
-                          "published by the trial runner (docs/architecture.md)", planned=True)
+                          "published by the trial runner (docs/architecture.md)")
 TRIAL_STATUS = Topic("/trial/status", String, _qos.STATUS,
                      description="JSON: trial accepted/refused by trajectory_node (with the "
-                                 "sample and reason), aborted/finished by the runner",
-                     planned=True)
+                                 "sample and reason), aborted/finished by the runner")
 HOMING_STATE = Topic("/homing/state", Float64MultiArray, _qos.STATUS,
                      fields=("k", "phase", *_j("offset")),
                      description="homing phase (index in rrr_control.homing.PHASES) since "
-                                 "sample k; encoder offset found at done (NaN before)",
-                     planned=True)
+                                 "sample k; encoder offset found at done (NaN before)")
 CONTROLLER_STATE = Topic("/controller/state", Float64MultiArray, _qos.STREAM,
                          fields=("k", *_j("q_hat"), *_j("qd_hat"), *_j("v"), *_j("u_ilc")),
                          description="controller internals of sample k: Kalman estimates, "
-                                     "outer-loop acceleration v, applied u_ilc", planned=True)
+                                     "outer-loop acceleration v, applied u_ilc")
 
 CONTROLLER_STATUS = Topic("/controller/status", String, _qos.STATUS,
                           description="JSON: controller_node counters (samples, rejected per "
