@@ -106,10 +106,10 @@ def _graph(request, ns, tag, extra=()):
                  log_dir=LOGS / request.node.name / tag, echo="none")
 
 
-def _run(request, ns, tmp_path, tag, during, extra=(), runner_kw=None):
+def _run(request, ns, tmp_path, tag, during, extra=(), runner_kw=None, runner_cls=None):
     g = _graph(request, ns, tag, extra)
     n = plan_n(trajectory_params(g))
-    with g, TrialRunner(g, progress=False, **(runner_kw or {})) as runner:
+    with g, (runner_cls or TrialRunner)(g, progress=False, **(runner_kw or {})) as runner:
         g.start(wait=False)
         box = {}
 
@@ -217,7 +217,8 @@ def test_slow_trial_acceptance_is_waited_for_not_a_lost_start_delay(request, ns,
 
     The hand-over wait is bounded (handover_timeout, then homing moves on and the trial is
     refused as late, visibly). This test is about the mechanism, not the default bound: it
-    gives the wait 20 s (and the plant's command_timeout 30 s above it), so the acceptance
+    gives the wait 20 s (the plant's command_timeout 30 s and the runner's fault_timeout
+    40 s above it), so the acceptance
     may take that long on a loaded machine (3 s seen with two CPU hogs and other test runs
     on 2 cores, beyond the default 2 s)."""
     from rrr_control.homing import PHASE_INDEX
@@ -243,7 +244,8 @@ def test_slow_trial_acceptance_is_waited_for_not_a_lost_start_delay(request, ns,
     try:
         res, _ = _run(request, ns, tmp_path, "slow", stall_acceptance,
                       extra=("homing_node.handover_timeout=20.0",
-                             "plant_node.command_timeout=30.0"))
+                             "plant_node.command_timeout=30.0"),
+                      runner_kw={"fault_timeout": 40.0})   # the outermost wait (checked)
     finally:
         if "pid" in stopped:
             os.kill(stopped["pid"], signal.SIGCONT)
@@ -254,3 +256,39 @@ def test_slow_trial_acceptance_is_waited_for_not_a_lost_start_delay(request, ns,
     assert homing, "no final status of homing_node"
     st = json.loads(homing[-1][homing[-1].index("{"):])
     assert st["handover_waits"] >= 1 and st["handover_timeouts"] == 0, st
+
+
+def _homing_final_status(request, tag: str) -> dict:
+    lines = [ln for ln in (LOGS / request.node.name / tag / "loop.log").read_text()
+             .splitlines() if "finished at sample" in ln and '"node": "homing_node"' in ln]
+    assert lines, "no final status of homing_node"
+    return json.loads(lines[-1][lines[-1].index("{"):])
+
+
+def test_a_runner_late_to_see_homing_done_still_starts_at_k_done_plus_start_delay(
+        request, ns, tmp_path):
+    """The runner's main thread sees /homing/state done 1.5 s late (as on a loaded
+    machine). Before: homing held home at hold_pace (1 ms a sample), the plant was past
+    k0 - start_delay/2 (0.25 s) by then and the runner took a later, non-reproducible k0.
+    Now the runner announces on /trial/status that it awaits the done, and lock-step homing
+    holds the arm TRIAL_WAIT samples after done until the trial's /trial comes."""
+    from rrr_control.homing import TRIAL_WAIT
+
+    class LateToSeeDone(TrialRunner):
+        def wait_homed(self, after_k=-1, timeout=None):
+            got = super().wait_homed(after_k, timeout)
+            self.k_at_done_seen = self.k_now
+            time.sleep(1.5)
+            self.k_after_sleep = self.k_now
+            return got
+
+    res, runner = _run(request, ns, tmp_path, "late_done", lambda g, r: None,
+                       runner_cls=LateToSeeDone)
+    assert res.status == "finished", res.reason
+    assert res.k0 == res.meta["k_done"] + res.meta["start_delay"], res.meta
+    # the plant stood still while the runner slept (it waited for the /trial)
+    assert runner.k_after_sleep <= res.meta["k_done"] + TRIAL_WAIT + 1, (
+        runner.k_at_done_seen, runner.k_after_sleep, res.meta["k_done"])
+    st = _homing_final_status(request, "late_done")
+    assert st["trial_waits"] >= 1 and st["trial_wait_timeouts"] == 0, st
+    assert st["handover_timeouts"] == 0, st

@@ -316,3 +316,35 @@ def test_runner_guard_is_below_the_handover_wait():
 
     # homing holds at k0 - HANDOVER_WAIT, so an accepted trial is never "start_delay too short"
     assert GUARD_MAX < HANDOVER_WAIT
+
+
+def test_trial_wait_starts_trial_wait_samples_after_an_awaited_done():
+    from rrr_control.homing import TRIAL_WAIT, trial_pending
+
+    k_done = 2497
+    assert not trial_pending(k_done + TRIAL_WAIT - 1, k_done, -1)   # still answering
+    assert trial_pending(k_done + TRIAL_WAIT, k_done, -1)            # from here: wait
+    assert trial_pending(k_done + 10 * TRIAL_WAIT, k_done, -1)       # (a late announcement)
+    assert not trial_pending(k_done + TRIAL_WAIT, k_done, None)      # nobody awaits
+    assert not trial_pending(k_done + TRIAL_WAIT, None, -1)          # not done
+    # the runner awaits a done after its last hand-back: an older done is not the one
+    assert not trial_pending(k_done + TRIAL_WAIT, k_done, k_done)
+    assert trial_pending(k_done + TRIAL_WAIT, k_done, k_done - 1)
+
+
+def test_start_delay_leaves_room_for_both_halves_of_the_handover():
+    """The runner calls k0 = k_done + d late if the plant is past k0 - d//2 when it sees
+    the done: homing holds at k_done + TRIAL_WAIT (the plant then stands at most one
+    sample further), and the schedule wait must begin after that hold."""
+    from rrr_control.homing import HANDOVER_WAIT, TRIAL_WAIT, start_delay_problem
+
+    def fits(d):   # written out from the two conditions, not from the function
+        k_done = 1000
+        k0 = k_done + d
+        plant_at_most = k_done + TRIAL_WAIT + 1
+        return plant_at_most <= k0 - d // 2 and k0 - HANDOVER_WAIT > k_done + TRIAL_WAIT
+
+    for d in range(0, 1200):
+        assert (start_delay_problem(d) is None) == fits(d), d
+    assert start_delay_problem(500) is None                     # the shipped default
+    assert "start_delay = 100 samples is too short" in start_delay_problem(100)

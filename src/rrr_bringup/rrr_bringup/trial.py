@@ -3,8 +3,9 @@
 :class:`TrialRunner` (an rclpy node in its own context, spun in a thread) follows
 docs/architecture.md "A trial, sample by sample":
 
-1. wait for /homing/state = done at sample k_done (for the 2nd and later trials: a done
-   after the previous hand-back);
+1. publish /trial/status awaiting_homing (with ``after``, the previous hand-back or -1) and
+   wait for /homing/state = done at sample k_done > after (lock-step homing holds the arm
+   from k_done + TRIAL_WAIT until this trial's /trial comes: rrr_control.homing);
 2. k0 = k_done + start_delay; publish /trial [trial_id, k0, n, feedback] (n = the plan's
    sample count, computed here from the trajectory node's parameters, or 0 if unknown);
 3. wait for trajectory_node's /trial/status: refused -> error naming the sample and the
@@ -49,7 +50,7 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64MultiArray, String
 
 from rrr_bringup.graph import Graph, ensure_env
-from rrr_bringup.graph_config import check_waits
+from rrr_bringup.graph_config import EXIT_CONFIG, GraphError, check_waits
 from rrr_bringup.recorder import BagWriter, k_of_float64_array, k_of_joint_state
 from rrr_bringup.signals import Interrupted, signals_held
 from rrr_bringup.trial_plan import PLAN_KEYS
@@ -61,7 +62,7 @@ from rrr_common import topics as T
 from rrr_common.node import spin
 from rrr_common.protocol import FEEDBACK_IDS, OWNER_CONTROLLER, OWNER_HOMING
 from rrr_common.samples import SampleGate
-from rrr_control.homing import PHASE_INDEX, PHASES
+from rrr_control.homing import PHASE_INDEX, PHASES, start_delay_problem
 
 
 DONE, FAILED = PHASE_INDEX["done"], PHASE_INDEX["failed"]
@@ -127,6 +128,9 @@ class TrialRunner:
         if graph is not None:  # no /e progress for fault_timeout: the outermost wait
             check_waits(graph.cfg.nodes, graph.mode, graph.cfg.source,
                         {"fault_timeout": float(fault_timeout)})
+            problem = start_delay_problem(int(start_delay)) if graph.mode == "lockstep" else None
+            if problem:
+                raise GraphError(f"trial runner: {problem}", returncode=EXIT_CONFIG)
         ns = graph.namespace if (graph is not None and namespace is None) else (namespace or "")
         self.namespace = ns
         self.start_delay, self.margin = int(start_delay), int(margin)
@@ -479,8 +483,16 @@ class TrialRunner:
         try:
             self.wait_for_graph()
             after = self.handback_k if self.handback_k is not None else -1
+            # lock-step homing, once done after `after`, holds the arm TRIAL_WAIT samples
+            # later until this trial's /trial comes (rrr_control.homing.trial_pending)
+            self._publish_status(trial_id=trial_id, status="awaiting_homing", after=after)
             k_done, hstate, hraw = self.wait_homed(after)
         except BaseException as ex:  # nothing of the trial recorded: an empty, closed bag
+            try:  # homing stops waiting for this trial (best effort: we are failing anyway)
+                self._publish_status(trial_id=trial_id, status="aborted",
+                                     reason=f"before homing was done: {ex}")
+            except Exception:  # noqa: BLE001 - the original error is what matters
+                pass
             bag.close()
             res.bag = bag_path
             res.status = "interrupted" if isinstance(ex, KeyboardInterrupt) else "aborted"

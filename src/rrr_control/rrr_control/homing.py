@@ -116,6 +116,40 @@ homing_node's handover_timeout. Larger than the runner's guard (the samples befo
 which a schedule entry is too late to publish; rrr_bringup.trial.GUARD_MAX)."""
 
 
+TRIAL_WAIT = 50
+"""[samples] Lock-step hand-over, first half: once done, homing answers this many samples
+and then, if a trial runner has said on /trial/status that it waits for this done
+("awaiting_homing" with the sample ``after`` which the done must follow), waits for that
+trial's /trial before it answers the next one. The runner's k0 = k_done + start_delay is
+then met however long it takes to see the done (before: start_delay/2 x hold_pace of wall
+time, 0.25 s, which a loaded machine used up, and the trial took a later, non-reproducible
+k0). Bounded by homing_node's handover_timeout; the runner needs start_delay above
+2 (TRIAL_WAIT + 1) and above TRIAL_WAIT + HANDOVER_WAIT (:func:`start_delay_problem`)."""
+
+
+def trial_pending(k: int, k_done: int | None, awaited_after: int | None) -> bool:
+    """True if homing, done since sample ``k_done`` and holding home at sample ``k``, must
+    wait for a trial's /trial before answering it: a runner waits for a done after sample
+    ``awaited_after`` (None: nobody waits), this done is such, and ``k`` is TRIAL_WAIT or
+    more samples past it."""
+    if awaited_after is None or k_done is None or k_done <= awaited_after:
+        return False
+    return k >= k_done + TRIAL_WAIT
+
+
+def start_delay_problem(start_delay: int) -> str | None:
+    """Why a trial runner's start_delay (k0 = k_done + start_delay) is too short for the
+    lock-step hand-over (homing waits TRIAL_WAIT samples after done for the /trial, then
+    HANDOVER_WAIT before k0 for the schedule entry; the runner calls a trial late when the
+    plant is past k0 - start_delay/2), or None."""
+    need = max(2 * (TRIAL_WAIT + 1), TRIAL_WAIT + HANDOVER_WAIT) + 1
+    if start_delay < need:
+        return (f"start_delay = {start_delay} samples is too short for the lock-step hand-over:"
+                f" at least {need} (homing waits {TRIAL_WAIT} samples after done for the "
+                f"/trial and {HANDOVER_WAIT} before k0 for the schedule entry)")
+    return None
+
+
 def handover_pending(k: int, trial_k0: int | None, schedule: Schedule) -> bool:
     """True if homing, holding home at sample ``k``, must wait before answering it: a
     trial starts at ``trial_k0`` within HANDOVER_WAIT samples, and ``schedule`` has no

@@ -69,7 +69,8 @@ from rrr_common.samples import REJECT, RESYNCED, SampleGate
 
 from rrr_control.estimator import EstimatorError, JointKalman
 from rrr_control.homing import (DESCRIPTIONS, LOADS, PHASE_INDEX, PHASES,
-                                Homing, HomingConfig, HomingError, handover_pending)
+                                Homing, HomingConfig, HomingError, handover_pending,
+                                trial_pending)
 
 NAME = "homing_node"
 SCHEDULE_DEPTH = 16   # reader history of /schedule (a late joiner gets what the writer keeps)
@@ -91,10 +92,11 @@ def _params() -> tuple[Param, ...]:
               "An idle graph then holds at real-time pace instead of spinning the CPU, and a "
               "trial runner that schedules k0 = k_done + start_delay has start_delay x hold_pace "
               "seconds to do so, whatever the loop speed: the hand-over stays reproducible [s]", at_least(0.0)),
-        Param("handover_timeout", 2.0, "lock-step: how long, holding home HANDOVER_WAIT "
-              "samples before a trial's k0, to wait for the runner's schedule entry of the "
-              "trial before answering anyway with a warning (keep below the plant's "
-              "command_timeout: bringup checks) [s]", at_least(0.0)),
+        Param("handover_timeout", 2.0, "lock-step: how long, holding home, to wait for a "
+              "trial runner before answering anyway with a warning: TRIAL_WAIT samples after "
+              "done for the /trial of the trial it awaits (/trial/status awaiting_homing), "
+              "HANDOVER_WAIT samples before a trial's k0 for its schedule entry (keep below "
+              "the plant's command_timeout: bringup checks) [s]", at_least(0.0)),
         Param("accel_std", [10.0, 10.0, 10.0], "Kalman filter of qd: std of the unknown joint "
               "acceleration [rad/s²] per joint", length(3)),
         Param("load", "", "load case: no_rod takes joint 3's kp, kd, kp_hold, kd_hold, ki_hold, "
@@ -153,7 +155,8 @@ class HomingNode(Node):
         self.z_pulse = np.zeros(3, dtype=bool)
         self.z_latch = np.full(3, math.nan)
         self.n = {"samples": 0, "owned": 0, "repeated": 0, "late_schedule": 0,
-                  "restarts": 0, "gaps": 0, "handover_waits": 0, "handover_timeouts": 0}
+                  "restarts": 0, "gaps": 0, "handover_waits": 0, "handover_timeouts": 0,
+                  "trial_waits": 0, "trial_wait_timeouts": 0}
         self._t_err: dict[str, float] = {}
         self.cb_time = 0.0                     # [s] total time in the per-sample path
 
@@ -177,15 +180,23 @@ class HomingNode(Node):
         self.deferred_k = -1
         self.t_deferred = 0.0
         self.gave_up_k0: int | None = None   # handover_timeout passed for this trial
+        # ... and the first half (rrr_control.homing.trial_pending): the runner's
+        # announcement (trial_id, after) from /trial/status, the sample of the latest done
+        self.awaited: tuple[int, int] | None = None
+        self.gave_up_awaited: tuple[int, int] | None = None
+        self.k_done: int | None = None
         self.trial_rejected = 0
+        self.trial_status_rejected = 0
         subs = [self.create_subscription(T.JOINT_STATES.type, T.JOINT_STATES.ros_name,
                                          self._on_joint_states, deep, raw=True),
                 self.create_subscription(T.HOMING_SENSORS.type, T.HOMING_SENSORS.ros_name,
                                          self._on_homing_sensors, deep, raw=True),
                 subscription(self, T.SCHEDULE, self._on_schedule,
                              Q.with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH)),
-                subscription(self, T.TRIAL, self._on_trial)]
-        self.n_js, self.n_hs, self.n_sched, self.n_trial = (s.topic_name for s in subs)
+                subscription(self, T.TRIAL, self._on_trial),
+                subscription(self, T.TRIAL_STATUS, self._on_trial_status)]
+        self.n_js, self.n_hs, self.n_sched, self.n_trial, self.n_trial_status = (
+            s.topic_name for s in subs)
         if p.hold_pace > 0.0:  # lock-step: release a held-back sample after handover_timeout
             self.create_timer(0.05, self._on_handover_timer, clock=diagnostics.steady_clock())
         self.js_gate = SampleGate(self.n_js, MAX_JUMP)
@@ -317,15 +328,14 @@ class HomingNode(Node):
                         "applies from the next sample")
         elif k_from == k and k >= 0 and owner == OWNER_HOMING:
             self._sample(k, self.last_q, self.last_v)  # the plant waits for it: answer now
-        if self.deferred_k >= 0 and not handover_pending(self.deferred_k, self.trial_k0,
-                                                         self.schedule):
+        if self.deferred_k >= 0 and not self._waiting(self.deferred_k):
             self._answer_deferred()  # the runner's entry for the trial came
         self.schedule.prune(max(self.k_last, 0))  # entries no future sample can select
 
     def _on_trial(self, msg) -> None:
-        """/trial [trial_id, k0, n, feedback]: only k0 matters here (the hand-over)."""
+        """/trial [trial_id, k0, n, feedback]: trial_id and k0 matter here (the hand-over)."""
         try:
-            _, v = unpack_array(msg, T.TRIAL, name=self.n_trial)
+            trial_id, v = unpack_array(msg, T.TRIAL, name=self.n_trial)
             k0 = v[0]
             if k0 < 0 or k0 != int(k0):
                 raise MessageError(self.n_trial, "data[1] (k0)", f"= {k0!r} is not a sample "
@@ -335,6 +345,48 @@ class HomingNode(Node):
             self._error(self.n_trial, f"rejected {ex}; ignored")
             return
         self.trial_k0 = int(k0)
+        if self.awaited is not None and self.awaited[0] == trial_id:
+            self.awaited = None  # the trial homing held the arm for has come
+        if self.deferred_k >= 0 and not self._waiting(self.deferred_k):
+            self._answer_deferred()
+
+    def _on_trial_status(self, msg) -> None:
+        """/trial/status JSON: the runner's ``awaiting_homing`` {trial_id, after} (the first
+        half of the hand-over) and its end of that trial; other statuses are not ours."""
+        try:
+            st = json.loads(msg.data)
+            if not isinstance(st, dict) or st.get("by") != "trial_runner":
+                return
+            status, trial_id = st.get("status"), st.get("trial_id")
+            if status == "awaiting_homing":
+                after = st.get("after")
+                if not all(isinstance(x, int) and not isinstance(x, bool)
+                           for x in (trial_id, after)):
+                    raise ValueError(f"awaiting_homing needs integer trial_id and after, got "
+                                     f"{trial_id!r}, {after!r}")
+                self.awaited = (trial_id, after)
+                self.log.info(f"trial runner awaits homing done after sample {after} for "
+                              f"trial {trial_id}")
+            elif self.awaited is not None and trial_id == self.awaited[0]:
+                self.awaited = None   # aborted, finished...: nothing more to wait for
+        except ValueError as ex:   # (json.JSONDecodeError is one)
+            self.trial_status_rejected += 1
+            self._error(self.n_trial_status, f"rejected {ex}; ignored")
+            return
+        if self.deferred_k >= 0 and not self._waiting(self.deferred_k):
+            self._answer_deferred()
+
+    def _waiting(self, k: int) -> str | None:
+        """Which half of the lock-step hand-over holds back sample k (holding home, done):
+        "trial" (the awaited trial's /trial), "schedule" (the schedule entry of the trial at
+        trial_k0), or None (answer)."""
+        if (self.awaited is not None and self.awaited != self.gave_up_awaited
+                and trial_pending(k, self.k_done, self.awaited[1])):
+            return "trial"
+        if self.trial_k0 != self.gave_up_k0 and handover_pending(k, self.trial_k0,
+                                                                  self.schedule):
+            return "schedule"
+        return None
 
     def _answer_deferred(self) -> None:
         """Publish the held-back sample's /tau (computed when it came)."""
@@ -349,13 +401,24 @@ class HomingNode(Node):
     def _on_handover_timer(self) -> None:
         if self.deferred_k < 0 or time.monotonic() - self.t_deferred < self.p.handover_timeout:
             return
-        self.n["handover_timeouts"] += 1
-        self.gave_up_k0 = self.trial_k0
-        self.log.warning(f"no schedule entry for the trial at k0 = {self.trial_k0} within "
-                         f"handover_timeout {self.p.handover_timeout:g} s of sample "
-                         f"{self.deferred_k}: holding home on (the runner will find the "
-                         "start_delay too short)")
-        self._answer_deferred()
+        if self._waiting(self.deferred_k) == "trial":
+            self.n["trial_wait_timeouts"] += 1
+            self.gave_up_awaited = self.awaited
+            self.log.warning(f"no /trial for trial {self.awaited[0]} (its runner awaits this "
+                             f"done) within handover_timeout {self.p.handover_timeout:g} s of "
+                             f"sample {self.deferred_k}: holding home on (the runner will "
+                             "take a later k0, not reproducible)")
+        else:
+            self.n["handover_timeouts"] += 1
+            self.gave_up_k0 = self.trial_k0
+            self.log.warning(f"no schedule entry for the trial at k0 = {self.trial_k0} within "
+                             f"handover_timeout {self.p.handover_timeout:g} s of sample "
+                             f"{self.deferred_k}: holding home on (the runner will find the "
+                             "start_delay too short)")
+        if self._waiting(self.deferred_k) is None:
+            self._answer_deferred()
+        else:
+            self.t_deferred = time.monotonic()  # the other half may wait too, as long
 
     def _reject(self, gate: SampleGate, ex: MessageError) -> None:
         """A malformed /joint_states or /homing_sensors: counted, logged, nothing else."""
@@ -367,7 +430,8 @@ class HomingNode(Node):
         return {T.JOINT_STATES.ros_name: self.js_gate.counts(),
                 T.HOMING_SENSORS.ros_name: self.hs_gate.counts(),
                 T.SCHEDULE.ros_name: {"malformed": self.sched_rejected},
-                T.TRIAL.ros_name: {"malformed": self.trial_rejected}}
+                T.TRIAL.ros_name: {"malformed": self.trial_rejected},
+                T.TRIAL_STATUS.ros_name: {"malformed": self.trial_status_rejected}}
 
     # --- the per-sample path -------------------------------------------------------------
     def _sample(self, k: int, q, v) -> None:
@@ -413,12 +477,12 @@ class HomingNode(Node):
                 self.z_latch[:] = v[6:9]
                 self.tau = h.step(k, q, self.kf.qd, self.sensor, self.z_pulse, self.z_latch)
             if self.p.hold_pace > 0.0 and h.phase == "done":
-                if self.trial_k0 != self.gave_up_k0 and handover_pending(
-                        k, self.trial_k0, self.schedule):
-                    # the plant waits for this answer until the runner's entry comes
-                    # (_on_schedule) or handover_timeout passes (_on_handover_timer)
+                why = self._waiting(k)
+                if why is not None:
+                    # the plant waits for this answer until the runner's /trial or entry
+                    # comes (_on_trial, _on_schedule) or handover_timeout passes
                     self.deferred_k, self.t_deferred = k, time.monotonic()
-                    self.n["handover_waits"] += 1
+                    self.n["trial_waits" if why == "trial" else "handover_waits"] += 1
                     self._report(k)
                     return
                 self._pace()
@@ -447,6 +511,7 @@ class HomingNode(Node):
         self.phase_published = phase
         off = h.offset if (phase == "done" and h.offset is not None) else (math.nan,) * 3
         self.pub_state.publish(self.state.pack(k, float(PHASE_INDEX[phase]), off))
+        self.k_done = k if phase == "done" else None
         if phase == "failed":
             self.log.error(f"homing failed at sample {k}: {h.reason}")
         elif phase == "done":
