@@ -124,6 +124,28 @@ def test_graph_homes_and_runs_a_trial_reproducibly(request, ns, tmp_path):
     assert np.array_equal(qa[both], qb[both])
 
 
+def test_two_trials_in_a_row_are_both_complete(request, ns, tmp_path):
+    """The second trial's streams (/p_r, /q_r, /e, /controller/state) start at its k0,
+    thousands of samples after the first one's end (hand-back, homing again): the runner's
+    stream gates take that jump at its first sample (SampleGate.expect). Before, the first
+    two samples of every later trial were dropped and the main job's second trial was
+    'incomplete' (/q_r, /e 2 of 11806 missing, first k = k0)."""
+    g = _graph(request, ns, "two")
+    n = plan_n(trajectory_params(g))
+    with g, TrialRunner(g, progress=False) as runner:
+        g.start(wait=False)
+        res = [runner.run_trial(TrialSpec("circle", fb, n=n), tmp_path / "two")
+               for fb in ("pd", "hinf")]
+    for r in res:
+        assert r.status == "finished", r.reason
+        assert r.summary["complete"], r.summary.get("missing")
+        assert r.k0 == r.meta["k_done"] + r.meta["start_delay"], r.meta  # reproducible
+    assert res[1].k0 > res[0].k0 + n + 1000, (res[0].k0, res[1].k0)   # a jump indeed
+    for name in (T.Q_R.name, T.E.name):
+        assert runner.gates[name].resyncs >= 1, runner.gates[name].summary()
+        assert runner.gates[name].rejected["future"] == 0, runner.gates[name].summary()
+
+
 def test_killed_controller_aborts_the_trial_with_a_readable_bag(request, ns, tmp_path):
     killed_at = {}
 

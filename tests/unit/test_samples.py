@@ -119,6 +119,30 @@ def test_a_genuine_jump_is_taken_after_resync_consecutive_samples():
     assert v[100:] == ["future", "future", "accept", "future", "future"]
 
 
+def test_an_announced_jump_is_taken_at_its_first_sample():
+    """expect(k0): a trial's streams start at its k0 thousands of samples later; every
+    sample of the new run counts, the first included (before: the first resync - 1 were
+    rejected and a second trial was incomplete)."""
+    g = SampleGate("/q_r", max_jump=1000)
+    for k in range(3128, 3200):
+        g.admit(k)
+    g.expect(21173)
+    assert [VERDICT[g.admit(k)] for k in (21173, 21174, 21175)] == ["resync", "accept",
+                                                                    "accept"]
+    assert g.k_last == 21175 and g.resyncs == 1 and g.k_before == 3199
+    # the announcement is used once, and only within [k0, k0 + max_jump]
+    g.expect(40000)
+    assert g.admit(39999) == REJECT and g.reason == "future"    # before the announced k0
+    assert g.admit(41001) == REJECT and g.reason == "future"    # beyond k0 + max_jump
+    assert VERDICT[g.admit(41000)] == "resync"
+    assert g.admit(60000) == REJECT                              # no announcement left
+    # within the window the announcement changes nothing; it cannot make a past sample new
+    g.expect(41005)
+    assert VERDICT[g.admit(41001)] == "accept" and g.admit(30000) == REJECT
+    with pytest.raises(ValueError, match="expect"):
+        g.expect(-1)
+
+
 def test_window_edges_past_and_negative():
     g, v = check([10, 10 + S.MAX_JUMP, 10 + 2 * S.MAX_JUMP + 1, 9, -1, 10 + S.MAX_JUMP])
     assert v == ["accept", "accept", "future", "past", "index", "duplicate"]

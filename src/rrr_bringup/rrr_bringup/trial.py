@@ -510,6 +510,8 @@ class TrialRunner:
             late_note = (f"homing was done at sample {k_done}, the plant is at {self.k_now}: "
                          f"k0 = {k0} from the current sample (not reproducible)")
         rec = Recording(k0, n_req or None)
+        for gate in self.gates.values():   # the trial's streams start at k0 (a jump)
+            gate.expect(k0)
         self._rec = rec  # from here every message of the window goes to the bag
         seq0 = self._seq
         msg.data = [float(trial_id), float(k0), float(n_req), float(fb)]

@@ -24,6 +24,12 @@ filter steps, nothing is answered (in lock-step the plant then times out, visibl
   ``resyncs``). A single foreign message, or the same one repeated, never moves the gate.
   A stream never resyncs backwards: ``past`` is always rejected (a restarted plant is
   not followed; it was not before either, the nodes ignore older samples).
+- **an announced jump.** :meth:`SampleGate.expect` (k) tells the gate where its stream
+  will go on, from the graph's own protocol (the trial runner: a trial's reference and
+  error streams start at its k0, thousands of samples after the previous trial's end).
+  A sample in ``[k, k + max_jump]`` beyond the window is then accepted at once, the
+  first one included (counted in ``resyncs``); without it the first ``resync - 1``
+  samples of every later trial were rejected and the trial was incomplete.
 
 Why ``max_jump`` is small (``MAX_JUMP`` = 100 samples): the plant's stream advances by
 exactly one sample (lock-step and real time alike: a late real-time tick publishes every
@@ -89,7 +95,7 @@ class SampleGate:
 
     __slots__ = ("topic", "k_field", "max_jump", "resync", "k_last", "rejected", "accepted",
                  "duplicates", "resyncs", "reason", "k", "field", "problem", "k_before",
-                 "_run_k", "_run_n")
+                 "_run_k", "_run_n", "_expect")
 
     def __init__(self, topic: str, max_jump: int = MAX_JUMP, resync: int = RESYNC,
                  k_field: str = "header.stamp"):
@@ -110,6 +116,14 @@ class SampleGate:
         self.k_before = -1       # k_last before the latest resync (for its log line)
         self._run_k = -1
         self._run_n = 0
+        self._expect = -1        # an announced jump's first sample (expect), -1: none
+
+    def expect(self, k: int) -> None:
+        """The stream will go on at sample ``k`` (>= 0): accept a jump into
+        ``[k, k + max_jump]`` at once (the module docstring, "an announced jump")."""
+        if k < 0:
+            raise ValueError(f"{self.topic}: expect({k}): not a sample index")
+        self._expect = int(k)
 
     # --------------------------------------------------------------- the per-sample path
     def admit(self, k: int) -> int:
@@ -122,6 +136,14 @@ class SampleGate:
                 self._run_n = 0
                 self.accepted += 1
                 return ACCEPT
+            if self._expect >= 0 and 0 <= k - self._expect <= self.max_jump:  # announced
+                self.k_before = kl
+                self.k_last = k
+                self._run_n = 0
+                self._expect = -1
+                self.accepted += 1
+                self.resyncs += 1
+                return RESYNCED
             if self._run_n and k == self._run_k + 1:
                 self._run_n += 1
             else:
