@@ -310,8 +310,11 @@ def _fault_checks(r, k_fault, timeout, n):
     # within a generous liveness bound
     assert timeout - 0.1 <= t_fault - t_wait <= timeout + 10.0, (t_fault - t_wait, f)
     assert first["faults"] == 1 and first["held"]
+    # kept: in every later status that came (a periodic one may not: the trial's rest can
+    # take less than status_period, 1 s, in lock-step; a fresh-clone CI run had none), and
+    # always in the final status the node logs at exit
     later = [st for t, st in feeder.statuses if t > t_fault]
-    assert later and all(st["fault"] == f for st in later), later[-1]
+    assert all(st["fault"] == f for st in later), later
     s = final_status(r["controller"])
     assert s["fault"] == f and s["faults"] == 1 and s["ref_timeouts"] == 1 and s["held"]
     assert sorted(r["e"]) == list(range(n + 1)), "an /e sample is missing"
