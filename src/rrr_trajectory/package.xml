@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <!-- pip: Hershey-Fonts, no rosdep key (checked ros/rosdistro rosdep/python.yaml and
        base.yaml @8468e88, 2026-08-22; named like rosdep's pip keys): give rosdep install
        this key in skip-keys, then pip install Hershey-Fonts (README) -->

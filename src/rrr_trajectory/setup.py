@@ -8,6 +8,7 @@ PACKAGE = "rrr_trajectory"
 # Console scripts: each is a node/tool, found by `ros2 run rrr_trajectory <name>` on a ROS install.
 CONSOLE_SCRIPTS = [
     "trajectory_node = rrr_trajectory.trajectory_node:main",
+    "rrr-exciting-design = rrr_trajectory.exciting_design:main",
 ]
 
 setup(
