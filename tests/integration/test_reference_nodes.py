@@ -36,6 +36,7 @@ from rrr_common.msgs import ArrayPacker, JointStatePacker, k_to_stamp
 from rrr_common.paths import config_path
 from rrr_common.testing.recorder import Recorder
 from rrr_trajectory import make_plan
+from rrr_trajectory.plan import joint_reference
 from rrr_trajectory.stream import reference_stream
 
 TRAJ_CFG = str(config_path("rrr_trajectory", "trajectory_node.yaml"))
@@ -268,6 +269,8 @@ def test_trial_references_equal_the_plan(nodes, driver, pace, cfg):
         p_msgs, q_msgs = rec.messages(T.P_R), rec.messages(T.Q_R)
 
     QR = check_references(p_msgs, q_msgs, ref, Q)
+    # the offline joint reference of the whole plan is what the two nodes published
+    assert np.array_equal(QR, np.hstack(joint_reference(plan)))
     if cfg is TURNS:  # the IK kept q_start's whole turns
         assert QR[-1, 0] > math.pi and QR[-1, 1] < -math.pi
 
@@ -352,7 +355,7 @@ def test_invalid_trial_is_refused_naming_the_sample(nodes, driver, cfg):
 @pytest.mark.parametrize("exe, params, message", [
     ("trajectory_node", {"circle.r": -0.1}, "parameter 'circle.r' must be > 0, got -0.1"),
     ("trajectory_node", {"type": "spiral"},
-     "parameter 'type' must be one of 'circle', 'writing', got 'spiral'"),
+     "parameter 'type' must be one of 'circle', 'writing', 'exciting', got 'spiral'"),
     ("trajectory_node", {"lead": 0}, "parameter 'lead' must be >= 1, got 0"),
     ("trajectory_node", {"circle.rr": 1.0}, "parameter 'circle.rr' is unknown to this node"),
     ("trajectory_node", {"circle.n_circles": 1.5},

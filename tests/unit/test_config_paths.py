@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
 OWNED = {
     "rrr_kinematics": ["robot.yaml", "ik_node.yaml"],
     "rrr_sim": ["plant.yaml", "plant_node.yaml"],
-    "rrr_trajectory": ["trajectory.yaml", "trajectory_node.yaml"],
+    "rrr_trajectory": ["trajectory.yaml", "trajectory_node.yaml", "exciting.yaml"],
     "rrr_control": ["hinf.yaml", "controller_node.yaml", "homing_node.yaml"],
     "rrr_bringup": ["bringup.yaml", "fastdds.xml"],
 }

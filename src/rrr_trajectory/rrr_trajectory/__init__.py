@@ -1,5 +1,5 @@
-"""Operational-space tip trajectories: start-up segment, circles, writing task (the exciting
-trajectory of identification is planned: docs/method.md §4.4, issue #10).
+"""Trajectories: start-up segment, circles, writing task (tip space), and the exciting
+trajectory of identification (joint space, docs/method.md §4.4, ``exciting``).
 
 Core API (ROS-free): ``make_plan(cfg) -> Plan`` builds a validated trial from a config dict
 (the keys of config/trajectory.yaml); ``Circle``, ``Writing`` (tip paths), ``Line`` and
@@ -9,11 +9,11 @@ errors of ``rrr_kinematics`` propagate with the sample and time in the message.
 """
 from .circle import Circle
 from .errors import TrajectoryError
-from .plan import (Limits, Plan, PlanCheck, default_config_path, load_config, make_path,
-                   make_plan, merge_config)
+from .plan import (ExcitingPlan, Limits, Plan, PlanCheck, default_config_path, joint_reference,
+                   load_config, make_path, make_plan, merge_config)
 from .profiles import JointMove, Line, cycloidal, quintic
 from .writing import Writing, text_strokes
 
-__all__ = ["Circle", "JointMove", "Limits", "Line", "Plan", "PlanCheck", "TrajectoryError",
-           "Writing", "cycloidal", "default_config_path", "load_config", "make_path",
+__all__ = ["Circle", "ExcitingPlan", "JointMove", "Limits", "Line", "Plan", "PlanCheck", "TrajectoryError",
+           "Writing", "cycloidal", "default_config_path", "joint_reference", "load_config", "make_path",
            "make_plan", "merge_config", "quintic", "text_strokes"]

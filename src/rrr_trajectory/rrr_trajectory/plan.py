@@ -51,6 +51,7 @@ from .writing import Writing
 
 TWO_PI = 2.0 * math.pi
 PATH_TYPES = ("circle", "writing")
+PLAN_TYPES = PATH_TYPES + ("exciting",)
 ELBOWS = ("down", "up")
 WAISTS = ("front", "back")
 
@@ -324,6 +325,7 @@ _SECTIONS = {
     "circle": {"r", "tf", "k", "A", "y_c", "n_circles", "direction"},
     "writing": {"text", "font", "width", "x_c", "y_c", "z_c", "v_max", "a_max",
                 "corner_angle", "t_min"},
+    "exciting": {"file", "periods", "t_move", "t_rest"},
 }
 
 
@@ -377,7 +379,7 @@ def make_path(cfg: dict):
     """The path object of a merged config (``cfg["type"]`` selects the section)."""
     kind = cfg.get("type")
     if kind not in PATH_TYPES:
-        raise TrajectoryError(f"config: type must be one of {PATH_TYPES}, got {kind!r}")
+        raise TrajectoryError(f"config: type must be one of {PLAN_TYPES}, got {kind!r}")
     sec = dict(cfg.get(kind, {}))
     if kind == "circle":
         if sec.get("direction", "ccw") not in DIRECTIONS:
@@ -388,11 +390,16 @@ def make_path(cfg: dict):
 
 
 def make_plan(cfg: dict | None = None, *, validate: bool = True,
-              defaults: dict | None = None) -> Plan:
-    """Build (and by default validate) the Plan of a config dict: the keys of
-    config/trajectory.yaml, nested or dotted, over the packaged defaults. Unknown keys or
-    bad values raise TrajectoryError naming the key."""
+              defaults: dict | None = None):
+    """Build (and by default validate) the Plan (``ExcitingPlan`` for type exciting) of a
+    config dict: the keys of config/trajectory.yaml, nested or dotted, over the packaged
+    defaults. Unknown keys or bad values raise TrajectoryError naming the key."""
     c = merge_config(cfg, defaults)
+    if c.get("type") == "exciting":
+        plan = make_exciting_plan(c.get("exciting", {}), c.get("margins", {}))
+        if validate:
+            plan.validate()
+        return plan
     path = make_path(c)
     st, ik, lim, mg = c.get("startup", {}), c.get("ik", {}), c.get("limits", {}), c.get("margins", {})
     try:
@@ -406,3 +413,167 @@ def make_plan(cfg: dict | None = None, *, validate: bool = True,
     if validate:
         plan.validate()
     return plan
+
+
+# -- the exciting trajectory (identification, docs/exciting_trajectory.md) -------------
+class ExcitingPlan:
+    """A trial of the exciting trajectory, every sample in joint space (ik = 0):
+
+        [0, t_move)                    JointMove q_home -> q_start = q(0) of the series
+        [t_move, t_series)             rest at q_start (t_rest)
+        [t_series, t_end)              ``periods`` periods of the series, t - t_series
+        [t_end, duration]              rest at q_start (t_rest); beyond: held
+
+    Same interface as ``Plan`` for the stream and the node (``duration``, ``t_joint``
+    (infinite: no sample uses the IK), ``tip``, ``joint_reference``, ``sample_tip``,
+    ``sample_joint``, ``times``, ``segment``, ``validate``). The tip reference is the
+    forward kinematics of the joint reference (p, J qd, J qdd + J̇ qd)."""
+
+    def __init__(self, traj, *, periods: int = 1, t_move: float = 4.0, t_rest: float = 1.0,
+                 q_home=None, limits=None, margins: Margins | None = None, source: str = ""):
+        from .exciting import limits_of
+        if isinstance(periods, bool) or not isinstance(periods, (int, np.integer)) \
+                or periods < 1:
+            raise TrajectoryError(f"exciting.periods must be an integer >= 1, got {periods!r}")
+        for name, v, lo in (("exciting.t_move", t_move, 0.0), ("exciting.t_rest", t_rest, 0.0)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or v <= lo:
+                raise TrajectoryError(f"{name} must be a number > 0 s, got {v!r}")
+        self.name = "exciting"
+        self.traj = traj
+        self.source = source
+        self.periods = int(periods)
+        self.limits = limits or limits_of(traj)
+        self.margins = margins or Margins()
+        self.elbow = self.waist = None  # no IK
+        if q_home is None:
+            q_home = default_kinematics().desc.home
+        self.q_home = _vec3(q_home, "exciting: q_home")
+        self.q_start = np.asarray(traj.start(), dtype=float)
+        self.joint_move = JointMove(self.q_home, self.q_start, t_move)
+        self.t_move = self.joint_move.duration
+        self.t_rest = float(t_rest)
+        self.t_series = self.t_move + self.t_rest
+        self.t_end = self.t_series + self.periods * traj.period
+        self.duration = self.t_end + self.t_rest
+        self.t_joint = math.inf   # every sample is a joint-space sample (ik = 0)
+        self.check = None
+
+    def segment(self, t: float) -> str:
+        if t < self.t_move:
+            return "joint move"
+        if t < self.t_series:
+            return "rest"
+        if t < self.t_end:
+            return "exciting"
+        return "rest"
+
+    def times(self) -> np.ndarray:
+        n = int(math.ceil(self.duration / Ts - 1e-9)) + 1
+        return np.arange(n) * Ts
+
+    def joint_reference(self, t) -> np.ndarray:
+        """Joint reference [q, qd, qdd] (N, 9) at trial times t (N,)."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        out = np.zeros((t.size, 9))
+        out[:, :3] = self.q_start
+        mv = t < self.t_move
+        if mv.any():
+            out[mv] = self.joint_move.evaluate(t[mv])
+        sr = (t >= self.t_series) & (t < self.t_end)
+        if sr.any():
+            q, qd, qdd = self.traj.sample(t[sr] - self.t_series)
+            out[sr] = np.hstack([q, qd, qdd])
+        return out
+
+    def sample_joint(self, t: float) -> np.ndarray:
+        return self.joint_reference([t])[0]
+
+    def tip(self, t) -> np.ndarray:
+        """Tip reference (N, 9) [p, pd, pdd] of the joint reference (forward kinematics)."""
+        J9 = self.joint_reference(t)
+        kin = default_kinematics()
+        q, qd, qdd = J9[:, :3], J9[:, 3:6], J9[:, 6:9]
+        J = kin.jacobian(q)
+        out = np.empty_like(J9)
+        out[:, :3] = kin.forward(q)
+        out[:, 3:6] = np.einsum("nij,nj->ni", J, qd)
+        out[:, 6:9] = np.einsum("nij,nj->ni", J, qdd) + np.einsum(
+            "nij,nj->ni", kin.jacobian_dot(q, qd), qd)
+        return out
+
+    def sample_tip(self, t: float) -> np.ndarray:
+        return self.tip([t])[0]
+
+    def problems(self):
+        """``rrr_trajectory.exciting.Problem`` list of the whole trial at 1 kHz (speed,
+        acceleration, model torque of every load, workspace; the move from home with the
+        floor of ``exciting.move_floor``)."""
+        from .exciting import move_floor, sample_problems
+        t = self.times()
+        J9 = self.joint_reference(t)
+        P = default_kinematics().forward(J9[:, :3])
+        floor = np.full(t.size, self.limits.z_min)
+        mv = t < self.t_move
+        floor[mv] = move_floor(P[mv], self.limits.z_min)
+        return sample_problems(t, J9[:, :3], J9[:, 3:6], J9[:, 6:9], self.limits,
+                               what=f"exciting ({self.source or 'packaged exciting.yaml'})",
+                               z_floor=floor)
+
+    def validate(self) -> PlanCheck:
+        """All samples through ``problems``; the first problem raises TrajectoryError
+        naming it (sample, time, segment, joint, limit); else the peaks."""
+        probs = self.problems()
+        if probs:
+            p = probs[0]
+            more = f" (and {len(probs) - 1} more)" if len(probs) > 1 else ""
+            raise TrajectoryError(f"sample {p.sample} ({self.segment(p.t)}): {p.text}{more}",
+                                  sample=p.sample, t=p.t, condition=p.condition)
+        t = self.times()
+        X, Q = self.tip(t), self.joint_reference(t)
+        kin = default_kinematics()
+        rho = kin.a2 * np.cos(Q[:, 1]) + kin.a3 * np.cos(Q[:, 1] + Q[:, 2])
+        self.check = PlanCheck(
+            n_samples=t.size, duration=self.duration,
+            pd_peak=float(np.linalg.norm(X[:, 3:6], axis=1).max()),
+            pdd_peak=float(np.linalg.norm(X[:, 6:9], axis=1).max()),
+            qd_peak=tuple(np.abs(Q[:, 3:6]).max(axis=0).tolist()),
+            qdd_peak=tuple(np.abs(Q[:, 6:9]).max(axis=0).tolist()),
+            min_sin_q3=float(np.abs(np.sin(Q[:, 2])).min()), min_rho=float(np.abs(rho).min()))
+        return self.check
+
+
+def make_exciting_plan(sec: dict, margins: dict | None = None) -> ExcitingPlan:
+    """The ExcitingPlan of a merged config's ``exciting`` section (``file`` "" = packaged)."""
+    from .exciting import load_exciting
+    f = sec.get("file", "") or ""
+    if not isinstance(f, str):
+        raise TrajectoryError(f"exciting.file must be a path or \"\", got {f!r}")
+    traj = load_exciting(f or None)
+    try:
+        mg = Margins(**(margins or {}))
+    except (KinematicsError, TypeError) as exc:
+        raise TrajectoryError(f"margins: {exc}") from None
+    return ExcitingPlan(traj, periods=sec.get("periods", 1), t_move=sec.get("t_move", 4.0),
+                        t_rest=sec.get("t_rest", 1.0), margins=mg, source=f)
+
+
+def joint_reference(plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Q, QD, QDD) each (n, 3): the whole trial's joint reference as the nodes publish it,
+    n = ``plan_samples(plan)``: the joint-space samples (ik = 0) as trajectory_node's
+    /q_r rows, the others through ``rrr_kinematics.ik_stream.SeededIK`` (ik_node's core,
+    branch "auto", seeded with the last joint-space row) on the /p_r rows, sample by
+    sample with the same floats: bit-for-bit what ik_node publishes."""
+    from rrr_kinematics.ik_stream import SeededIK
+    from .stream import reference_stream
+    s = reference_stream(plan, 0)
+    n, nj = s.n, s.n_joint
+    out = np.empty((n, 9))
+    out[:nj] = s.q_rows[:, 1:]
+    if nj < n:
+        ik = SeededIK(margins=plan.margins)
+        ik.start(s.q_rows[-1, 1:4].tolist() if nj else None)
+        rows = s.p_rows[:, 1:10].tolist()
+        for i in range(nj, n):
+            out[i] = ik.solve(rows[i], i)
+    return out[:, :3].copy(), out[:, 3:6].copy(), out[:, 6:9].copy()

@@ -132,8 +132,9 @@ NODE_PARAMS = (
 
 # descriptions and rules of the trajectory parameters (defaults: the packaged yaml)
 _DOC = {
-    "type": ("path after the start-up segment: circle (docs/method.md §3.2) or writing (§3.3)",
-             one_of("circle", "writing")),
+    "type": ("path after the start-up segment: circle (docs/method.md §3.2) or writing (§3.3); "
+             "or exciting (identification, docs/exciting_trajectory.md: joint space only)",
+             one_of("circle", "writing", "exciting")),
     "startup.t_joint": ("[s] joint-space move home -> q_start (quintic), docs/method.md §3.1",
                         greater_than(0.0)),
     "startup.t_line": ("[s] straight line forward(q_start) -> path start (cycloidal)",
@@ -175,9 +176,16 @@ _DOC = {
     "writing.corner_angle": ("[rad] the tip stops at vertices turning more than this",
                              in_range(0.0, math.pi)),
     "writing.t_min": ("[s] shortest piece between two stops", at_least(0.0)),
+    "exciting.file": ("exciting trajectory YAML (\"\" = the packaged "
+                      "rrr_trajectory/config/exciting.yaml)", None),
+    "exciting.periods": ("periods of the exciting series (10 s each)", at_least(1)),
+    "exciting.t_move": ("[s] joint-space move home -> the series' start posture",
+                        greater_than(0.0)),
+    "exciting.t_rest": ("[s] rest at the start posture before and after the periods",
+                        greater_than(0.0)),
 }
 _FLOAT_LISTS = {"startup.start_offset", "startup.q_start", "limits.qd_max", "limits.qdd_max"}
-_INTS = {"circle.n_circles"}
+_INTS = {"circle.n_circles", "exciting.periods"}
 _OPTIONAL = {"startup.q_start": []}  # keys the packaged defaults may leave out
 
 

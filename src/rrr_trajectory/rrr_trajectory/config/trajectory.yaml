@@ -1,7 +1,7 @@
 # Default trajectory of a trial (docs/method.md §3): the packaged defaults of rrr_trajectory.make_plan.
 # A config dict (or the ROS parameter file of the trajectory node) overrides any key; unknown
 # keys are errors. SI units, radians. Every default plan is validated with the IK at 1 kHz.
-type: writing            # circle | writing
+type: writing            # circle | writing | exciting
 startup:                 # docs/method.md §3.1
   t_joint: 0.5           # [s] joint-space move home -> q_start (quintic)
   t_line: 1.0            # [s] straight line forward(q_start) -> path start (cycloidal), T = 1 s
@@ -38,3 +38,8 @@ writing:                 # docs/method.md §3.3
   a_max: 8.0             # [m/s^2] tip acceleration limit of the time law
   corner_angle: 1.0      # [rad] the tip stops at vertices turning more than this
   t_min: 0.0             # [s] shortest piece between two stops
+exciting:                # docs/exciting_trajectory.md: joint-space Fourier series of identification
+  file: ""               # its YAML ("" = the packaged rrr_trajectory/config/exciting.yaml)
+  periods: 1             # periods of the series (10 s each), integer >= 1
+  t_move: 4.0            # [s] joint-space move home -> the series' start posture (quintic)
+  t_rest: 1.0            # [s] rest at the start posture before and after the periods
