@@ -2,6 +2,8 @@
 
 Thin node (docs/development.md): the plan is ``rrr_trajectory.make_plan`` and the rows are
 ``rrr_trajectory.stream.reference_stream``; this module does parameters, topics, pacing.
+``type: exciting`` (identification, docs/exciting_trajectory.md) is a plan whose every
+sample is joint space (ik = 0): the node publishes all its /q_r, ik_node none.
 
 Parameters: the trajectory parameters are the keys of rrr_trajectory's packaged
 config/trajectory.yaml (the source of truth for their defaults), flattened with dots
