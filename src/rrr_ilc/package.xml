@@ -3,10 +3,14 @@
 <package format="3">
   <name>rrr_ilc</name>
   <version>0.1.0</version>
-  <description>Frequency-domain iterative learning control, reserved and empty today (planned: FRFs, ZPETC learning filter, robustness filter, the ILC node; issues #11, #12).</description>
+  <description>Learning over repeated trials: identification of the dynamic model (batch adaptive law, least squares, session folders; issue #10); planned: frequency-domain ILC (FRFs, ZPETC learning filter, robustness filter, the ILC node; issues #11, #12).</description>
   <maintainer email="maintainers@rrr-robot.invalid">RRR stack maintainers</maintainer>
   <license>Apache-2.0</license>
-  <!-- no code yet: it declares no dependencies until it imports something -->
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>rrr_common</exec_depend>
+  <exec_depend>rrr_kinematics</exec_depend>
+  <exec_depend>rrr_control</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>
