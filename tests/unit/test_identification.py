@@ -142,7 +142,8 @@ def test_batch_adaptive_converges_on_the_plant_from_zero(converging):
     """From p_0 = 0: the torque error R_r (p_k - p*) (the parameter error weighted as the
     trajectory sees it) falls every trial to below 3 % of the torque per joint; the
     tracking error falls at least 20x; the parameters that carry >= 30 % of a joint's
-    torque over the reference end within 5 % of the plant's own values."""
+    torque over the reference end within 3 % (inertial) or 10 % (friction: the plant's
+    Stribeck friction, not in the model, biases f_c up) of the plant's own values."""
     law, truth, hist, rms = converging
     errs = np.array([torque_error(law, p, truth) for p in hist])
     assert np.allclose(errs[0], 1.0)
@@ -152,10 +153,13 @@ def test_batch_adaptive_converges_on_the_plant_from_zero(converging):
     assert np.all(rms[-1] < rms[0] / 20), (rms[0], rms[-1])
     share = np.sqrt(np.mean((law.R_r * truth) ** 2, axis=0))  # (3, m) torque of each p_i
     share = (share / np.sqrt(np.mean((law.R_r @ truth) ** 2, axis=0))[:, None]).max(axis=0)
-    big = share >= 0.3
-    assert big.sum() >= 4, share
-    rel = np.abs(hist[-1][big] - truth[big]) / np.abs(truth[big])
-    assert np.all(rel < 0.05), dict(zip(np.array(law.reg.names)[big], rel))
+    names = np.array(law.reg.names)
+    friction = np.array([n.startswith("fc") or n in ("b1", "b2", "b3") for n in names])
+    for part, tol in ((~friction, 0.03), (friction, 0.10)):
+        big = (share >= 0.3) & part
+        assert big.sum() >= 1, share
+        rel = np.abs(hist[-1][big] - truth[big]) / np.abs(truth[big])
+        assert np.all(rel < tol), dict(zip(names[big], rel))
 
 
 @pytest.mark.parametrize("factor", [-1.0, 6.0])
