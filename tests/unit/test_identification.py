@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rrr_common.protocol import Ts
 from rrr_control.estimator import JointKalman
 from rrr_ilc.identification import (BatchAdaptive, IdentificationError, TrialData,
                                     convergence_condition, estimate_states, inner,
@@ -22,7 +23,6 @@ from rrr_kinematics.dynamics import Dynamics, physical_params
 from rrr_kinematics.regressor import BaseRegressor
 from rrr_sim.plant import Plant, PlantConfig
 
-Ts = 1e-3
 KP = np.array([200.0, 200.0, 200.0])   # [N·m/rad]
 BETA = 20.0                             # [1/s]
 A_SAT = 0.05                            # [rad]

@@ -115,9 +115,10 @@ def loop_response_matrix(R_r, D, Kp, Kd, beta: float, Ts: float = TS_DEFAULT, b=
     R_r = np.asarray(R_r, dtype=float)
     N, _, m = R_r.shape
     D = np.asarray(D, dtype=float)
-    Dinv = np.linalg.inv(D) if D.ndim == 2 else None
-    if D.ndim == 3:
-        Dinv_all = np.linalg.inv(D)
+    if D.shape not in ((3, 3), (N, 3, 3)):
+        raise IdentificationError(f"loop_response_matrix: D must be (3, 3) or ({N}, 3, 3), "
+                                  f"got {D.shape}")
+    Dinv = np.broadcast_to(np.linalg.inv(D), (N, 3, 3))
     kp = np.asarray(Kp, dtype=float).reshape(3, 1)
     kd = (np.asarray(Kd, dtype=float) + (0.0 if b is None else np.asarray(b, dtype=float))).reshape(3, 1)
     e = np.zeros((3, m))
@@ -126,16 +127,15 @@ def loop_response_matrix(R_r, D, Kp, Kd, beta: float, Ts: float = TS_DEFAULT, b=
     for n in range(N):
         Y[n] = ed + beta * e
         w = R_r[n - delay] if n >= delay else 0.0
-        Di = Dinv if Dinv is not None else Dinv_all[n]
-        ed = ed + Ts * (Di @ (w - kd * ed - kp * e))
+        ed = ed + Ts * (Dinv[n] @ (w - kd * ed - kp * e))
         e = e + Ts * ed
     return np.einsum("njk,njl->kl", R_r, Y) * Ts
 
 
 @dataclass
 class ConvergenceReport:
-    """Result of :func:`convergence_condition`; ``ok`` is the guaranteed (sufficient)
-    condition, ``spectral_radius`` the linear model's prediction (nan if not computed)."""
+    """Result of :func:`convergence_condition`; ``ok``: the guaranteed (sufficient)
+    condition holds and, if M was given, the linear model's spectral radius is < 1."""
 
     ok: bool
     passive: bool            # beta D(t) < Kd + b over the reference (every eigenvalue)
@@ -192,6 +192,8 @@ def convergence_condition(Kp, Kd, beta: float, D, L_r=None, K_r=None, b=None,
                         f"need beta < Kd/D per joint)")
     if np.isfinite(gamma) and passive and not gamma < 2 * rho:
         problems.append(f"gain too large: gamma = {gamma:.4g} >= gamma_max = 2 rho = {2 * rho:.4g}")
+    if np.isfinite(srad) and srad >= 1.0:
+        problems.append(f"the linear model diverges: spectral radius of I - K_r M = {srad:.4g} >= 1")
     ok = not problems
     text = (f"passivity margin min(Kd + b - beta D) = {margin:.4g} N·m·s/rad, "
             f"rho = min(Kp/beta, margin) = {rho:.4g}, gamma = {gamma:.4g}, "
