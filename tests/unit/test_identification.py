@@ -22,11 +22,16 @@ from rrr_ilc.identification import (BatchAdaptive, IdentificationError, TrialDat
 from rrr_kinematics.dynamics import Dynamics, physical_params
 from rrr_kinematics.regressor import BaseRegressor
 from rrr_sim.plant import Plant, PlantConfig
+from rrr_sim.plant_config import EFFECTS
 
 KP = np.array([200.0, 200.0, 200.0])   # [N·m/rad]
 BETA = 20.0                             # [1/s]
 A_SAT = 0.05                            # [rad]
 TRIALS = 7
+#: the plant without its motor torque ripple (cogging, where the plant has it): a function of
+#: the motor angle that no rigid-body + friction model contains, so identification cannot
+#: capture it and it biases the estimate (test_batch_adaptive_with_every_plant_effect)
+RIGID = PlantConfig.from_dict({"effects": {"cogging": False}} if "cogging" in EFFECTS else {})
 
 
 def fourier_reference(T=3.0, q0=(0.0, -0.8, 1.0), c=((0.4, 0.2), (0.3, -0.15), (0.5, 0.25))):
@@ -101,8 +106,8 @@ def torque_error(law, p, truth):
     return np.sqrt(np.mean((law.R_r @ (p - truth)) ** 2, axis=0) / np.mean(t_true**2, axis=0))
 
 
-def session(reg, ref, gain, trials, stop_on_error=False):
-    plant = Plant(PlantConfig.load(), seed=0)
+def session(reg, ref, gain, trials, stop_on_error=False, cfg=RIGID):
+    plant = Plant(cfg, seed=0)
     Kd = gains(reg, ref)
     law = BatchAdaptive(reg, BETA, A_SAT, gain=gain, Kp=KP, Kd=Kd, reference=ref, Ts=Ts)
     truth = plant_truth(reg, plant)
@@ -162,12 +167,23 @@ def test_batch_adaptive_converges_on_the_plant_from_zero(converging):
         assert np.all(rel < tol), dict(zip(names[big], rel))
 
 
+def test_batch_adaptive_with_every_plant_effect(reg, ref):
+    """Every effect of plant.yaml (the motor ripple too, where the plant has it): the
+    parameter error still falls over the first trials and the model's torque along the
+    reference ends within 15 % per joint; what remains is the ripple's projection on R_r."""
+    law, truth, hist, rms = session(reg, ref, None, TRIALS, cfg=PlantConfig.load())
+    norm = np.array([np.sqrt((p - truth) @ law.L_r @ (p - truth)) for p in hist])
+    assert np.all(np.diff(norm[:5]) < 0) and norm[-1] < 0.2 * norm[0], norm
+    assert np.all(torque_error(law, hist[-1], truth) < 0.15), torque_error(law, hist[-1], truth)
+    assert np.all(rms[-1] < rms[0] / 5), (rms[0], rms[-1])
+
+
 @pytest.mark.parametrize("factor", [-1.0, 6.0])
 def test_batch_adaptive_diverges_when_the_condition_is_violated(reg, ref, factor):
     """gamma = -rho (wrong sign) or 6 rho (> gamma_max = 2 rho, and the linear model's
     spectral radius > 1): the parameter error grows every trial (or the bound stops it)."""
-    Kd = gains(reg, ref)
-    rho = BatchAdaptive(reg, BETA, A_SAT, Kp=KP, Kd=Kd, reference=ref, Ts=Ts).report.rho
+    D = 1.3 * Dynamics(reg.desc, reg.load).D_batch(ref[0])
+    rho = convergence_condition(KP, gains(reg, ref), BETA, D).rho
     law, truth, hist, _ = session(reg, ref, factor * rho, 3, stop_on_error=True)
     assert not law.report.ok
     assert law.report.spectral_radius > 1.0, law.report.text
