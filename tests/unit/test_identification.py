@@ -299,9 +299,11 @@ def test_rho_is_the_infimum_of_re_1_over_g_for_one_joint():
             assert np.isclose(np.min((1 / G).real), rep.rho, rtol=1e-3), (D, Kp, Kd, beta)
 
 
-def test_not_passive_is_refused():
+def test_not_passive_is_refused(reg, ref):
     rep = convergence_condition([200.0] * 3, [5.0] * 3, 20.0, np.eye(3) * 0.3)
     assert not rep.ok and not rep.passive and "not passive" in rep.text
+    with pytest.raises(IdentificationError, match="no gain converges.*not passive"):
+        BatchAdaptive(reg, BETA, A_SAT, Kp=KP, Kd=[5.0, 5.0, 1.0], reference=ref)
 
 
 # --------------------------------------------------------------------- update, errors

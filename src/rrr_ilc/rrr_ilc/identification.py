@@ -208,7 +208,8 @@ class BatchAdaptive:
 
     ``gain``: the adaptation gain K_r as an (m, m) matrix, a number gamma (K_r = gamma
     L_r^-1), or None (gamma = rho of the convergence condition: the middle of the
-    guaranteed interval (0, 2 rho), which needs Kp and Kd). ``reference`` (Q, QD, QDD) of
+    guaranteed interval (0, 2 rho), which needs Kp and Kd; gains that are not passive are
+    refused). An explicit gain is kept as given: check ``.report.ok``. ``reference`` (Q, QD, QDD) of
     the trial (every sample; the trial's reference is compared with it at each update);
     without it, the first update's q_r, qd_r, qdd_r fix it. ``dynamics`` (default: the
     nominal model of the regressor's description and load) gives the inertia D(q_r) for the
@@ -286,6 +287,9 @@ class BatchAdaptive:
         if self.gain is None or np.ndim(self.gain) == 0:
             if self.gain is None:
                 rep = convergence_condition(self.Kp, self.Kd, self.beta, self.D_r, b=self.b)
+                if not rep.ok:
+                    raise IdentificationError(f"BatchAdaptive: no gain converges for these "
+                                              f"gains: {rep.text}")
                 gamma = rep.rho
             else:
                 gamma = float(self.gain)
