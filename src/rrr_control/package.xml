@@ -3,7 +3,7 @@
 <package format="3">
   <name>rrr_control</name>
   <version>0.1.0</version>
-  <description>Computed-torque control with PD or H-infinity feedback, state estimation, homing (identification: planned, issue #10).</description>
+  <description>Computed-torque control with PD or H-infinity feedback, state estimation, homing, the torque-level PD of the identification trials, model selection (identified | nominal | plant_truth).</description>
   <maintainer email="maintainers@rrr-robot.invalid">RRR stack maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>python3-numpy</exec_depend>
@@ -17,6 +17,8 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rrr_common</exec_depend>
   <exec_depend>rrr_kinematics</exec_depend>
+  <!-- rrr_sim.truth: controller_node.model_params = plant_truth (evaluation only, lazy import) -->
+  <exec_depend>rrr_sim</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

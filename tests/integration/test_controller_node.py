@@ -377,7 +377,7 @@ def test_without_homing_offset_the_controller_refuses_to_drive(nodes):
 
 @pytest.mark.parametrize("params, message", [
     ({"reference_timeout": -1.0}, "parameter 'reference_timeout' must be > 0, got -1.0"),
-    ({"feedback": "lqr"}, "parameter 'feedback' must be one of 'pd', 'hinf', got 'lqr'"),
+    ({"feedback": "lqr"}, "parameter 'feedback' must be one of 'pd', 'hinf', 'torque_pd', got 'lqr'"),
     ({"pd_kp": [1000.0, 1000.0]}, "parameter 'pd_kp' must be 3 numbers >= 0"),
     ({"hinf_config": "/nonexistent/hinf.yaml"}, "parameter 'hinf_config' = "
                                                 "'/nonexistent/hinf.yaml'"),

@@ -58,8 +58,10 @@ def test_ref_buffer_holds_a_whole_trial_ahead():
 def test_make_trial_validates():
     t = make_trial(3.0, 500.0, 1000.0, 1.0)
     assert t == Trial(3, 500, 1000, 1) and t.last == 1499
-    with pytest.raises(ControllerError, match=r"data\[3\] \(feedback\) = 2"):
-        make_trial(3, 500, 1000, 2)
+    assert make_trial(3, 500, 1000, 2).feedback == 2  # torque_pd
+    with pytest.raises(ControllerError, match=r"data\[3\] \(feedback\) = 3 is not one of "
+                       r"0 \(pd\), 1 \(hinf\), 2 \(torque_pd\)"):
+        make_trial(3, 500, 1000, 3)
     assert make_trial(3, 500, 0, 0).n == 0  # n = 0: the whole plan, length from /trial/status
     with pytest.raises(ControllerError, match=r"data\[2\] \(n\)"):
         make_trial(3, 500, -1, 0)

@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[2]
 HOME = ROOT / "src" / "rrr_common" / "rrr_common" / "protocol.py"
 NAMES = {"Ts", "TS", "JOINT_NAMES", "LOAD_CASES", "OWNER_NONE", "OWNER_HOMING",
          "OWNER_CONTROLLER", "OWNER_NAMES", "OWNERS", "FEEDBACK_PD", "FEEDBACK_HINF",
+         "FEEDBACK_TORQUE_PD",
          "FEEDBACK_NAMES", "FEEDBACK_IDS", "NS_PER_SAMPLE"}
 VALUES = [P.JOINT_NAMES, P.LOAD_CASES, ("", *P.LOAD_CASES), P.OWNER_NAMES, P.FEEDBACK_NAMES,
           P.FEEDBACK_IDS]
@@ -96,7 +97,7 @@ def test_shared_constants_have_one_home():
     "LOADS = ('', 'no_rod', 'rod', 'rod_payload')\n",
     "def f():\n    x = ['joint1', 'joint2', 'joint3']\n",
     "OWNER_NONE, OWNER_HOMING, OWNER_CONTROLLER = 0, 1, 2\n",
-    "FEEDBACK = {'pd': 0, 'hinf': 1}\n",
+    "FEEDBACK = {'pd': 0, 'hinf': 1, 'torque_pd': 2}\n",
     "NAMES = {0: 'none', 1: 'homing', 2: 'controller'}\n",
     "def f(Ts=1e-3):\n    pass\n",
     "class A:\n    def __init__(self, *, Ts: float = 1e-3):\n        pass\n",
@@ -116,7 +117,7 @@ def test_checker_accepts_uses():
 def test_the_home_defines_them_and_topics_re_exports_them():
     assert P.Ts == 1e-3 and P.JOINT_NAMES == ("joint1", "joint2", "joint3")
     assert (OWNER_NONE, OWNER_HOMING, OWNER_CONTROLLER) == (0, 1, 2)
-    assert P.FEEDBACK_IDS == {"pd": 0, "hinf": 1}
+    assert P.FEEDBACK_IDS == {"pd": 0, "hinf": 1, "torque_pd": 2}
     from rrr_common import topics as T
     assert T.Ts is P.Ts and T.JOINT_NAMES is P.JOINT_NAMES and T.LOAD_CASES is P.LOAD_CASES
 

@@ -10,8 +10,8 @@ import here: the cores (numpy in, numpy out) use this module too.
 - Load cases of the arm: ``LOAD_CASES``.
 - Torque owners of /schedule: ``OWNER_NONE`` / ``OWNER_HOMING`` / ``OWNER_CONTROLLER``
   and ``OWNER_NAMES``.
-- Feedback laws of /trial ``feedback``: ``FEEDBACK_PD`` / ``FEEDBACK_HINF``,
-  ``FEEDBACK_NAMES`` (id -> name) and ``FEEDBACK_IDS`` (name -> id).
+- Feedback laws of /trial ``feedback``: ``FEEDBACK_PD`` / ``FEEDBACK_HINF`` /
+  ``FEEDBACK_TORQUE_PD`` (the identification law), ``FEEDBACK_NAMES`` (id -> name) and ``FEEDBACK_IDS`` (name -> id).
 - :class:`Schedule`: the owner of sample k from the /schedule entries [k_from, owner]
   (docs/architecture.md): "the latest entry with k_from <= k; ties: the one received
   later wins", pruning, and :meth:`Schedule.late` (an entry that came after its k_from).
@@ -37,9 +37,11 @@ OWNER_NONE, OWNER_HOMING, OWNER_CONTROLLER = 0, 1, 2
 """/schedule owner ids: who publishes /tau from an entry's k_from on."""
 OWNER_NAMES = {OWNER_NONE: "none", OWNER_HOMING: "homing", OWNER_CONTROLLER: "controller"}
 
-FEEDBACK_PD, FEEDBACK_HINF = 0, 1
-"""/trial ``feedback`` ids: the controller's feedback law for the trial."""
-FEEDBACK_NAMES = {FEEDBACK_PD: "pd", FEEDBACK_HINF: "hinf"}
+FEEDBACK_PD, FEEDBACK_HINF, FEEDBACK_TORQUE_PD = 0, 1, 2
+"""/trial ``feedback`` ids: the controller's law for the trial: computed torque with the PD
+or the H-inf outer loop, or the identification trials' torque-level PD with the /tau_ff
+feedforward (no model, docs/method.md §5.5)."""
+FEEDBACK_NAMES = {FEEDBACK_PD: "pd", FEEDBACK_HINF: "hinf", FEEDBACK_TORQUE_PD: "torque_pd"}
 FEEDBACK_IDS = {name: i for i, name in FEEDBACK_NAMES.items()}
 
 

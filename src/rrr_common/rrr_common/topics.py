@@ -84,8 +84,8 @@ TAU = Topic("/tau", Float64MultiArray, _qos.COMMAND, fields=("k", *_j("tau")),
 
 # --- references, errors, the trial protocol (docs/interfaces.md, "Reference, error and
 # trial-protocol topics"): published by trajectory_node, ik_node, controller_node,
-# homing_node and the trial runner; /u_ilc alone has no publisher yet (controller_node
-# subscribes; the ILC node of issue #12 will publish it) --------------------------------
+# homing_node and the trial runner (/tau_ff: rrr-identify's runner); /u_ilc alone has no
+# publisher yet (controller_node subscribes; the ILC node of issue #12 will publish it) ---
 P_R = Topic("/p_r", Float64MultiArray, _qos.STREAM,
             fields=("k", "x", "y", "z", "xd", "yd", "zd", "xdd", "ydd", "zdd", "ik"),
             description="tip reference p_r, pd_r, pdd_r of sample k (trajectory_node); ik = 1: "
@@ -103,13 +103,20 @@ U_ILC = Topic("/u_ilc", Float64MultiArray, _qos.TRIAL,
                           "read by controller_node, published by no node yet (the ILC node, "
                           "issue #12)",
               planned=True)
+TAU_FF = Topic("/tau_ff", Float64MultiArray, _qos.TRIAL,
+               description="torque feedforward of a whole identification trial [N·m], (N, 3) "
+                           "row-major, the /u_ilc layout: dim[0] 'k' (size N, label "
+                           "'k0=<first sample>'), dim[1] 'joint' (size 3); applied by "
+                           "controller_node in a torque_pd trial (feedback 2), published by "
+                           "rrr-identify's trial runner (rrr_bringup)")
 SCHEDULE = Topic("/schedule", Float64MultiArray, _qos.TRIAL, fields=("k_from", "owner"),
                  description="torque-source hand-over: from sample k_from, owner (id) "
                              "publishes /tau (docs/architecture.md)")
 
 TRIAL = Topic("/trial", Float64MultiArray, _qos.TRIAL,
               fields=("trial_id", "k0", "n", "feedback"),
-              description="a trial: id, first sample k0, n samples, feedback (0 PD, 1 H-inf); "
+              description="a trial: id, first sample k0, n samples, feedback (0 PD, 1 H-inf, "
+                          "2 torque_pd); "
                           "published by the trial runner (docs/architecture.md)")
 TRIAL_STATUS = Topic("/trial/status", String, _qos.STATUS,
                      description="JSON: trial accepted/refused by trajectory_node (with the "
@@ -137,6 +144,6 @@ DIAGNOSTICS = Topic("/diagnostics", DiagnosticArray, _qos.DIAGNOSTICS, global_na
                                 "rate; header stamp = the node's ROS time (sim time in lock-step)")
 
 ALL = (CLOCK, JOINT_STATES, HOMING_SENSORS, JOINT_STATES_TRUE, TIP_TRUE, PLANT_STATUS, TAU,
-       P_R, Q_R, E, U_ILC, SCHEDULE, TRIAL, TRIAL_STATUS, HOMING_STATE, CONTROLLER_STATE,
+       P_R, Q_R, E, U_ILC, TAU_FF, SCHEDULE, TRIAL, TRIAL_STATUS, HOMING_STATE, CONTROLLER_STATE,
        CONTROLLER_STATUS, DIAGNOSTICS)
 BY_NAME = {t.name: t for t in ALL}

@@ -4,8 +4,9 @@
 
 The model is linear in the base parameters (docs/method.md §4.2), so the inverse model is the
 base regressor evaluated at the outer-loop acceleration v, times the model parameters
-p̄: the physical ones from robot.yaml by default, or identified ones from a YAML file.
-q and q̇ come from the Kalman estimator (encoders give quantised angles only).
+p̄: the identified ones of the controller's load by default (:func:`resolve_model`: the
+words ``identified``, ``nominal``, ``plant_truth`` or a YAML file). q and q̇ come from the
+Kalman estimator (encoders give quantised angles only).
 """
 from __future__ import annotations
 
@@ -14,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from rrr_common.paths import config_path
+from rrr_common.protocol import LOAD_CASES
 from rrr_kinematics.description import read_yaml
 
 from .estimator import JointKalman
@@ -23,12 +26,70 @@ class ModelError(ValueError):
     """Bad model-parameter file or values; the message names the file and the key."""
 
 
+MODEL_WORDS = ("identified", "nominal", "plant_truth")
+"""The words of controller_node.model_params besides a path (:func:`resolve_model`)."""
+MODEL_SOURCES = MODEL_WORDS
+"""A model file's optional ``source``: one of these or the path it came from."""
+
+
+def identified_model_path(load: str) -> Path:
+    """The packaged identified model of ``load``: rrr_control/config/model_identified_<load>.yaml
+    (written by ``rrr-identify --load <load> --write-packaged``)."""
+    if load not in LOAD_CASES:
+        raise ModelError(f"load {load!r} is not one of {list(LOAD_CASES)}")
+    return config_path("rrr_control", f"model_identified_{load}.yaml", must_exist=False)
+
+
+def resolve_model(regressor, spec: str, load: str) -> tuple[np.ndarray, str]:
+    """The base parameters p̄ (m,) named by controller_node.model_params ``spec`` for the
+    controller's load case ``load``, and a one-line description (word, file, load):
+
+    - ``identified``: the packaged :func:`identified_model_path` of ``load``;
+    - ``nominal``: robot.yaml's physical values (``regressor.base_params(load=load)``);
+    - ``plant_truth``: ``rrr_sim.truth.true_base_params`` of the packaged plant config
+      (the simulated plant's true inertials and friction: for evaluation only, a real
+      robot has no such file);
+    - anything else: a model file (:func:`load_model_params`, its ``load`` must be ``load``).
+    """
+    if load not in LOAD_CASES:
+        raise ModelError(f"load {load!r} is not one of {list(LOAD_CASES)}")
+    if spec == "nominal":
+        return regressor.base_params(load=load), f"nominal (robot.yaml's values), load {load}"
+    if spec == "plant_truth":
+        from rrr_sim.truth import true_base_params  # evaluation only (lazy: rrr_sim's truth)
+        p = np.asarray(true_base_params(regressor, None, load), dtype=float)
+        if p.shape != (regressor.m,) or not np.all(np.isfinite(p)):
+            raise ModelError(f"plant_truth: rrr_sim.truth.true_base_params gave {p.shape} "
+                             f"values (need {regressor.m} finite ones)")
+        return p, f"plant_truth (the packaged plant config's true parameters), load {load}"
+    if not spec:
+        raise ModelError(f"is empty: give one of {list(MODEL_WORDS)} or a model file")
+    path = identified_model_path(load) if spec == "identified" else Path(spec)
+    p = load_model_params(regressor, path, load)
+    src = read_model_info(path).get("source", "")
+    word = "identified" if spec == "identified" else "file"
+    return p, f"{word} {path} (source {src or '?'}), load {load}"
+
+
+def read_model_info(path: str | Path) -> dict:
+    """The optional ``load``, ``source``, ``note`` of a model file ({} for a bad file)."""
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError):
+        return {}
+    if not isinstance(doc, dict):
+        return {}
+    return {k: doc[k] for k in ("load", "source", "note") if doc.get(k) is not None}
+
+
 def load_model_params(regressor, path: str | Path | None = None, load: str | None = None) -> np.ndarray:
     """Base parameters p̄ (m,) for the computed torque.
 
     ``path`` None or "": the physical parameters of robot.yaml (load case ``load``).
     Otherwise a YAML file ``base_parameters: {name: value, ...}`` keyed by the
-    regressor's base-combination names (as written by the identification), all m present.
+    regressor's base-combination names (as written by the identification), all m present;
+    optional ``load`` (the load case it models: refused if ``load`` is given and differs),
+    ``source`` (identified | nominal | plant_truth | a path) and ``note``.
     """
     if not path:
         return regressor.base_params(load=load)
@@ -36,6 +97,17 @@ def load_model_params(regressor, path: str | Path | None = None, load: str | Non
     doc = read_yaml(path, "model parameters", ModelError)
     if not isinstance(doc, dict) or not isinstance(doc.get("base_parameters"), dict):
         raise ModelError(f"{path}: needs a mapping 'base_parameters: {{name: value}}'")
+    file_load = doc.get("load")
+    if file_load is not None:
+        if file_load not in LOAD_CASES:
+            raise ModelError(f"{path}: load = {file_load!r} is not one of {list(LOAD_CASES)}")
+        if load is not None and file_load != load:
+            raise ModelError(f"{path}: the file models load {file_load!r}, the controller's "
+                             f"load is {load!r} (set controller_node.load or choose the file "
+                             f"of that load)")
+    for key in ("source", "note"):
+        if doc.get(key) is not None and not isinstance(doc[key], str):
+            raise ModelError(f"{path}: {key} must be text, got {doc[key]!r}")
     given = doc["base_parameters"]
     missing = [n for n in regressor.names if n not in given]
     extra = [n for n in given if n not in regressor.names]
@@ -53,9 +125,20 @@ def load_model_params(regressor, path: str | Path | None = None, load: str | Non
     return p
 
 
-def save_model_params(path: str | Path, regressor, p, note: str = "") -> None:
-    """Write p̄ in the format ``load_model_params`` reads."""
-    doc = {"note": note, "base_parameters": {n: float(v) for n, v in zip(regressor.names, p)}}
+def save_model_params(path: str | Path, regressor, p, note: str = "", load: str | None = None,
+                      source: str | None = None) -> None:
+    """Write p̄ in the format ``load_model_params`` reads (``load``, ``source``: optional)."""
+    if load is not None and load not in LOAD_CASES:
+        raise ModelError(f"load {load!r} is not one of {list(LOAD_CASES)}")
+    p = np.asarray(p, dtype=float)
+    if p.shape != (regressor.m,) or not np.all(np.isfinite(p)):
+        raise ModelError(f"{path}: need {regressor.m} finite base parameters, got {p.shape}")
+    doc = {"note": note}
+    if load is not None:
+        doc["load"] = load
+    if source is not None:
+        doc["source"] = str(source)
+    doc["base_parameters"] = {n: float(v) for n, v in zip(regressor.names, p)}
     Path(path).write_text(yaml.safe_dump(doc, sort_keys=False, allow_unicode=True))
 
 

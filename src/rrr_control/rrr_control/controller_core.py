@@ -6,9 +6,12 @@ decides what happens in sample k is here, unit-tested without DDS:
 - :class:`RefBuffer`: the joint references q_r[k] (9 values) by sample index, in a
   preallocated ring (references arrive ahead of the plant; no per-sample allocation).
 - torque ownership: :class:`rrr_common.protocol.Schedule` (the protocol's one home).
-- :func:`parse_u_ilc`: a whole-trial ILC feedforward (N, 3) with its first sample k0.
+- :func:`parse_feedforward`: a whole-trial feedforward (N, 3) with its first sample k0
+  (/u_ilc, an acceleration; /tau_ff, a torque: the same layout; :func:`parse_u_ilc`).
 - :class:`ControllerCore`: per /joint_states sample, decide (not owner / refuse / wait
-  for the reference / answer) and compute tau with :class:`ComputedTorque`.
+  for the reference / answer) and compute tau with :class:`ComputedTorque` (feedback 0
+  PD, 1 H-inf) or :class:`rrr_control.torque_pd.TorquePD` (feedback 2, torque_pd: the
+  identification law, docs/method.md §5.5).
 
 Decisions (documented here once, the node's docstring points here):
 
@@ -42,7 +45,11 @@ Decisions (documented here once, the node's docstring points here):
   rest; before its k0 (ownership given early) the angle where ownership began is held.
 - u_ilc[k - k0] is applied (an acceleration, added to q̈_r + w, docs/method.md §5.1) only inside
   the trial and only if the /u_ilc message's k0 and length match the trial; otherwise
-  zero, logged once per trial.
+  zero, logged once per trial. The same for tau_ff[k - k0] (a torque, /tau_ff) in a
+  torque_pd trial: a mismatched or missing /tau_ff gives zero feedforward and an error
+  event (key ``tau_ff``). Each law takes only its own feedforward: u_ilc is ignored in a
+  torque_pd trial, tau_ff in the others (the unit would not fit). In a torque_pd trial
+  /controller/state's v is q̈_r (the Kalman input, rrr_control.torque_pd) and u_ilc 0.
 - Bad or foreign /joint_states messages never reach the core: the node's sample gate
   (``rrr_common.samples.SampleGate``) rejects and counts them first (NaN, wrong size, a k
   off the grid, behind the stream or beyond its window). A rejected sample gets no
@@ -71,11 +78,12 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
-from rrr_common.protocol import (FEEDBACK_NAMES, OWNER_CONTROLLER, OWNER_NAMES, ProtocolError,
-                                 Schedule)
+from rrr_common.protocol import (FEEDBACK_NAMES, FEEDBACK_TORQUE_PD, OWNER_CONTROLLER,
+                                 OWNER_NAMES, ProtocolError, Schedule)
 
 from .computed_torque import ComputedTorque
 from .homing import PHASES, PHASE_INDEX
+from .torque_pd import TorquePD
 
 DONE = PHASE_INDEX["done"]
 
@@ -164,7 +172,7 @@ class Trial:
     trial_id: int
     k0: int
     n: int
-    feedback: int  # 0 PD, 1 H-inf
+    feedback: int  # 0 PD, 1 H-inf, 2 torque_pd (rrr_common.protocol FEEDBACK_*)
 
     @property
     def last(self) -> int:
@@ -186,13 +194,16 @@ def make_trial(trial_id, k0, n, feedback) -> Trial:
     """A validated Trial from the four /trial values (floats from the message)."""
     fb = _index(feedback, "data[3] (feedback)")
     if fb not in FEEDBACK_NAMES:
-        raise ControllerError(f"data[3] (feedback) = {feedback!r} is not 0 (PD) or 1 (H-inf)")
+        raise ControllerError(f"data[3] (feedback) = {feedback!r} is not one of "
+                              + ", ".join(f"{i} ({n})" for i, n in FEEDBACK_NAMES.items()))
     return Trial(_index(trial_id, "data[0] (trial_id)"), _index(k0, "data[1] (k0)"),
                  _index(n, "data[2] (n)"), fb)
 
 
 @dataclass(frozen=True)
-class UIlc:
+class Feedforward:
+    """A whole-trial feedforward from sample k0: u_ilc [rad/s²] or tau_ff [N·m]."""
+
     k0: int
     u: np.ndarray  # (N, 3)
 
@@ -201,13 +212,29 @@ class UIlc:
         return self.u.shape[0]
 
 
+UIlc = Feedforward
+
+
 _K0_LABEL = re.compile(r"^\s*k0\s*=\s*(\d+)\s*$")
 
 
-def parse_u_ilc(data, dims) -> UIlc:
-    """The u_ilc of a /u_ilc message: ``data`` (3N values, row-major (N, 3)), ``dims`` a
-    list of (label, size, stride) of ``layout.dim``: dim[0] label 'k0=<first sample>',
-    size N; dim[1] size 3 (rrr_common.topics.U_ILC)."""
+def parse_feedforward(data, dims, what: str = "u_ilc") -> Feedforward:
+    """The feedforward ``what`` (u_ilc of a /u_ilc, tau_ff of a /tau_ff message: the same
+    layout): ``data`` (3N values, row-major (N, 3)), ``dims`` a list of (label, size,
+    stride) of ``layout.dim``: dim[0] label 'k0=<first sample>', size N; dim[1] size 3
+    (rrr_common.topics.U_ILC, TAU_FF). Errors name ``what``, the field, sample and joint."""
+    try:
+        return _parse_feedforward(data, dims)
+    except ControllerError as ex:
+        raise ControllerError(f"{what}: {ex}") from None
+
+
+def parse_u_ilc(data, dims) -> Feedforward:
+    """The u_ilc of a /u_ilc message (:func:`parse_feedforward`)."""
+    return parse_feedforward(data, dims, "u_ilc")
+
+
+def _parse_feedforward(data, dims) -> Feedforward:
     if len(dims) != 2:
         raise ControllerError(f"layout.dim has {len(dims)} entries, expected 2 "
                               "(dim[0] 'k0=<first sample>' size N, dim[1] 'joint' size 3)")
@@ -228,14 +255,16 @@ def parse_u_ilc(data, dims) -> UIlc:
         i = int(bad[0])
         raise ControllerError(f"data[{i}] (sample k0+{i // 3}, joint {i % 3 + 1}) is "
                               f"{'NaN' if u.ravel()[i] != u.ravel()[i] else 'infinite'}")
-    return UIlc(int(m.group(1)), u)
+    return Feedforward(int(m.group(1)), u)
 
 
 # ---------------------------------------------------------------------------- the core
 class ControllerCore:
     """Per-sample decisions of the controller node (module docstring) around a
-    ComputedTorque ``ct``. ``feedbacks`` maps 0 (PD) and 1 (H-inf) to feedback objects;
-    ``default_feedback`` is used when no trial says otherwise.
+    ComputedTorque ``ct``. ``feedbacks`` maps 0 (PD) and 1 (H-inf) to feedback objects
+    of ``ct``; ``torque_pd`` (a TorquePD, optional) makes feedback 2 available (a law of
+    its own, not an outer loop of ct). ``default_feedback`` is used when no trial says
+    otherwise.
 
     After ANSWER: ``tau`` (3,), ``e`` (3,), ``q_hat``, ``qd_hat``, ``v``, ``u`` (3,) describe
     the sample ``k_last``. ``events`` collects (level, key, text) for the node to log
@@ -243,19 +272,24 @@ class ControllerCore:
     """
 
     def __init__(self, ct: ComputedTorque, feedbacks: dict, default_feedback: int = 0,
-                 reference_timeout: float = REFERENCE_TIMEOUT, capacity: int = 1 << 15):
-        if default_feedback not in feedbacks:
+                 reference_timeout: float = REFERENCE_TIMEOUT, capacity: int = 1 << 15,
+                 torque_pd: TorquePD | None = None):
+        self.torque_pd = torque_pd
+        self.available = set(feedbacks) | ({FEEDBACK_TORQUE_PD} if torque_pd else set())
+        if default_feedback not in self.available:
             raise ControllerError(f"default feedback {default_feedback} has no controller")
         if not reference_timeout > 0:
             raise ControllerError(f"reference_timeout must be > 0, got {reference_timeout}")
         self.ct = ct
+        self.law = ct  # the law of the current segment: ct, or torque_pd (feedback 2)
         self.feedbacks = dict(feedbacks)
         self.default_feedback = int(default_feedback)
         self.reference_timeout = float(reference_timeout)
         self.refs = RefBuffer(capacity)
         self.schedule = Schedule()
         self.trial: Trial | None = None
-        self.u_ilc: UIlc | None = None
+        self.u_ilc: Feedforward | None = None
+        self.tau_ff: Feedforward | None = None
         self.events: list[tuple[str, str, str]] = []
         self.n = {c: 0 for c in COUNTERS}
         # homing calibration
@@ -269,7 +303,7 @@ class ControllerCore:
         self.seg_k0 = -1
         self.seg_trial: Trial | None = None
         self.seg_feedback = self.default_feedback
-        self.u_active: UIlc | None = None
+        self.u_active: Feedforward | None = None  # u_ilc or tau_ff, whichever the law takes
         self.offset = np.zeros(3)
         self.held = False          # reference timeout: holding for the rest of the segment
         self._after_end = False
@@ -361,25 +395,40 @@ class ControllerCore:
             if self.u_active is not None and self.u_active.n != new.n:
                 self._select_u_ilc(new, late=True)
 
-    def set_u_ilc(self, u: UIlc) -> None:
+    def set_u_ilc(self, u: Feedforward) -> None:
         self.u_ilc = u
         self._event("info", "u_ilc", f"u_ilc received: {u.n} samples from k0 = {u.k0}")
         if self.owning and self.seg_trial is not None:
             self._select_u_ilc(self.seg_trial, late=True)
 
+    def set_tau_ff(self, f: Feedforward) -> None:
+        """A /tau_ff (the torque_pd law's feedforward, module docstring)."""
+        self.tau_ff = f
+        self._event("info", "tau_ff", f"tau_ff received: {f.n} samples from k0 = {f.k0}")
+        if self.owning and self.seg_trial is not None:
+            self._select_u_ilc(self.seg_trial, late=True)
+
     def _select_u_ilc(self, trial: Trial, late: bool = False) -> None:
-        u = self.u_ilc
+        """Choose the feedforward of the segment's law for ``trial``: u_ilc for computed
+        torque, tau_ff for torque_pd (module docstring)."""
+        torque = self.seg_feedback == FEEDBACK_TORQUE_PD
+        what, u, unit = ("tau_ff", self.tau_ff, "N·m") if torque else \
+            ("u_ilc", self.u_ilc, "rad/s²")
         self.u_active = None
         if u is None:
-            self._event("info", "u_ilc", f"{trial}: no u_ilc, applying zero")
+            # a torque_pd trial without its feedforward is an error: the identification
+            # needs it (a PD trial without u_ilc is ordinary)
+            self._event("error" if torque else "info", what,
+                        f"{trial}: no {what}, applying zero")
         elif u.k0 != trial.k0 or (trial.n and u.n != trial.n):
-            self._event("error", "u_ilc", f"{trial}: u_ilc (k0 = {u.k0}, {u.n} samples) does not "
+            self._event("error", what, f"{trial}: {what} (k0 = {u.k0}, {u.n} samples) does not "
                         f"match the trial (k0 = {trial.k0}, n = {trial.n}); applying zero")
         else:
             self.u_active = u
             when = f" from sample {self.k_last + 1} (it arrived during the trial)" if late else ""
-            self._event("warn" if late else "info", "u_ilc",
-                        f"{trial}: applying u_ilc (max |u| {np.abs(u.u).max():.4g} rad/s²){when}")
+            self._event("warn" if late else "info", what,
+                        f"{trial}: applying {what} (max |{what}| {np.abs(u.u).max():.4g} "
+                        f"{unit}){when}")
 
     # ----------------------------------------------------------------- references
     def put_reference(self, k: int, row, now: float = 0.0) -> int:
@@ -595,13 +644,17 @@ class ControllerCore:
         self._clear_fault(self.seg_trial)
         self._wait_since = None
         fb = self.seg_trial.feedback if self.seg_trial is not None else self.default_feedback
-        if fb not in self.feedbacks:
+        if fb not in self.available:
             self._event("error", "feedback", f"feedback {FEEDBACK_NAMES.get(fb, fb)} is not "
                         f"available; using {FEEDBACK_NAMES[self.default_feedback]}")
             fb = self.default_feedback
         self.seg_feedback = fb
-        self.ct.feedback = self.feedbacks[fb]
-        self.ct.reset()  # Kalman restarts at the first (this) measurement; feedback state 0
+        if fb == FEEDBACK_TORQUE_PD:
+            self.law = self.torque_pd
+        else:
+            self.law = self.ct
+            self.ct.feedback = self.feedbacks[fb]
+        self.law.reset()  # Kalman restarts at the first (this) measurement; feedback state 0
         np.add(y, self.offset, out=self._q)
         self._hold(self._q)
         self.last_ref[:] = self.hold_row
@@ -629,14 +682,14 @@ class ControllerCore:
             i = k - ua.k0
             if 0 <= i < ua.u.shape[0] and not self._after_end and not self.held:
                 u = ua.u[i]
-        ct = self.ct
+        ct = self.law
         tau = ct.step(q, ref, u)
         self.tau = tau
         self.e = ct.e
         self.q_hat = ct.q_hat
         self.qd_hat = ct.qd_hat
         self.v = ct.v
-        self.u = self._zero3 if u is None else u
+        self.u = self._zero3 if (u is None or ct is not self.ct) else u
         if ct.saturated:
             self.n["saturated"] += 1
         if ref is not self.last_ref and ref is not self.hold_row:

@@ -4,13 +4,18 @@ Thin node (docs/development.md): parameters, topics, QoS, timers. What happens i
 sample (ownership, calibration, waiting for references, holding, u_ilc, bad samples) is
 decided by :class:`rrr_control.controller_core.ControllerCore` — its module docstring is
 the reference for the behaviour; the torque is :class:`ComputedTorque` with PD or the
-H∞ controllers of ``rrr_control.hinf`` (per trial: /trial ``feedback`` 0 PD, 1 H∞).
+H∞ controllers of ``rrr_control.hinf``, or the identification trials' torque-level PD
+with the /tau_ff feedforward (:class:`rrr_control.torque_pd.TorquePD`, no model) (per
+trial: /trial ``feedback`` 0 PD, 1 H∞, 2 torque_pd). The model of the computed torque is
+chosen by ``model_params`` (``computed_torque.resolve_model``: identified | nominal |
+plant_truth | a file) for ``load``; the start-up line names the word, the file and the load.
 
 Topics (rrr_common.topics; docs/interfaces.md, docs/architecture.md):
   in   /joint_states (encoder q of sample k), /q_r (references by k, buffered ahead,
        reader depth ``Q_R_DEPTH``), /schedule (owner 2 = controller), /trial,
        /trial/status (trajectory_node's ``accepted`` n for a /trial with n = 0),
-       /homing/state (encoder offset at ``done``), /u_ilc (whole-trial feedforward)
+       /homing/state (encoder offset at ``done``), /u_ilc (whole-trial feedforward),
+       /tau_ff (whole-trial torque feedforward of a torque_pd trial)
   out  /tau [k, tau] (exactly one per owned sample, same k), /e [k, q_r - q],
        /controller/state [k, q_hat, qd_hat, v, u_ilc], and /controller/status
        (:data:`CONTROLLER_STATUS`, JSON counters and callback timing, every
@@ -46,7 +51,8 @@ exit) — the fields for faults and rejections (the others: counters of
 - ``"rejected"``: per topic (its relative name) and reason, every key always present:
   ``{"joint_states": {"nan": n, "size": n, "index": n, "names": n, "past": n, "future": n},
   "q_r": {"nan": n, "size": n, "index": n, "past": n, "future": n}, "homing/state":
-  {"malformed": n}, "schedule": {...}, "trial": {...}, "u_ilc": {...}, "trial/status":
+  {"malformed": n}, "schedule": {...}, "trial": {...}, "u_ilc": {...}, "tau_ff": {...},
+  "trial/status":
   {...}}`` (reasons: ``rrr_common.samples.REASONS``); ``"rejected_total"``: their sum.
 - ``"joint_states_gate"``: ``{"k": <latest accepted sample>, "accepted": n,
   "duplicates": n, "resyncs": n}``.
@@ -75,11 +81,12 @@ from rrr_common.raw import RawArray, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
 from rrr_common.samples import REJECT, RESYNCED, SampleGate, reason_of
 
-from rrr_control.computed_torque import ComputedTorque, load_model_params
+from rrr_control.computed_torque import MODEL_WORDS, ComputedTorque, resolve_model
 from rrr_control.controller_core import (ANSWER, REFERENCE_TIMEOUT, REPEAT, ControllerCore,
-                                         ControllerError, make_trial, parse_u_ilc)
+                                         ControllerError, make_trial, parse_feedforward)
 from rrr_control.estimator import JointKalman
 from rrr_control.feedback import PD, DiscreteSISO
+from rrr_control.torque_pd import ID_BANDWIDTH, ID_DAMPING, TorquePD, design_gains
 
 NAME = "controller_node"
 
@@ -113,7 +120,7 @@ def _vec3(text: str, pred):
 
 PARAMS = (
     Param("feedback", "pd", "feedback law when no /trial says otherwise (a trial's feedback "
-          "field overrides it per trial: 0 PD, 1 H-inf)", one_of(*FEEDBACK_IDS)),
+          "field overrides it per trial: 0 PD, 1 H-inf, 2 torque_pd)", one_of(*FEEDBACK_IDS)),
     Param("pd_kp", [1000.0] * 3, "PD outer-loop proportional gains per joint: acceleration "
           "per angle error [1/s²] (not homing's torque gains kp [N·m/rad]) (docs/method.md §5.1)",
           _vec3(">= 0", lambda x: x >= 0)),
@@ -123,10 +130,31 @@ PARAMS = (
     Param("hinf_config", "", "H-inf controllers YAML for "
           "rrr_control.hinf.config.load_controllers ('' = the packaged "
           "rrr_control/config/hinf.yaml)"),
-    Param("model_params", "", "base-parameter YAML (computed_torque.load_model_params; "
-          "'' = robot.yaml's physical values for `load`)"),
-    Param("load", "", "load case of the default model ('' = robot.yaml's)",
-          one_of("", *LOAD_CASES)),
+    Param("id_kp", [], "torque_pd (identification trials, feedback 2) proportional gains per "
+          "joint: torque per angle error [N·m/rad] (not the outer-loop pd_kp [1/s²]); [] = "
+          "designed from the load's nominal inertia for id_bandwidth, id_damping "
+          "(rrr_control.torque_pd.design_gains, docs/method.md §5.5)",
+          ("must be [] or 3 numbers >= 0",
+           lambda v: len(v) == 0 or (len(v) == 3 and all(x >= 0 for x in v))),
+          type=Parameter.Type.DOUBLE_ARRAY),
+    Param("id_kd", [], "torque_pd derivative gains per joint: torque per speed error "
+          "[N·m·s/rad]; [] = designed (as id_kp)",
+          ("must be [] or 3 numbers >= 0",
+           lambda v: len(v) == 0 or (len(v) == 3 and all(x >= 0 for x in v))),
+          type=Parameter.Type.DOUBLE_ARRAY),
+    Param("id_bandwidth", ID_BANDWIDTH, "torque_pd design bandwidth per joint [Hz] (used "
+          "where id_kp / id_kd are [])", greater_than(0.0)),
+    Param("id_damping", ID_DAMPING, "torque_pd design damping ratio (used where id_kp / "
+          "id_kd are [])", greater_than(0.0)),
+    Param("model_params", "identified", "model of the computed torque: identified (the "
+          "packaged rrr_control/config/model_identified_<load>.yaml), nominal (robot.yaml's "
+          "physical values), plant_truth (the simulated plant's true parameters: evaluation "
+          "only), or a base-parameter YAML file (computed_torque.load_model_params; its "
+          "`load` must be the controller's)",
+          ("must be identified, nominal, plant_truth or a file path",
+           lambda v: v in MODEL_WORDS or (v != "" and v.strip() == v))),
+    Param("load", "", "load case of the arm (model and its file; '' = robot.yaml's); must be "
+          "the plant's (rrr-bringup checks)", one_of("", *LOAD_CASES)),
     Param("accel_std", [10.0] * 3, "Kalman filter: std of the unknown joint acceleration "
           "[rad/s²] per joint", _vec3("> 0", lambda x: x > 0)),
     Param("encoder_resolution", [1e-5] * 3, "encoder count per joint [rad] (Kalman "
@@ -168,7 +196,7 @@ class ControllerNode(Node):
         desc = load_description(load=p.load or None)
         reg = BaseRegressor(desc)
         try:
-            params = load_model_params(reg, p.model_params or None, load=p.load or None)
+            params, self.model_desc = resolve_model(reg, p.model_params, desc.load)
         except ValueError as ex:
             raise ParameterError("model_params", f"= {p.model_params!r}: {ex}") from None
         tau_max = np.array(p.tau_max) if p.tau_max else desc.tau_max
@@ -177,9 +205,17 @@ class ControllerNode(Node):
             raise ParameterError("tau_max", problem)
         est = JointKalman(Ts, p.encoder_resolution, p.accel_std, delay=p.delay_samples)
         feedbacks = {FEEDBACK_PD: PD(p.pd_kp, p.pd_kd), FEEDBACK_HINF: _load_hinf(p.hinf_config)}
-        self.ct = ComputedTorque(reg, params, feedbacks[FEEDBACK_IDS[p.feedback]], est, tau_max)
-        self.core = ControllerCore(self.ct, feedbacks, FEEDBACK_IDS[p.feedback],
-                                   p.reference_timeout)
+        if not (p.id_kp and p.id_kd):
+            from rrr_kinematics.dynamics import Dynamics
+            kp, kd = design_gains(Dynamics(desc), p.id_bandwidth, p.id_damping)
+        self.id_kp = np.array(p.id_kp) if p.id_kp else kp
+        self.id_kd = np.array(p.id_kd) if p.id_kd else kd
+        self.torque_pd = TorquePD(self.id_kp, self.id_kd, est, tau_max)  # shares the estimator
+        law = FEEDBACK_IDS[p.feedback]
+        self.ct = ComputedTorque(reg, params, feedbacks[law if law in feedbacks else FEEDBACK_PD],
+                                 est, tau_max)
+        self.core = ControllerCore(self.ct, feedbacks, law, p.reference_timeout,
+                                   torque_pd=self.torque_pd)
         self._last_log: dict[str, float] = {}
         self._suppressed: dict[str, int] = {}
         self.exit_code = None
@@ -215,6 +251,7 @@ class ControllerNode(Node):
                          Q.with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH)),
             subscription(self, T.TRIAL, self._on_trial),
             subscription(self, T.U_ILC, self._on_u_ilc),
+            subscription(self, T.TAU_FF, self._on_tau_ff),
             subscription(self, T.TRIAL_STATUS, self._on_trial_status),
             self.create_subscription(T.Q_R.type, T.Q_R.ros_name, self._on_q_r,
                                      Q.with_depth(T.Q_R.qos, Q_R_DEPTH), raw=True),
@@ -222,25 +259,28 @@ class ControllerNode(Node):
                                      self._on_js, T.JOINT_STATES.qos, raw=True),
         ]
         self.hot_subscriptions = subs  # rrr_common.node fast path, in this order
-        (self.n_homing, self.n_schedule, self.n_trial, self.n_u_ilc, self.n_trial_status,
-         self.n_q_r, self.n_js) = (s.topic_name for s in subs)
+        (self.n_homing, self.n_schedule, self.n_trial, self.n_u_ilc, self.n_tau_ff,
+         self.n_trial_status, self.n_q_r, self.n_js) = (s.topic_name for s in subs)
         # rejections per topic (relative name) and reason (module docstring)
         self.js_gate = SampleGate(self.n_js, JS_MAX_JUMP)
         self.q_r_rejected = dict.fromkeys(Q_R_REASONS, 0)
         self.rejected = {T.JOINT_STATES.ros_name: self.js_gate.rejected,
                          T.Q_R.ros_name: self.q_r_rejected}
-        for t in (T.HOMING_STATE, T.SCHEDULE, T.TRIAL, T.U_ILC, T.TRIAL_STATUS):
+        for t in (T.HOMING_STATE, T.SCHEDULE, T.TRIAL, T.U_ILC, T.TAU_FF, T.TRIAL_STATUS):
             self.rejected[t.ros_name] = {"malformed": 0}
         self._key = {self.n_homing: T.HOMING_STATE.ros_name,
                      self.n_schedule: T.SCHEDULE.ros_name, self.n_trial: T.TRIAL.ros_name,
-                     self.n_u_ilc: T.U_ILC.ros_name, self.n_trial_status: T.TRIAL_STATUS.ros_name}
+                     self.n_u_ilc: T.U_ILC.ros_name, self.n_tau_ff: T.TAU_FF.ros_name,
+                     self.n_trial_status: T.TRIAL_STATUS.ros_name}
         steady = steady_clock()
         self.create_timer(min(0.02, p.reference_timeout / 5), self._on_check, clock=steady)
         self.create_timer(p.status_period, lambda: self._publish_status("period"), clock=steady)
         self.t_start = time.monotonic()
+        self.log.info(f"model: {self.model_desc}")
         self.log.info(f"ready: feedback {p.feedback} (PD pd_kp {p.pd_kp}, pd_kd {p.pd_kd}; H-inf orders "
-                      f"{feedbacks[1].orders}), model "
-                      f"{p.model_params or 'robot.yaml ' + desc.load}, tau_max "
+                      f"{feedbacks[1].orders}; torque_pd id_kp {np.round(self.id_kp, 3).tolist()}, "
+                      f"id_kd {np.round(self.id_kd, 4).tolist()}), "
+                      f"load {desc.load}, tau_max "
                       f"{np.array2string(np.asarray(tau_max))}, delay {p.delay_samples}, "
                       f"reference_timeout {p.reference_timeout:g} s; waiting for "
                       f"{self.n_schedule} to name the controller")
@@ -443,9 +483,18 @@ class ControllerNode(Node):
     def _on_u_ilc(self, msg) -> None:
         try:
             dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
-            self.core.set_u_ilc(parse_u_ilc(msg.data, dims))
+            self.core.set_u_ilc(parse_feedforward(msg.data, dims, "u_ilc"))
         except ControllerError as ex:
             self._reject(self.n_u_ilc, ex, "; u_ilc unchanged")
+        if self.core.events:
+            self._drain()
+
+    def _on_tau_ff(self, msg) -> None:
+        try:
+            dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
+            self.core.set_tau_ff(parse_feedforward(msg.data, dims, "tau_ff"))
+        except ControllerError as ex:
+            self._reject(self.n_tau_ff, ex, "; tau_ff unchanged")
         if self.core.events:
             self._drain()
 

@@ -4,12 +4,29 @@
 # The key /**/controller_node applies the file to a controller_node in any namespace.
 /**/controller_node:
   ros__parameters:
-    feedback: pd                  # pd | hinf: when no /trial says otherwise (trial field: 0 PD, 1 H-inf)
+    feedback: pd                  # pd | hinf | torque_pd: when no /trial says otherwise (trial field: 0 PD,
+                                  # 1 H-inf, 2 torque_pd)
     pd_kp: [1000.0, 1000.0, 1000.0]  # PD [1/s^2] (docs/method.md §5.1)
     pd_kd: [63.245553203367585, 63.245553203367585, 63.245553203367585]  # 2 sqrt(1000) [1/s]
     hinf_config: ""               # H-inf controllers YAML ("" = packaged rrr_control/config/hinf.yaml)
-    model_params: ""              # base-parameter YAML ("" = robot.yaml's physical values)
-    load: ""                      # load case of the default model: "" (robot.yaml's) | no_rod | rod | rod_payload
+    # torque_pd (identification trials, docs/method.md §5.5): tau = id_kp e + id_kd ed + tau_ff.
+    # [] = designed per joint from the load's nominal inertia (rrr_control.torque_pd.design_gains):
+    # J_i = min over (q2, q3) of 1/(D^-1)_ii, id_kp = J_i w^2, id_kd = 2 zeta J_i w, w = 2 pi id_bandwidth:
+    #   no_rod      id_kp [141.4, 111.2, 1.17]  id_kd [6.30, 4.95, 0.052]
+    #   rod         id_kp [147.1, 113.1, 32.3]  id_kd [6.55, 5.04, 1.44]
+    #   rod_payload id_kp [148.2, 113.5, 46.5]  id_kd [6.61, 5.06, 2.07]
+    # Closed on the plant's linearisation (base torsion mode, 2-sample delay, Kalman speed): stable at
+    # every checked posture of every load, gain margin >= 3.6, delay margin >= 3 extra samples (worst:
+    # home, hanging); docs/method.md §5.5 has the table.
+    id_kp: []                     # [N·m/rad] per joint ([] = designed)
+    id_kd: []                     # [N·m·s/rad] per joint ([] = designed)
+    id_bandwidth: 5.0             # [Hz] design bandwidth where id_kp / id_kd are []
+    id_damping: 0.7               # design damping ratio where id_kp / id_kd are []
+    model_params: identified      # model of the computed torque: identified (packaged
+                                  # rrr_control/config/model_identified_<load>.yaml) | nominal (robot.yaml's
+                                  # values) | plant_truth (the simulated plant's truth: evaluation only) | a file
+    load: ""                      # load case of the arm: "" (robot.yaml's) | no_rod | rod | rod_payload; must be
+                                  # plant_node's (rrr-bringup refuses a graph whose loads differ)
     accel_std: [10.0, 10.0, 10.0]           # Kalman: unknown joint acceleration std [rad/s^2]
     encoder_resolution: [1.0e-5, 1.0e-5, 1.0e-5]  # [rad] per count
     delay_samples: 2              # command -> measurement delay of the loop [samples]
