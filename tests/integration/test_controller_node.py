@@ -182,13 +182,17 @@ RECORDED = [T.E, T.TAU, T.CONTROLLER_STATE, CONTROLLER_STATUS]
 
 
 def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DONE, 0, 0, 0),
-              plant=None, timeout=120.0, plant_first=True, trial_n=N_TRAJ, stop_at=None):
+              plant=None, timeout=120.0, plant_first=True, trial_n=N_TRAJ, stop_at=None,
+              tau_ff=None):
     """``plant_first``: the plant starts first (it republishes sample 0 until a command
     comes, so the feeder can match its /joint_states before the loop runs: it paces /q_r
     on them); else the controller and the feeder's setup first (a plant that starts on
-    its start_timeout without any command)."""
+    its start_timeout without any command). ``tau_ff``: (k0, (N, 3) array) published on
+    /tau_ff (latched) before the trial; the controller has logged it before a sample runs."""
     refs = trajectory()
     feeder = Feeder(nodes.ns, refs, nan_at=nan_at, stop_at=stop_at)
+    if tau_ff is not None:
+        pub_ff = feeder.node.create_publisher(T.TAU_FF.type, T.TAU_FF.ros_name, T.TAU_FF.qos)
     plant_params = {"max_samples": n, "seed": 0, "plant_config": str(plant_config(nodes.dir)),
                     **(plant or {})}
     try:
@@ -200,9 +204,22 @@ def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DON
             feeder.wait_for_controller()
             assert rec.wait_for_publishers([T.E, T.TAU], timeout=60)
             time.sleep(0.5)  # let the controller's side of discovery settle too
+            if tau_ff is not None:
+                from std_msgs.msg import MultiArrayDimension
+                k0_ff, FF = tau_ff
+                msg = T.TAU_FF.type()
+                msg.layout.dim = [MultiArrayDimension(label=f"k0={k0_ff}", size=len(FF),
+                                                      stride=3 * len(FF)),
+                                  MultiArrayDimension(label="joint", size=3, stride=3)]
+                msg.data = FF.ravel().tolist()
+                pub_ff.publish(msg)
             feeder.setup(homing=homing, trial=(1, 0, trial_n, feedback),
                          accepted_n=N_TRAJ if trial_n == 0 else None)
             feeder.wait_delivered(c)
+            end = time.monotonic() + 60
+            while tau_ff is not None and "tau_ff received" not in c.log():
+                assert time.monotonic() < end, "controller_node never logged the /tau_ff"
+                time.sleep(0.05)
             feeder.publish_upto(LEAD)
             if not plant_first:
                 p = nodes.start("plant_node", plant_params)
@@ -215,6 +232,7 @@ def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DON
     return {"plant": p, "controller": c, "refs": refs,
             "e": {int(m.data[0]): np.array(m.data[1:]) for m in rec.messages(T.E)},
             "tau": [np.array(m.data) for m in rec.messages(T.TAU)],
+            "tau_k": {int(m.data[0]): np.array(m.data[1:]) for m in rec.messages(T.TAU)},
             "state": {int(m.data[0]): np.array(m.data[1:]) for m in
                       rec.messages(T.CONTROLLER_STATE)},
             "status": [json.loads(m.data) for m in rec.messages(CONTROLLER_STATUS)],
@@ -223,7 +241,7 @@ def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DON
 
 def offline_errors(refs: np.ndarray, n: int, feedback: int = 0) -> np.ndarray:
     """The same loop without ROS: Plant (same config, seed 0) + ControllerCore."""
-    from rrr_control.computed_torque import ComputedTorque
+    from rrr_control.computed_torque import ComputedTorque, resolve_model
     from rrr_control.estimator import JointKalman
     from rrr_control.feedback import PD, DiscreteSISO
     from rrr_control.hinf.config import load_controllers
@@ -234,7 +252,7 @@ def offline_errors(refs: np.ndarray, n: int, feedback: int = 0) -> np.ndarray:
     plant = Plant(PlantConfig.from_dict({"initial": {"q": HOME.tolist()},
                                          "encoder": {"offset": HOME.tolist()}}), seed=0)
     fbs = {0: PD(), 1: DiscreteSISO(load_controllers())}
-    ct = ComputedTorque(reg, reg.base_params(), fbs[feedback],
+    ct = ComputedTorque(reg, resolve_model(reg, "identified", desc.load)[0], fbs[feedback],
                         JointKalman(1e-3, 1e-5, 10.0, delay=2), desc.tau_max)
     core = cc.ControllerCore(ct, fbs, 0)
     core.set_homing(0, cc.DONE, np.zeros(3))
@@ -287,6 +305,56 @@ def test_controller_tracks_the_plant_in_lockstep(nodes, feedback):
     print(f"\n{'pd' if feedback == 0 else 'hinf'}: RMS e {rms}; callback [us] cpu "
           f"{t['callback_cpu']}, wall {t['callback']}, wall to /tau {t['tau']}, wall before "
           f"publishing {t['compute']}")
+
+
+ID_KP = np.array([150.0, 110.0, 30.0])
+ID_KD = np.array([6.5, 5.0, 1.4])
+
+
+def test_torque_pd_trial_applies_tau_ff_per_sample(nodes):
+    """Two trials with feedback 2 (torque_pd) and a /tau_ff (the reference's inverse
+    dynamics of the nominal model, as the identification sends it): every recorded /tau is
+    id_kp e + id_kd (qd_r - qd_hat) + tau_ff[k - k0] from the recorded /e and
+    /controller/state (within 1e-9); a /tau_ff whose k0 does not match the trial gives zero
+    feedforward and an error naming both; the feedforward tracks far better than PD alone."""
+    from rrr_kinematics.dynamics import Dynamics
+    refs = trajectory()
+    FF = Dynamics(load_description()).inverse_dynamics_batch(refs[:, :3], refs[:, 3:6],
+                                                             refs[:, 6:9])
+    rms = {}
+    for k0_ff in (0, 1):
+        r = run_trial(nodes, feedback=2, tau_ff=(k0_ff, FF),
+                      controller={"id_kp": ID_KP.tolist(), "id_kd": ID_KD.tolist()})
+        ps = r["plant"].status()
+        assert ps["samples"] == N and ps["timeouts"] == 0 and ps["rejected"] == 0, ps
+        s = final_status(r["controller"])
+        assert s["samples"] == N + 1 and s["rejected_total"] == 0 and s["faults"] == 0, s
+        assert s["saturated"] == 0 and r["status"][-1]["feedback"] == 2
+        assert sorted(r["tau_k"]) == sorted(r["e"]) == sorted(r["state"]) == list(range(N + 1))
+        applied = k0_ff == 0
+        hold = np.r_[refs[N_TRAJ - 1, :3], np.zeros(6)]  # after the trial: its end at rest
+        E = np.zeros((N + 1, 3))
+        for k in range(N + 1):
+            ref = refs[k] if k < N_TRAJ else hold
+            e, st, tau = r["e"][k], r["state"][k], r["tau_k"][k]
+            ff = FF[k] if (applied and k < N_TRAJ) else np.zeros(3)
+            np.testing.assert_allclose(tau, ID_KP * e + ID_KD * (ref[3:6] - st[3:6]) + ff,
+                                       rtol=0, atol=1e-9, err_msg=f"sample {k}")
+            np.testing.assert_array_equal(st[6:9], ref[6:9])   # v: q̈_r, the Kalman input
+            np.testing.assert_array_equal(st[9:12], np.zeros(3))  # no u_ilc in this law
+            E[k] = e
+        rms[applied] = np.sqrt((E[:N_TRAJ] ** 2).mean(axis=0))
+        log = r["controller"].log()
+        if applied:
+            assert "applying tau_ff" in log
+        else:
+            assert ("tau_ff (k0 = 1, 2000 samples) does not match the trial (k0 = 0, n = "
+                    "2000); applying zero") in log
+        assert "model: identified " in log and "Traceback" not in log
+        nodes.stop_all()
+    # the feedforward carries the arm (PD alone: gravity sags it): a property, not a figure
+    assert np.all(rms[True] < rms[False] / 3), rms
+    print(f"\ntorque_pd RMS e: with tau_ff {rms[True]}, without {rms[False]}")
 
 
 def _fault_checks(r, k_fault, timeout, n):
@@ -383,6 +451,11 @@ def test_without_homing_offset_the_controller_refuses_to_drive(nodes):
                                                 "'/nonexistent/hinf.yaml'"),
     ({"model_params": "/nonexistent/p.yaml"}, "parameter 'model_params' = "
                                               "'/nonexistent/p.yaml'"),
+    ({"model_params": str(config_path("rrr_control", "model_identified_no_rod.yaml")),
+      "load": "rod"}, "model_identified_no_rod.yaml: the file models load 'no_rod', the "
+                      "controller's load is 'rod'"),
+    ({"model_params": ""}, "parameter 'model_params' must be identified, nominal, "
+                           "plant_truth or a file path"),
     ({"refrence_timeout": 1.0}, "parameter 'refrence_timeout' is unknown to this node"),
     ({"tau_max": [60.0, 45.0, 15.0]}, "parameter 'tau_max' of joint 2 (joint2) must not exceed "
                                       "its motor limit 30 N·m (robot description "),

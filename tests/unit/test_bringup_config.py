@@ -173,3 +173,52 @@ def test_use_sim_time_follows_the_mode():
     assert all(n.params["use_sim_time"] is False for n in load_config(mode="realtime").nodes)
     spec = _spec(load_config(mode="lockstep"), "controller_node")
     assert "use_sim_time:=true" in spec.ros_args()
+
+
+# ------------------------------------------------------------------ load and model choice
+def test_load_sets_plant_and_controller_together():
+    import argparse
+
+    from rrr_bringup.bringup import add_graph_arguments, graph_overrides
+    from rrr_bringup.graph_config import effective_loads
+
+    ap = argparse.ArgumentParser()
+    add_graph_arguments(ap)
+    args = ap.parse_args(["--load", "rod_payload", "--model", "plant_truth",
+                          "--set", "controller_node.model_params=nominal"])
+    cfg = load_config(overrides=graph_overrides(args))
+    assert node_param(_spec(cfg, "plant_node"), "load") == "rod_payload"
+    assert node_param(_spec(cfg, "controller_node"), "load") == "rod_payload"
+    # an explicit --set wins over --model
+    assert node_param(_spec(cfg, "controller_node"), "model_params") == "nominal"
+    assert effective_loads(cfg.nodes) == {"plant_node": "rod_payload",
+                                          "controller_node": "rod_payload"}
+    # the shipped graph: both '' -> robot.yaml's load (the plant config's robot.load is null)
+    from rrr_kinematics.description import load_description
+    assert set(effective_loads(load_config().nodes).values()) == {load_description().load}
+    assert node_param(_spec(load_config(), "controller_node"), "model_params") == "identified"
+
+
+@pytest.mark.parametrize("overrides, plant, ctl", [
+    (["plant_node.load=no_rod"], "no_rod", "rod"),
+    (["controller_node.load=rod_payload"], "rod", "rod_payload"),
+    (["plant_node.load=rod", "controller_node.load=no_rod"], "rod", "no_rod")])
+def test_a_graph_whose_plant_and_controller_loads_differ_is_refused(overrides, plant, ctl):
+    with pytest.raises(GraphError) as ei:
+        load_config(overrides=overrides)
+    assert ei.value.returncode == EXIT_CONFIG
+    assert (f"plant_node runs load {plant!r} but controller_node load {ctl!r}"
+            in str(ei.value)) and "--load" in str(ei.value)
+
+
+def test_rrr_trial_feedback_accepts_torque_pd_and_names_the_choices(tmp_path, capsys):
+    from rrr_bringup import trial_cli
+
+    with pytest.raises(SystemExit) as ei:
+        trial_cli.main(["--feedback", "pd,lqr", "--out", str(tmp_path / "o")])
+    assert ei.value.code == 2
+    assert "['lqr'] not one of pd, hinf, torque_pd" in capsys.readouterr().err
+    # torque_pd passes the option check: the next error is the missing config
+    code = trial_cli.main(["--feedback", "torque_pd", "--config", str(tmp_path / "nope.yaml"),
+                           "--out", str(tmp_path / "o")])
+    assert code == 2 and "nope.yaml" in capsys.readouterr().err

@@ -96,3 +96,65 @@ def test_params_file_round_trip_and_errors(reg, tmp_path):
         load_model_params(reg, f)
     with pytest.raises(ModelError, match="cannot read"):
         load_model_params(reg, tmp_path / "nope.yaml")
+
+
+# ------------------------------------------------------------- model words and files
+from rrr_common.protocol import LOAD_CASES  # noqa: E402
+from rrr_control.computed_torque import (identified_model_path, read_model_info,  # noqa: E402
+                                         resolve_model)
+
+
+@pytest.mark.parametrize("load", LOAD_CASES)
+def test_nominal_and_identified_words(load):
+    reg = BaseRegressor(load_description(load=load))
+    p, what = resolve_model(reg, "nominal", load)
+    np.testing.assert_array_equal(p, reg.base_params(load=load))
+    assert what.startswith("nominal") and load in what
+    # the packaged identified model of the load: a file of that load, its source stated
+    path = identified_model_path(load)
+    assert path.name == f"model_identified_{load}.yaml" and path.is_file()
+    info = read_model_info(path)
+    assert info["load"] == load and info["source"] in ("identified", "nominal")
+    p_id, what = resolve_model(reg, "identified", load)
+    np.testing.assert_array_equal(p_id, load_model_params(reg, path, load))
+    assert str(path) in what and f"source {info['source']}" in what
+    if info["source"] == "nominal":  # until rrr-identify --write-packaged replaces it
+        np.testing.assert_allclose(p_id, p, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("load", LOAD_CASES)
+def test_plant_truth_word_is_the_true_base_parameters(load):
+    """plant_truth = K_b pi_true of the packaged plant config (rrr_sim.truth)."""
+    from rrr_sim.truth import true_physical_params
+    reg = BaseRegressor(load_description(load=load))
+    p, what = resolve_model(reg, "plant_truth", load)
+    np.testing.assert_allclose(p, reg.base_params(true_physical_params(None, load)),
+                               rtol=1e-12, atol=1e-15)
+    assert what.startswith("plant_truth")
+    # the truth differs from the nominal model (else there is nothing to identify)
+    assert np.max(np.abs(p - reg.base_params(load=load))) > 1e-3
+
+
+def test_model_file_load_source_note_and_its_checks(reg, tmp_path):
+    p = reg.base_params(load="rod")
+    f = tmp_path / "m.yaml"
+    save_model_params(f, reg, p, note="a test", load="rod", source="identified")
+    assert read_model_info(f) == {"load": "rod", "source": "identified", "note": "a test"}
+    np.testing.assert_array_equal(load_model_params(reg, f, "rod"), p)
+    np.testing.assert_array_equal(resolve_model(reg, str(f), "rod")[0], p)
+    with pytest.raises(ModelError, match=r"m.yaml: the file models load 'rod', the controller's "
+                                         r"load is 'no_rod'"):
+        resolve_model(reg, str(f), "no_rod")
+    text = f.read_text()
+    f.write_text(text.replace("load: rod", "load: heavy"))
+    with pytest.raises(ModelError, match=r"load = 'heavy' is not one of"):
+        load_model_params(reg, f, "rod")
+    f.write_text(text.replace("source: identified", "source: 3"))
+    with pytest.raises(ModelError, match=r"source must be text"):
+        load_model_params(reg, f, "rod")
+    with pytest.raises(ModelError, match=r"is empty"):
+        resolve_model(reg, "", "rod")
+    with pytest.raises(ModelError, match=r"load 'big' is not one of"):
+        resolve_model(reg, "nominal", "big")
+    with pytest.raises(ModelError, match=r"need 21 finite"):
+        save_model_params(f, reg, np.full(reg.m, np.nan))

@@ -18,7 +18,7 @@ analysis uses the rows it can trust and reports every other one, it never fails 
 
 - Event rows (/trial, /schedule, /homing/state) must have their size and valid fields
   (indices integers 0 <= x < 9e15, the ``rrr_common.msgs`` rule; owner 0/1/2, feedback
-  0/1; /homing/state offsets finite or NaN); /plant/status and /trial/status must be
+  0/1/2 (``FEEDBACK_NAMES``); /homing/state offsets finite or NaN); /plant/status and /trial/status must be
   JSON. Other rows are skipped and counted in ``rejected[topic]`` by reason
   (``undecodable``, ``wrong_type``, ``wrong_size``, ``nonfinite``, ``out_of_range``,
   ``not_json``), with the first case named (message index in the bag, field, value).
@@ -64,7 +64,7 @@ import numpy as np
 
 from rrr_bringup.recorder import joint_state_fields
 from rrr_common.cdr import f64_array_offset
-from rrr_common.protocol import NS_PER_SAMPLE, OWNER_NAMES, Ts
+from rrr_common.protocol import FEEDBACK_NAMES, NS_PER_SAMPLE, OWNER_NAMES, Ts
 
 _NAN3 = (math.nan,) * 3
 
@@ -306,8 +306,9 @@ def _event_problem(base: str, d: np.ndarray) -> tuple[str, str] | None:
             return "nonfinite", f"{what} is not finite"
         if name == "owner" and v not in OWNER_NAMES:
             return "out_of_range", f"{what} is not one of {sorted(OWNER_NAMES)} {OWNER_NAMES}"
-        if name == "feedback" and v not in (0.0, 1.0):
-            return "out_of_range", f"{what} is not 0 (PD) or 1 (H-inf)"
+        if name == "feedback" and v not in FEEDBACK_NAMES:
+            return "out_of_range", (f"{what} is not one of {sorted(FEEDBACK_NAMES)} "
+                                    f"{FEEDBACK_NAMES}")
         if not _is_index(v):
             return "out_of_range", f"{what} is not an integer >= 0 (below {K_LIMIT:g})"
     return None

@@ -1,6 +1,7 @@
 """Bring up the RRR node graph as processes (there is no `ros2 launch` in the wheels).
 
     rrr-bringup [--config FILE] [--mode lockstep|realtime] [--seed N]
+                [--load no_rod|rod|rod_payload] [--model identified|nominal|plant_truth|PATH]
                 [--set node.param=value ...] [--namespace /ns] [--log-dir DIR] [--quiet]
 
 Starts every node of the bringup config (default: rrr_bringup's config/bringup.yaml,
@@ -15,7 +16,9 @@ stopped and the command exits non-zero naming the node, its exit code and its la
 lines (a bad parameter: exit code 2 and the node's one-line message).
 
 The graph itself (processes, watching, stopping) is :class:`rrr_bringup.graph.Graph`; the
-configuration and its checks are :mod:`rrr_bringup.graph_config`.
+configuration and its checks are :mod:`rrr_bringup.graph_config`. ``--load`` sets the
+load case on plant_node and controller_node together (a graph whose two loads differ is
+refused, exit 2); ``--model`` sets controller_node.model_params.
 """
 from __future__ import annotations
 
@@ -26,7 +29,8 @@ import threading
 import time
 
 from rrr_bringup.graph import Graph
-from rrr_bringup.graph_config import EXIT_CONFIG, EXIT_NODE_DIED, GraphError
+from rrr_bringup.graph_config import EXIT_CONFIG, EXIT_NODE_DIED, GraphError, load_overrides
+from rrr_common.protocol import LOAD_CASES
 
 
 def add_graph_arguments(ap: argparse.ArgumentParser) -> None:
@@ -34,12 +38,23 @@ def add_graph_arguments(ap: argparse.ArgumentParser) -> None:
                     help="bringup config (default: rrr_bringup's config/bringup.yaml)")
     ap.add_argument("--mode", choices=("lockstep", "realtime"), help="plant mode (default: config)")
     ap.add_argument("--seed", type=int, help="seed of the plant (default: config)")
+    ap.add_argument("--load", choices=LOAD_CASES, default=None,
+                    help="load case of the arm, on plant_node and controller_node (default: "
+                         "the configs': robot.yaml's)")
+    ap.add_argument("--model", default=None, metavar="identified|nominal|plant_truth|PATH",
+                    help="controller_node.model_params (default: the config's, identified)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE",
                     help="parameter override, repeatable (e.g. plant_node.command_timeout=0.2)")
     ap.add_argument("--namespace", default=None, help="ROS namespace of the whole graph")
     ap.add_argument("--log-dir", default=None, help="write <process>.log files here")
     ap.add_argument("--separate", dest="compose", action="store_false", default=None,
                     help="every node in its own process (ignore the config's processes: groups)")
+
+
+def graph_overrides(args) -> list[str]:
+    """The --set items of the parsed graph arguments: --load and --model first, so an
+    explicit --set still wins."""
+    return load_overrides(args.load, args.model) + list(args.overrides)
 
 
 class _Stop(Exception):
@@ -59,7 +74,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     try:
-        g = Graph(args.config, mode=args.mode, seed=args.seed, overrides=args.overrides,
+        g = Graph(args.config, mode=args.mode, seed=args.seed, overrides=graph_overrides(args),
                   namespace=args.namespace, log_dir=args.log_dir,
                   echo="warn" if args.quiet else "all", compose=args.compose)
     except GraphError as ex:

@@ -1,8 +1,9 @@
 """The graph's configuration (config/bringup.yaml): nodes, their params files and
 overrides, processes (composed groups), per-mode and per-seed parameters, loaded and
 checked before anything starts (a bad value raises :class:`GraphError` naming the file
-and key; the lock-step waits must nest, :func:`check_waits`), and a node's parameter value
-as the node will see it (:func:`node_param`)."""
+and key; the lock-step waits must nest, :func:`check_waits`; plant and controller model
+the same load, :func:`check_loads`), and a node's parameter value as the node will see it
+(:func:`node_param`)."""
 from __future__ import annotations
 
 import shutil
@@ -273,6 +274,7 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
             raise GraphError(f"no node(s) {missing} in the graph (nodes: {', '.join(by_name)})")
         nodes = [n for n in nodes if n.name in only]
     check_waits(nodes, mode, src)  # (the trial runner checks its fault_timeout itself)
+    check_loads(nodes, src)
     processes = _load_processes(doc.get("processes"), list(by_name), [n.name for n in nodes],
                                 src) if compose is not False else {}
     ns = doc.get("namespace", "") if namespace is None else namespace
@@ -328,6 +330,57 @@ def check_waits(nodes: list[NodeSpec], mode: str, src: str, trial: dict | None =
     problems = order_problems(value)
     if problems:
         raise GraphError(f"{src}: {problems[0]} ({mode})", returncode=EXIT_CONFIG)
+
+
+def load_overrides(load: str | None = None, model: str | None = None) -> list[str]:
+    """--set items of ``--load`` (plant_node.load and controller_node.load: the two must
+    agree) and ``--model`` (controller_node.model_params: identified | nominal |
+    plant_truth | a file); [] for None."""
+    out = []
+    if load is not None:
+        out += [f"plant_node.load={load}", f"controller_node.load={load}"]
+    if model is not None:
+        out += [f"controller_node.model_params={model}"]
+    return out
+
+
+def effective_loads(nodes: list[NodeSpec]) -> dict[str, str]:
+    """The load case plant_node and controller_node (those in the graph) will run with:
+    their ``load`` parameter, or where it is '' the default of each: the plant config's
+    ``robot.load`` (then its robot.yaml's), the controller's robot.yaml's ``load``."""
+    from rrr_kinematics.description import load_description
+
+    by_name = {n.name: n for n in nodes}
+    out = {}
+    for name in ("plant_node", "controller_node"):
+        spec = by_name.get(name)
+        if spec is None:
+            continue
+        v = node_param(spec, "load")
+        if v:
+            out[name] = str(v)
+        elif name == "plant_node":
+            from rrr_sim.plant_config import PlantConfig
+            cfg = PlantConfig.load(node_param(spec, "plant_config") or None)
+            out[name] = load_description(cfg.robot.description, cfg.robot.load).load
+        else:
+            out[name] = load_description().load
+    return out
+
+
+def check_loads(nodes: list[NodeSpec], src: str) -> None:
+    """GraphError (exit code 2) if plant_node and controller_node model different loads:
+    the controller's model (and its identified file) would be another arm's."""
+    try:
+        loads = effective_loads(nodes)
+    except ValueError as ex:  # a bad plant config: the plant names it at its start
+        raise GraphError(f"{src}: cannot tell plant_node's load: {ex}",
+                         returncode=EXIT_CONFIG) from None
+    if len(set(loads.values())) > 1:
+        raise GraphError(f"{src}: plant_node runs load {loads['plant_node']!r} but "
+                         f"controller_node load {loads['controller_node']!r}: set both "
+                         "(rrr-bringup / rrr-trial --load LOAD, or plant_node.load and "
+                         "controller_node.load)", returncode=EXIT_CONFIG)
 
 
 def _rt_priority(nd: dict, src: str, i: int) -> int:

@@ -1,8 +1,9 @@
 """The trial runner: home, run a trial, record it to a bag, hand back to homing, summarise.
 
-    rrr-trial [--attach | --bringup] --trajectory writing|circle [--feedback pd|hinf[,...]]
-              [--trials N] [--out out/trials/<name>] [--start-delay 500] [--margin 500]
-              [--fault-timeout 5] [bringup options: --mode --seed --set node.param=value]
+    rrr-trial [--attach | --bringup] --trajectory writing|circle
+              [--feedback pd|hinf|torque_pd[,...]] [--trials N] [--out out/trials/<name>]
+              [--start-delay 500] [--margin 500] [--fault-timeout 5]
+              [bringup options: --mode --seed --load --model --set node.param=value]
 
 Starts (``--bringup``) or attaches to (``--attach``) the graph and runs the trials with
 :class:`rrr_bringup.trial.TrialRunner` (its docstring: the protocol, faults, exit codes).
@@ -11,6 +12,10 @@ Output folder ``--out`` (default out/trials/<trajectory>-<time>): one sub-folder
 ``NN_<trajectory>_<feedback>/`` with ``bag/`` (metadata.yaml + bag_0.mcap), summary.json,
 summary.md, errors.png, tip_path.png; plus summary.json / summary.md of all trials and
 (with --bringup) logs/<node>.log. docs/trials.md has the details.
+
+``--load`` / ``--model`` (rrr_bringup.bringup): with --bringup they set plant_node.load and
+controller_node.load together, and controller_node.model_params; with --attach the running
+nodes must already have them (checked over their parameter services, else exit 2).
 """
 from __future__ import annotations
 
@@ -23,7 +28,7 @@ from pathlib import Path
 import yaml
 
 from rrr_bringup import analysis
-from rrr_bringup.bringup import add_graph_arguments
+from rrr_bringup.bringup import add_graph_arguments, graph_overrides
 from rrr_bringup.graph import Graph
 from rrr_bringup.graph_config import GraphError, default_config_path
 from rrr_common.paths import resolve
@@ -44,7 +49,9 @@ def main(argv=None) -> int:
                      help="start the graph (--config; default rrr_bringup's config/bringup.yaml)")
     ap.add_argument("--trajectory", choices=("writing", "circle"), default="writing")
     ap.add_argument("--feedback", default="pd",
-                    help="pd | hinf, or a comma list cycled over the trials (pd,hinf)")
+                    help="pd | hinf | torque_pd, or a comma list cycled over the trials "
+                         "(pd,hinf); torque_pd: the identification law, its /tau_ff comes "
+                         "from rrr-identify (without one: zero feedforward, an error logged)")
     ap.add_argument("--trials", type=int, default=1, help="number of trials (default 1)")
     ap.add_argument("--n", type=int, default=None,
                     help="samples per trial (default: the plan's length)")
@@ -61,7 +68,7 @@ def main(argv=None) -> int:
     fbs = [f.strip() for f in args.feedback.split(",") if f.strip()]
     bad = [f for f in fbs if f not in FEEDBACK_IDS]
     if bad or not fbs:
-        ap.error(f"--feedback: {bad or args.feedback!r} not pd or hinf")
+        ap.error(f"--feedback: {bad or args.feedback!r} not one of {', '.join(FEEDBACK_IDS)}")
     if args.trials < 1:
         ap.error("--trials must be >= 1")
     out = Path(args.out or Path("out") / "trials" /
@@ -88,7 +95,7 @@ def main(argv=None) -> int:
     try:
         n = args.n or 0
         if args.bringup:
-            overrides = list(args.overrides) + [f"trajectory_node.type={args.trajectory}"]
+            overrides = graph_overrides(args) + [f"trajectory_node.type={args.trajectory}"]
             graph = Graph(args.config, mode=args.mode, seed=args.seed, overrides=overrides,
                           namespace=args.namespace, log_dir=args.log_dir or out / "logs",
                           echo="warn", compose=args.compose)
@@ -109,6 +116,7 @@ def main(argv=None) -> int:
                                      f"{params['type']!r}, not {args.trajectory!r} (restart it "
                                      f"with -p type:={args.trajectory})", EXIT_REFUSED)
                 n = n or plan_n(params) if params else n
+                _check_attached(runner, args)
             results = run_trials(runner, specs, out, n=n or None, analyse=False)
         if graph is not None:
             graph.stop()  # before the analysis: it would compete with the graph for CPU
@@ -144,6 +152,33 @@ def main(argv=None) -> int:
               f"{bad[0].reason}", file=sys.stderr)
         return EXIT_ABORTED
     return EXIT_OK
+
+
+def _check_attached(runner, args) -> None:
+    """--attach with --load / --model: the running nodes must have them (a TrialError,
+    exit 2, names the node, the parameter and both values)."""
+    want = {}
+    if args.load is not None:
+        want[("plant_node", "load")] = args.load
+        want[("controller_node", "load")] = args.load
+    if args.model is not None:
+        want[("controller_node", "model_params")] = args.model
+    for node in sorted({n for n, _ in want}):
+        params = runner.remote_params(node, prefixes=("load", "model_params"))
+        for (n, name), value in want.items():
+            if n != node:
+                continue
+            if name not in params:
+                raise TrialError(f"--attach: {node} did not report its parameter {name!r} "
+                                 f"(is it running?); cannot check {name} = {value!r}",
+                                 EXIT_REFUSED)
+            have = params[name]
+            if name == "load" and have == "":
+                have = "'' (its config's default)"
+            if params[name] != value:
+                raise TrialError(f"--attach: the running {node} has {name} = {have}, not "
+                                 f"{value!r} (restart the graph with --load / --model, or "
+                                 f"rrr-trial --bringup)", EXIT_REFUSED)
 
 
 TRIAL_KEYS = ("start_delay", "margin", "fault_timeout")

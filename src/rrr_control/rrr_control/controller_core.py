@@ -397,14 +397,16 @@ class ControllerCore:
 
     def set_u_ilc(self, u: Feedforward) -> None:
         self.u_ilc = u
-        self._event("info", "u_ilc", f"u_ilc received: {u.n} samples from k0 = {u.k0}")
+        # its own key: the node throttles per key, an error of the selection must not be
+        # suppressed by this line
+        self._event("info", "u_ilc_in", f"u_ilc received: {u.n} samples from k0 = {u.k0}")
         if self.owning and self.seg_trial is not None:
             self._select_u_ilc(self.seg_trial, late=True)
 
     def set_tau_ff(self, f: Feedforward) -> None:
         """A /tau_ff (the torque_pd law's feedforward, module docstring)."""
         self.tau_ff = f
-        self._event("info", "tau_ff", f"tau_ff received: {f.n} samples from k0 = {f.k0}")
+        self._event("info", "tau_ff_in", f"tau_ff received: {f.n} samples from k0 = {f.k0}")
         if self.owning and self.seg_trial is not None:
             self._select_u_ilc(self.seg_trial, late=True)
 
