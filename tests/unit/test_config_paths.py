@@ -22,7 +22,8 @@ OWNED = {
     "rrr_kinematics": ["robot.yaml", "ik_node.yaml"],
     "rrr_sim": ["plant.yaml", "plant_node.yaml"],
     "rrr_trajectory": ["trajectory.yaml", "trajectory_node.yaml"],
-    "rrr_control": ["hinf.yaml", "controller_node.yaml", "homing_node.yaml"],
+    "rrr_control": ["hinf.yaml", "controller_node.yaml", "homing_node.yaml",
+                    *(f"model_identified_{load}.yaml" for load in ("no_rod", "rod", "rod_payload"))],
     "rrr_bringup": ["bringup.yaml", "fastdds.xml"],
 }
 

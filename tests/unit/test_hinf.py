@@ -476,7 +476,9 @@ def test_cli_bad_config_exit_2(tmp_path, capsys):
 
 def test_rrr_control_does_not_import_rrr_sim():
     """The plant check (rrr_sim) lives with the tools (rrr_bringup.hinf_plant_check):
-    rrr_control's modules import no rrr_sim, at the top or inside a function."""
+    rrr_control's modules import no rrr_sim, at the top or inside a function, with one
+    exception: controller_node.model_params = plant_truth (evaluation only) reads the
+    plant's true parameters, ``rrr_sim.truth``, lazily in computed_torque.resolve_model."""
     import ast
     from pathlib import Path
 
@@ -490,4 +492,7 @@ def test_rrr_control_does_not_import_rrr_sim():
             found += [f"{path.name}:{node.lineno} {m}" for m in mods
                       if m.split(".")[0] == "rrr_sim"]
     assert root.name == "rrr_control" and (root / "hinf" / "config.py").exists()
-    assert not found, found
+    allowed = [f for f in found if f.startswith("computed_torque.py:") and
+               f.endswith(" rrr_sim.truth")]
+    assert len(allowed) == 1, found  # the plant_truth word
+    assert not [f for f in found if f not in allowed], found
