@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from rrr_bringup import offline
-from rrr_common.protocol import FEEDBACK_IDS, LOAD_CASES
+from rrr_common.protocol import FEEDBACK_HINF, FEEDBACK_NAMES, FEEDBACK_PD, LOAD_CASES
 
 
 def _stage1(out: Path, text: str | None, load: str) -> list[str]:
@@ -70,7 +70,8 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
     if args.load_set:
         overrides += [f"plant_node.load={args.load}", f"controller_node.load={args.load}"]
     trials_dir = out / "trials"
-    feedbacks = list(FEEDBACK_IDS)
+    # the computed-torque laws (torque_pd is the identification trials' law: rrr-identify)
+    feedbacks = [FEEDBACK_NAMES[FEEDBACK_PD], FEEDBACK_NAMES[FEEDBACK_HINF]]
     names = [f"{i + 1:02d}_writing_{fb}" for i, fb in enumerate(feedbacks)]
     for nm in names:  # a previous run's trial folders (bags cannot be overwritten)
         shutil.rmtree(trials_dir / nm, ignore_errors=True)

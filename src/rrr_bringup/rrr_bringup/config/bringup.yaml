@@ -5,6 +5,8 @@
 # working directory: rrr_common.paths) or a path relative to this file. Override on the
 # command line:
 #   rrr-bringup --mode realtime --seed 3 --set controller_node.feedback=hinf
+#   rrr-bringup --load rod_payload --model nominal   (--load: plant_node.load and
+#   controller_node.load together; a graph whose two loads differ is refused)
 # A node: name, exe (console script, default = name), params_file, params {name: value},
 # wait (start once the nodes before it are on the ROS graph), nice (0-19, default 0),
 # rt_priority (1-99: SCHED_FIFO priority of its process in real-time mode; 0 = none).
