@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from rrr_common.protocol import LOAD_CASES
 from rrr_common.paths import (PackageFileError, config_dir, config_path, package_share,
                               resolve)
 
@@ -23,7 +24,7 @@ OWNED = {
     "rrr_sim": ["plant.yaml", "plant_node.yaml"],
     "rrr_trajectory": ["trajectory.yaml", "trajectory_node.yaml"],
     "rrr_control": ["hinf.yaml", "controller_node.yaml", "homing_node.yaml",
-                    *(f"model_identified_{load}.yaml" for load in ("no_rod", "rod", "rod_payload"))],
+                    *(f"model_identified_{load}.yaml" for load in LOAD_CASES)],
     "rrr_bringup": ["bringup.yaml", "fastdds.xml"],
 }
 
