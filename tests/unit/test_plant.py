@@ -26,6 +26,7 @@ from scipy.signal import cont2discrete
 from rrr_kinematics.description import load_description, urdf
 from rrr_sim.plant import Measurement, Plant, PlantConfig, PlantConfigError, frf, linearize
 from rrr_sim.plant_config import EFFECTS, default_config_path
+from rrr_sim.truth import true_description
 
 from rrr_common.protocol import Ts as TS  # noqa: E402
 OFF = {e: False for e in EFFECTS}
@@ -129,7 +130,7 @@ def _profile(n):
 @pytest.mark.parametrize("method, substeps, tol", [("rk4", 1, 2e-7), ("heun", 4, 3e-4)])
 def test_all_effects_off_is_pinocchio_aba(gravity, method, substeps, tol):
     q0 = np.array([0.2, -1.2, 0.5])
-    model = pin.buildModelFromXML(urdf(load_description(), "rod"))
+    model = pin.buildModelFromXML(urdf(true_description(), "rod"))  # the plant's true arm
     if not gravity:
         model.gravity = pin.Motion.Zero()
     torques = _profile(1500)
@@ -149,11 +150,11 @@ def test_all_effects_off_is_pinocchio_aba(gravity, method, substeps, tol):
     assert np.abs(got[:, 3:] - ref[:, 3:]).max() < 20 * tol
 
 
-def test_flexible_model_rigid_limit_is_robot_yaml():
+def test_flexible_model_rigid_limit_is_the_true_model():
     plant = make()
     pm = plant.pm
     assert pm.nv == 4 and pm.twist == 1 and pm.enc == (0, 2, 3)
-    rigid = pin.buildModelFromXML(urdf(load_description(), "rod"))
+    rigid = pin.buildModelFromXML(urdf(true_description(), "rod"))  # robot.yaml + truth
     rd, fd = rigid.createData(), pm.model.createData()
     rng = np.random.default_rng(3)
     idx = np.ix_(pm.enc, pm.enc)
@@ -233,7 +234,7 @@ def test_joint1_resonance_near_28hz_and_moves_with_posture():
     assert abs(peaks["stretched"] - peaks["folded"]) > 0.5  # moves with q2, q3
     # below the resonance joint 1 is a double integrator with the rigid D11 (4 Hz: above the
     # pendulum modes, below the anti-resonance ~11 Hz)
-    rigid = pin.buildModelFromXML(urdf(load_description(), "rod"))
+    rigid = pin.buildModelFromXML(urdf(true_description(), "rod"))
     D11 = pin.crba(rigid, rigid.createData(), np.zeros(3))[0, 0]
     G4 = plant.frf((0, 0, 0), [2.0])[0, 0, 0]
     assert abs(1 / (abs(G4) * (2 * np.pi * 2.0) ** 2) / D11 - 1) < 0.05
@@ -374,11 +375,14 @@ def _slow_sweep(plant, joint, speed, n, kp=40.0):
     ms = [plant.measure()]
     integ = 0.0
     g = np.array([1.0, 0.5, 0.2])
+    hold = ms[0].q_true.copy()
     for _ in range(n):
         m = ms[-1]
         e = speed - m.qd_true[joint]
         integ += e * TS
-        tau = -g * 20 * m.qd_true  # hold the other joints (they are stuck by friction anyway)
+        # hold the other joints at their start (friction alone does not: the true links 2
+        # and 3 are heavier than robot.yaml's, rrr_sim.truth)
+        tau = -g * 20 * m.qd_true - g * 1000 * (m.q_true - hold)
         tau[joint] = kp * e + 400 * integ
         ms.append(plant.step(tau))
     return ms

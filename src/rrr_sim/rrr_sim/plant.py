@@ -5,9 +5,11 @@
     m1 = plant.step(tau)            # tau commanded for sample k; integrates [k Ts, (k+1) Ts)
 
 Physics (each switchable under ``effects`` in plant.yaml; all off = pinocchio ABA of the rigid
-robot.yaml model under piecewise-constant torque):
+true model under piecewise-constant torque):
 
-- rigid-body dynamics by pinocchio's ABA on ``urdf(desc, load)`` (gravity, couplings);
+- rigid-body dynamics by pinocchio's ABA on ``urdf(desc, load)``, ``desc`` the plant's true
+  description (truth.py: robot.yaml's geometry, its parts' inertials with the fixed
+  deviations of plant.yaml's ``truth`` section; gravity, couplings);
 - a torsion spring in the base column (plant_model.py): a ~28 Hz joint-1 mode that moves
   with q2, q3;
 - friction per joint: viscous b qd in the smooth dynamics; Coulomb/Stribeck as a
@@ -20,7 +22,10 @@ robot.yaml model under piecewise-constant torque):
 - encoders: counts of ``resolution`` from a random edge phase, reading ``offset`` at
   power-up; Z-pulses with exact latching; homing sensors with the link-1 gate (docs/method.md §5.3);
 - torque saturation at tau_max (counted); seeded band-limited torque noise; optional true
-  tip position with a quasi-static rod bending.
+  tip position with a quasi-static rod bending;
+- cogging / torque ripple of the motors: harmonics of each motor angle added to the applied
+  motor torque in every integration stage (after saturation and delay, not in
+  Measurement.tau); ``Plant.cogging_torque(theta)`` gives the law.
 
 Randomness comes only from ``numpy.random.default_rng(seed)``: two child streams, one for the
 power-up state, one for the disturbances, so the same seed gives bit-identical trajectories.
@@ -33,10 +38,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from rrr_kinematics.description import load_description, urdf
+from rrr_kinematics.description import urdf
 
 from .plant_config import PlantConfig, PlantConfigError
 from .plant_model import PlantModel, build_plant_model
+from .truth import true_description
 
 __all__ = ["Plant", "PlantConfig", "PlantConfigError", "Measurement", "linearize", "frf"]
 
@@ -78,10 +84,8 @@ class Plant:
             raise TypeError("cfg must be a PlantConfig (PlantConfig.from_dict / load)")
         self.cfg = cfg
         fx = cfg.effect
-        try:
-            desc = load_description(cfg.robot.description, cfg.robot.load)
-        except ValueError as exc:
-            raise PlantConfigError(f"robot.description: {exc}") from None
+        desc = true_description(cfg)  # robot.yaml's geometry, the true inertials (truth.py)
+        #: the plant's (true) description: evaluation only, a controller uses robot.yaml's
         self.desc = desc
         self.load_case = desc.load
         self.Ts = float(cfg.Ts)
@@ -154,6 +158,20 @@ class Plant:
             ref = np.array(self._tip_pinocchio(probe))
             self._tip_closed = bool(np.allclose(_tip_closed_form(self._dh, probe), ref,
                                                 rtol=0.0, atol=1e-12))
+        # cogging: per joint the harmonics (order n, amplitude A [N·m], phase) of the motor
+        # angle; A from the nominal motor torque (robot.yaml's tau_max), see plant.yaml
+        cog = cfg.cogging
+        tau_nom = np.array(desc.tau_max, dtype=float)
+        harmonics = []
+        for i in range(3):
+            w = np.array(cog.weights[i], dtype=float)
+            amp = cog.amplitude_fraction[i] * tau_nom[i] * (w / w.sum() if w.sum() > 0 else w)
+            harmonics.append(tuple((float(n), a_ih, float(ph)) for n, a_ih, ph
+                                   in zip(cog.orders[i], amp.tolist(), cog.phase[i]) if a_ih != 0.0))
+        #: per joint the configured ripple harmonics ((n, A [N·m], phase [rad]), ...)
+        self.cogging_harmonics = tuple(harmonics)
+        self._cogging = fx("cogging") and any(harmonics)
+        self._cog_j = [(self._enc[i], h) for i, h in enumerate(harmonics) if h] if self._cogging else []
         # integration buffers. The stacked state X = [q, v, 1] (persistent views q, v, x);
         # the generalised force of a stage is one product Q = G X with G = [-L, Qc], Qc the
         # motor (+ disturbance) torques of the sample in the last column.
@@ -330,23 +348,32 @@ class Plant:
         model, data = self._model, self._data
         aba, cp, mul, add, mm = pin.aba, np.copyto, np.multiply, np.add, np.matmul
         Kr, Kq, Kv = self._Kr, self._Kq, self._Kv
+        cog = self._add_cogging if self._cogging else None
         hh = 0.5 * h
         mm(G, X, out=Q)  # stage 1 at X itself
+        if cog:
+            cog(X, Q)
         cp(Kv[0], aba(model, data, self._q, self._v, Q))
         cp(Kq[0], self._v)
         mul(Kr[0], hh, out=tmp)
         add(X, tmp, out=Xs)
         mm(G, Xs, out=Q)
+        if cog:
+            cog(Xs, Q)
         cp(Kv[1], aba(model, data, qs, vs, Q))
         cp(Kq[1], vs)
         mul(Kr[1], hh, out=tmp)
         add(X, tmp, out=Xs)
         mm(G, Xs, out=Q)
+        if cog:
+            cog(Xs, Q)
         cp(Kv[2], aba(model, data, qs, vs, Q))
         cp(Kq[2], vs)
         mul(Kr[2], h, out=tmp)
         add(X, tmp, out=Xs)
         mm(G, Xs, out=Q)
+        if cog:
+            cog(Xs, Q)
         cp(Kv[3], aba(model, data, qs, vs, Q))
         cp(Kq[3], vs)
         np.dot(self._rk4_w, self._K, out=tmp)
@@ -359,16 +386,44 @@ class Plant:
         model, data = self._model, self._data
         aba, cp, mul, add, mm = pin.aba, np.copyto, np.multiply, np.add, np.matmul
         Kr, Kq, Kv = self._Kr, self._Kq, self._Kv
+        cog = self._add_cogging if self._cogging else None
         mm(G, X, out=Q)
+        if cog:
+            cog(X, Q)
         cp(Kv[0], aba(model, data, self._q, self._v, Q))
         cp(Kq[0], self._v)
         mul(Kr[0], h, out=tmp)
         add(X, tmp, out=Xs)
         mm(G, Xs, out=Q)
+        if cog:
+            cog(Xs, Q)
         cp(Kv[1], aba(model, data, qs, vs, Q))
         cp(Kq[1], vs)
         np.dot(self._heun_w, self._K, out=tmp)
         add(X, tmp, out=X)
+
+    def _add_cogging(self, X, Q):
+        """Q[e_i] += the ripple at the stage's motor angles X[e_i] (in place)."""
+        sin = math.sin
+        x = X.tolist()
+        for e, harmonics in self._cog_j:
+            th = x[e]
+            s = 0.0
+            for n, a, ph in harmonics:
+                s += a * sin(n * th + ph)
+            Q[e] += s
+
+    def cogging_torque(self, theta_motor) -> np.ndarray:
+        """The ripple law (3,) [N·m] at motor (encoder) angles ``theta_motor`` (3,) [rad]:
+        tau_cog_i = sum_h A_ih sin(n_ih theta_i + phase_ih); zeros when effects.cogging is off."""
+        th = np.asarray(theta_motor, dtype=float)
+        if th.shape != (3,) or not np.all(np.isfinite(th)):
+            raise ValueError(f"cogging_torque: theta_motor must be 3 finite angles, got {theta_motor!r}")
+        out = np.zeros(3)
+        if self._cogging:
+            for i, harmonics in enumerate(self.cogging_harmonics):
+                out[i] = sum(a * math.sin(n * th[i] + ph) for n, a, ph in harmonics)
+        return out
 
     def _friction_impulse(self, h, q0, v0):
         """Coulomb/Stribeck friction over the step h as an impulse at its end.

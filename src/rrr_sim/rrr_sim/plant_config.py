@@ -18,7 +18,11 @@ from rrr_common.protocol import LOAD_CASES, Ts
 from rrr_kinematics.description import read_yaml
 
 EFFECTS = ("gravity", "friction", "stribeck", "flexibility", "delay", "quantisation",
-           "random_start", "saturation", "disturbance", "tip_sensor")
+           "random_start", "saturation", "disturbance", "tip_sensor", "cogging")
+#: the links of robot.yaml whose parts the ``truth`` section deviates (docs/method.md §7.1)
+TRUTH_LINKS = ("link1", "link2", "link3")
+#: keys of one part's deviation in ``truth.<link>.<part>``
+TRUTH_PART_KEYS = ("mass_factor", "com_shift", "inertia_factor", "inertia_products")
 
 
 class PlantConfigError(ValueError):
@@ -99,6 +103,46 @@ def _vec3(lo=None, lo_open=False, nullable=False):
     return check
 
 
+def _truth_part(v, path):
+    """One part's deviation: mass_factor > 0, com_shift [m] (3), inertia_factor > 0 on the
+    diagonal (3: ixx, iyy, izz), inertia_products [kg·m²] added (3: ixy, ixz, iyz). The
+    physical validity of the result (positive definite, triangle inequality) is checked by
+    rrr_sim.truth.true_description, which knows robot.yaml's part."""
+    if not isinstance(v, dict):
+        raise _err(path, f"must be a mapping of {list(TRUTH_PART_KEYS)}, got {v!r}")
+    for key in v:
+        if key not in TRUTH_PART_KEYS:
+            raise PlantConfigError(f"{path}.{key} is not a known key (known: {list(TRUTH_PART_KEYS)})")
+    for key in TRUTH_PART_KEYS:
+        if key not in v:
+            raise PlantConfigError(f"{path}.{key} is missing")
+    return {"mass_factor": _float(0.0, lo_open=True)(v["mass_factor"], f"{path}.mass_factor"),
+            "com_shift": _vec3()(v["com_shift"], f"{path}.com_shift"),
+            "inertia_factor": _vec3(0.0, lo_open=True)(v["inertia_factor"], f"{path}.inertia_factor"),
+            "inertia_products": _vec3()(v["inertia_products"], f"{path}.inertia_products")}
+
+
+def _truth_link(v, path):
+    """truth.<link>: a mapping part name -> deviation (the names of robot.yaml's parts)."""
+    if not isinstance(v, dict):
+        raise _err(path, f"must be a mapping part name -> deviation, got {v!r}")
+    return {str(name): _truth_part(dev, f"{path}.{name}") for name, dev in v.items()}
+
+
+def _per_joint(elem, what):
+    """Three lists (one per joint) of ``elem`` values, each with at least one entry."""
+    def check(v, path):
+        if not isinstance(v, (list, tuple)) or len(v) != 3:
+            raise _err(path, f"must be 3 lists (one per joint) of {what}, got {v!r}")
+        out = []
+        for i, row in enumerate(v):
+            if not isinstance(row, (list, tuple)) or not row:
+                raise _err(f"{path}[{i}]", f"must be a non-empty list of {what}, got {row!r}")
+            out.append([elem(x, f"{path}[{i}][{h}]") for h, x in enumerate(row)])
+        return out
+    return check
+
+
 SCHEMA: dict[str, Any] = {
     "Ts": _float(Ts, lo_open=False, hi=Ts),  # the graph's sample time (rrr_common.protocol)
     "robot": {"description": _path_or_null, "load": _choice(*LOAD_CASES, nullable=True)},
@@ -122,13 +166,23 @@ SCHEMA: dict[str, Any] = {
     "saturation": {"tau_max": _vec3(0.0, lo_open=True, nullable=True)},
     "disturbance": {"torque_std": _vec3(0.0), "bandwidth_hz": _float(0.0, lo_open=True)},
     "tip_sensor": {"compliance": _float(0.0)},
+    "truth": {link: _truth_link for link in TRUTH_LINKS},
+    "cogging": {"amplitude_fraction": _vec3(0.0),
+                "orders": _per_joint(_int(1), "harmonic orders per motor revolution"),
+                "weights": _per_joint(_float(0.0), "relative amplitudes >= 0"),
+                "phase": _per_joint(_float(), "phases [rad]")},
 }
+#: mappings whose keys are free names (robot.yaml's part names), merged key by key
+_OPEN = {f"truth.{link}" for link in TRUTH_LINKS}
 
 
 def _merge(base: dict, over: dict, path: str) -> dict:
     out = dict(base)
     for key, val in over.items():
         where = f"{path}.{key}" if path else str(key)
+        if key not in base and path in _OPEN:
+            out[key] = val  # a part not in the packaged truth: validated as a whole
+            continue
         if key not in base:
             raise PlantConfigError(f"{where} is not a known key (known: {sorted(base)})")
         if isinstance(base[key], dict):
@@ -173,6 +227,16 @@ def _cross_checks(t: dict) -> None:
         if t["homing_sensor"]["width"][i] >= pitch:
             raise PlantConfigError(f"homing_sensor.width[{i}] must be < the Z-pulse pitch "
                                    f"2 pi / encoder.z_per_rev = {pitch:.6g}")
+    cog = t["cogging"]
+    for i in range(3):
+        n = len(cog["orders"][i])
+        for key in ("weights", "phase"):
+            if len(cog[key][i]) != n:
+                raise PlantConfigError(f"cogging.{key}[{i}] must have one entry per order "
+                                       f"(cogging.orders[{i}] has {n}), got {len(cog[key][i])}")
+        if cog["amplitude_fraction"][i] > 0 and sum(cog["weights"][i]) <= 0:
+            raise PlantConfigError(f"cogging.weights[{i}] must not all be 0 while "
+                                   f"cogging.amplitude_fraction[{i}] > 0")
 
 
 class _Section:

@@ -1,4 +1,7 @@
-"""The plant's pinocchio model: robot.yaml's arm plus the torsional base flexibility (docs/method.md §7).
+"""The plant's pinocchio model: the true arm (truth.py) plus the torsional base flexibility (docs/method.md §7).
+
+``desc`` is the plant's true description (rrr_sim.truth.true_description: robot.yaml's
+geometry, true inertials); the split of link 1 below is of its true inertia.
 
 mode ``column`` (default): base_link -joint1-> rotor (motor rotor and lower column,
 ``motor_side_inertia`` about axis 1) -twist-> link1 (the rest of link 1) -joint2-> ... The
@@ -10,7 +13,8 @@ mode ``base``: base_link -twist-> base (stator, ``base_inertia``) -joint1-> link
 the spring to the ground. Motor torque is internal to the arm, so with the motors free the
 mode is the base alone (posture independent); kept as the textbook alternative.
 
-Without flexibility the model is exactly ``pin.buildModelFromXML(urdf(desc, load))``.
+Without flexibility the model is exactly ``pin.buildModelFromXML(urdf(desc, load))``; with it,
+its rigid limit is that model.
 """
 from __future__ import annotations
 

@@ -15,8 +15,10 @@ robot:
   description: null           # robot.yaml path; null = rrr_kinematics' packaged file
   load: null                  # no_rod | rod | rod_payload; null = robot.yaml's `load`
 
-# Every effect can be switched off. All off = rigid robot.yaml model integrated with
-# pinocchio's ABA under piecewise-constant torque (nothing else), start at initial.q or home.
+# Every effect can be switched off. All off = the rigid true model (robot.yaml's geometry with
+# the inertials of section truth) integrated with pinocchio's ABA under piecewise-constant
+# torque (nothing else), start at initial.q or home. The truth itself is not an effect: it is
+# the plant (truth deviations all 0 give robot.yaml's model exactly).
 effects:
   gravity: true
   friction: true              # Coulomb with true sticking + viscous (values below)
@@ -29,6 +31,7 @@ effects:
   saturation: true            # |tau| clipped at the motor limits
   disturbance: true           # seeded band-limited torque noise (+ encoder.noise if > 0)
   tip_sensor: true            # Measurement.tip_true (else None)
+  cogging: true               # motor torque ripple of the motor angle (section cogging)
 
 integration:
   # Per substep: one explicit step of `method` for the smooth dynamics (rigid body, gravity,
@@ -51,8 +54,8 @@ friction:
   b: [0.52, 0.34, 0.085]      # viscous [N·m·s/rad]
 
 # Torsional flexibility of the base column (joint 1). mode `column`: the motor rotor and the
-# column (motor_side_inertia about axis 1, taken out of link 1's inertia, so that the rigid
-# limit is exactly robot.yaml's model) are joined to the shoulder by a torsion spring; the
+# column (motor_side_inertia about axis 1, taken out of link 1's true inertia, so that the
+# rigid limit is exactly the plant's true rigid model, section truth) are joined to the shoulder by a torsion spring; the
 # encoder, the motor torque and the joint-1 friction act on the motor side. The stiffness is
 # set so that the free (motor torques zero), undamped torsion mode is at frequency_hz in
 # posture reference_q with load reference_load, the damping so that this mode has
@@ -71,7 +74,7 @@ flexibility:
   damping_ratio: 0.03
   reference_q: [0.0, 0.0, 1.5707963267948966]
   reference_load: rod
-  motor_side_inertia: 0.11    # [kg·m²], mode column; < link 1's inertia about its axis (0.12)
+  motor_side_inertia: 0.11    # [kg·m²], mode column; < link 1's true inertia about its axis (0.144)
   base_inertia: 1.5           # [kg·m²], mode base
 
 # Transport delay: the torque commanded at sample k (Plant.step at k) acts during
@@ -108,11 +111,14 @@ homing_sensor:
 # Power-up state: at rest, true link angles initial.q if given, else (effects.random_start)
 # uniform in [q_min, q_max] per seed, else robot.yaml's home. The default ranges lie above
 # each sensor (homing moves in the negative direction) and inside the static-friction band
-# of the hanging links 2 and 3, so the arm stays put with the motors off.
+# of the hanging links 2 and 3, so the arm stays put with the motors off: over the whole box
+# |cogging - gravity| <= 0.91 f_s per joint with the true (truth) inertials; q2 stays within
+# 35 mrad of hanging (the true link 2 and 3 are heavier than robot.yaml's: above -1.535 the
+# true gravity torque alone exceeds f_s2 = 1.0 N·m; tests/unit/test_plant_truth.py checks it).
 initial:
   q: null
   q_min: [0.05, -1.5408, 0.0]
-  q_max: [0.80, -1.5158, 0.06]
+  q_max: [0.80, -1.535, 0.06]
 
 saturation:
   tau_max: null               # [N·m] per joint; null = robot.yaml tau_max (60, 30, 15)
@@ -129,3 +135,65 @@ disturbance:
 # 1.22 kg, 0.415 m: d = 22 mm, EI = 2.3e3 N·m², 2.5e-5 m/(N·m)). tau_3 = applied motor torque.
 tip_sensor:
   compliance: 2.5e-5          # [m/(N·m)]
+
+# The plant's true inertials (docs/method.md §7.1): robot.yaml is the nominal model (CAD and
+# datasheets, what the controller knows); the real arm differs from it. Each part of each link
+# of robot.yaml deviates by fixed amounts (not random, so every run sees the same robot):
+#   mass = mass * mass_factor                 com = com + com_shift [m] (link frame)
+#   ixx, iyy, izz *= inertia_factor           ixy, ixz, iyz += inertia_products [kg·m²]
+# (inertia about the part's com). Sizes of a CAD model's error: masses of weighed parts (rod,
+# payload) within 1 %, of the others a few %; inertias 10-30 %; com offsets of mm to cm,
+# including small lateral (y) offsets and products of inertia that are exactly zero in
+# robot.yaml, so that base parameters such as my2, my3 and Ixz are nonzero only in truth.
+# rrr_sim.truth.true_description checks that every true inertia stays physical (positive
+# definite, triangle inequality). All factors 1 and shifts 0 give robot.yaml's model exactly.
+# Only evaluation reads the truth (rrr_sim.truth); the plant's rigid body is built from it.
+truth:
+  link1:
+    # column: cable loom and bolts (+3 %); motor-2 stator and connector off the axis move the
+    # com 4 mm x, -3 mm y and 2 cm up; bearing housing and stator make the inertias 12-20 % larger
+    column: {mass_factor: 1.03, com_shift: [0.004, -0.003, 0.02], inertia_factor: [1.15, 1.12, 1.20],
+             inertia_products: [0.0, 0.0, 0.0]}
+  link2:
+    # beam: anodised, with bolts and the cable chain along one flank (+4 %, com 3 mm to +y);
+    # the CAD's pockets and fillets are approximate: inertias +15-25 %, a small product ixz
+    beam: {mass_factor: 1.04, com_shift: [0.006, 0.003, -0.004], inertia_factor: [1.25, 1.18, 1.20],
+           inertia_products: [0.0, 0.0004, 0.0]}
+    # motor3: stator heavier than the datasheet, plus encoder and connector (+6 %); the
+    # connector on the side moves the com 5 mm to +y; winding and housing inertias +10-20 %
+    motor3: {mass_factor: 1.06, com_shift: [-0.004, 0.005, 0.008], inertia_factor: [1.20, 1.20, 1.10],
+             inertia_products: [0.0003, 0.0, 0.0]}
+  link3:
+    # hub: clamp bolts and the rotor's balance weights (+8 %), the clamp screw on one side
+    # (com 2 mm to +y); a complex shape in CAD: inertias +25-30 %
+    hub: {mass_factor: 1.08, com_shift: [0.003, 0.002, 0.004], inertia_factor: [1.30, 1.30, 1.25],
+          inertia_products: [0.0, 0.0, 0.0]}
+    # rod: weighed (+0.8 %: scale and paint); it sits 4 mm deeper in the clamp and 1.5 mm off
+    # the clamp's centre line; a plain cylinder, inertias within 8 %
+    rod: {mass_factor: 1.008, com_shift: [0.004, 0.0015, 0.0], inertia_factor: [1.08, 1.08, 1.08],
+          inertia_products: [0.0, 0.0, 0.0]}
+    # payload: weighed (-0.5 %); mounted 6 mm beyond the rod's end and 2-3 mm off its axis;
+    # its own inertia is a guess (+30 %, negligible next to m r^2)
+    payload: {mass_factor: 0.995, com_shift: [0.006, 0.002, 0.003], inertia_factor: [1.30, 1.30, 1.30],
+              inertia_products: [0.0, 0.0, 0.0]}
+
+# Cogging and torque ripple of the direct-drive motors (docs/method.md §7.2): a torque on the
+# motor side, a function of the motor (encoder) angle theta_i of joint i (the rotor),
+#   tau_cog_i = sum_h A_ih sin(n_ih theta_i + phase_ih),
+#   A_ih = amplitude_fraction_i * tau_nominal_i * weights_ih / sum_h weights_ih,
+# tau_nominal = robot.yaml's tau_max (60, 30, 15 N·m). amplitude_fraction is THE knob: the sum
+# of the harmonic amplitudes (the largest possible ripple peak) as a fraction of the motor's
+# nominal torque; weights only share it among the harmonics. It acts after saturation and
+# delay (physics, not command: not in Measurement.tau), inside every integration stage.
+# Orders per motor revolution: 2 from an elliptic air gap (stator bore / rotor out of round),
+# p and 2 p from the drive's current-sensor offset (once per electrical period) and gain
+# mismatch (twice per electrical period) of a motor with p pole pairs (joint 1: p = 8,
+# joint 2: p = 6, joint 3: p = 4). Slot cogging proper (orders of the slot count, > 50) is
+# skewed away in these motors and would lie far above the control bandwidth. No order 1: a
+# once-per-revolution ripple on joint 2 would look like gravity to an identification. At the
+# writing task's speeds (<= 2 rad/s) the highest order, 16, gives 16 * 2 / 2 pi = 5.1 Hz.
+cogging:
+  amplitude_fraction: [0.02, 0.02, 0.02]
+  orders: [[2, 8, 16], [2, 6, 12], [2, 4, 8]]
+  weights: [[0.3, 0.45, 0.25], [0.3, 0.45, 0.25], [0.3, 0.45, 0.25]]
+  phase: [[0.4, 1.9, -2.3], [-1.1, 0.7, 2.6], [2.2, -0.5, 1.3]]
