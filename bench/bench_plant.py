@@ -40,12 +40,16 @@ def _time_per_sample(cfg: PlantConfig) -> float:
 def rows() -> list[Row]:
     on = PlantConfig.load()
     off = PlantConfig.from_dict({"effects": {name: False for name in EFFECTS}})
+    no_cog = on.with_overrides({"effects": {"cogging": False}})
     us_on = _time_per_sample(on)
     us_off = _time_per_sample(off)
+    us_no_cog = _time_per_sample(no_cog)
     Ts_us = on.Ts * 1e6
     note = f"{on.integration.method}, {on.integration.substeps} substep(s)/sample"
     return [
         Row("plant step, all effects on", us_on, "µs/sample", "<= 50", note),
+        Row("plant step, all effects on but cogging", us_no_cog, "µs/sample", "",
+            "the ripple costs the difference (4 RK stages x 9 harmonics)"),
         Row("plant step, all effects off", us_off, "µs/sample", "", "rigid ABA + RK4 only"),
         Row("plant real-time factor, all effects on", Ts_us / us_on, "x", "",
             "simulated time / wall time"),

@@ -452,7 +452,12 @@ def _plant_loop(reg, feedback: int, seed: int = 0):
     real loop: the plant's delay 2, the Kalman filter's known delayed input, encoder
     angles calibrated by the offset homing would find (the plant starts at home)."""
     from rrr_sim.plant import Plant, PlantConfig
-    plant = Plant(PlantConfig.from_dict({"initial": {"q": HOME.tolist()}}), seed=seed)
+    from rrr_sim.truth import nominal_truth
+    # the plant with robot.yaml's inertials (the controller's model) and no motor ripple:
+    # this checks the controller's loop, not the model error or the ripple that
+    # identification and ILC (#10, #12) address (with both: PD RMS [1.8, 2.6, 2.9] mrad)
+    cfg = PlantConfig.from_dict({"initial": {"q": HOME.tolist()}, "effects": {"cogging": False}})
+    plant = Plant(cfg.with_overrides(nominal_truth(cfg)), seed=seed)
     assert all(plant.cfg.effect(e) for e in ("gravity", "friction", "stribeck", "flexibility",
                                               "delay", "quantisation", "disturbance"))
     est = JointKalman(Ts, 1e-5, 10.0, delay=2)

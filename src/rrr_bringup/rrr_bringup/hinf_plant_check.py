@@ -17,18 +17,26 @@ from rrr_control.hinf.model import _check_joint
 PLANT_GRID = tuple((a, b) for a in range(0, 360, 15) for b in range(0, 360, 15))
 
 
-@functools.lru_cache(maxsize=1)
-def _sim():
-    """rrr_sim's plant (gravity and friction off = ideally compensated) and the model D̄."""
+@functools.lru_cache(maxsize=2)
+def _sim(truth: bool = False):
+    """rrr_sim's plant (gravity and friction off = ideally compensated) and the model D̄.
+
+    ``truth`` False (default): the plant's rigid body is robot.yaml's model (rrr_sim.truth.
+    nominal_truth), the model the designs are made from, so the check sees the torsion mode
+    and the couplings but no parameter error; True: the plant's true inertials (rrr_sim.truth,
+    docs/method.md §7.1), i.e. also the mismatch between D̄ and the true D."""
     from rrr_kinematics.dynamics import Dynamics  # (pinocchio: imported on first use)
     from rrr_sim.plant import Plant, PlantConfig
+    from rrr_sim.truth import nominal_truth
     cfg = PlantConfig.from_dict({"effects": {"gravity": False, "friction": False,
                                              "stribeck": False}})
+    if not truth:
+        cfg = cfg.with_overrides(nominal_truth(cfg))
     return Plant(cfg, seed=0), Dynamics()
 
 
-@functools.lru_cache(maxsize=1024)
-def _sim_discrete(q2_deg: float, q3_deg: float):
+@functools.lru_cache(maxsize=2048)
+def _sim_discrete(q2_deg: float, q3_deg: float, truth: bool = False):
     """ZOH discretisation (Ad, Bd, C) from w (3,) to the encoder angles at posture (0, q2, q3).
 
     The computed-torque law τ = D̄(q) w (+ the compensated terms) makes w the input;
@@ -36,7 +44,7 @@ def _sim_discrete(q2_deg: float, q3_deg: float):
     """
     from scipy.linalg import expm
 
-    plant, dyn = _sim()
+    plant, dyn = _sim(truth)
     q = np.radians([0.0, q2_deg, q3_deg])
     A, B, C, _D = plant.linearize(q)
     Bw = B @ dyn.D(q)
@@ -45,18 +53,18 @@ def _sim_discrete(q2_deg: float, q3_deg: float):
     return M[:n, :n], M[:n, n:], np.asarray(C, float)
 
 
-def plant_frf(joint: int, posture_deg, f_hz) -> np.ndarray:
+def plant_frf(joint: int, posture_deg, f_hz, truth: bool = False) -> np.ndarray:
     """Continuous FRF from w_i to q_i of rrr_sim's linearisation at (0, q2, q3) [deg]:
-    (G(jω) D̄(q))_ii with the other joints free (no delay)."""
+    (G(jω) D̄(q))_ii with the other joints free (no delay); ``truth`` as in _sim."""
     _check_joint(joint)
-    plant, dyn = _sim()
+    plant, dyn = _sim(truth)
     q = np.radians([0.0, *posture_deg])
     G = plant.frf(q, f_hz)
     return (G @ dyn.D(q))[:, joint - 1, joint - 1]
 
 
-def _mimo_radius(q2, q3, ctls, delay: int, gain: float) -> float:
-    Ap, Bp, Cp = _sim_discrete(float(q2), float(q3))
+def _mimo_radius(q2, q3, ctls, delay: int, gain: float, truth: bool = False) -> float:
+    Ap, Bp, Cp = _sim_discrete(float(q2), float(q3), bool(truth))
     n, nd = Ap.shape[0], 3 * delay
     Ad = np.zeros((nd, nd))
     Bd = np.zeros((nd, 3))
@@ -87,16 +95,17 @@ def _mimo_radius(q2, q3, ctls, delay: int, gain: float) -> float:
 
 
 def plant_check(controllers, postures=PLANT_GRID, *, gain: float = 1.0,
-                extra_delay: int = 0) -> dict[str, Any]:
+                extra_delay: int = 0, truth: bool = False) -> dict[str, Any]:
     """MIMO closed loop of the three controllers on rrr_sim's linearised arm.
 
     Per posture (0, q2, q3) [deg]: the exact ZOH discretisation of the linearisation
     (torsion mode and all couplings, from w through τ = D̄ w), 2 + ``extra_delay`` samples
     of delay on each input, w = gain·diag(K_i) e. Returns the worst closed-loop spectral
-    radius, its posture and the number of unstable postures.
+    radius, its posture and the number of unstable postures. ``truth``: the plant's true
+    inertials instead of robot.yaml's (see _sim).
     """
     delay = 2 + int(extra_delay)
-    radii = [(_mimo_radius(a, b, controllers, delay, gain), (a, b)) for a, b in postures]
+    radii = [(_mimo_radius(a, b, controllers, delay, gain, truth), (a, b)) for a, b in postures]
     worst = max(radii)
     return dict(n=len(radii), unstable=sum(r >= 1.0 for r, _ in radii), rho=worst[0],
-                posture_deg=worst[1], gain=gain, extra_delay=int(extra_delay))
+                posture_deg=worst[1], gain=gain, extra_delay=int(extra_delay), truth=bool(truth))

@@ -24,7 +24,12 @@ from rrr_kinematics.dynamics import physical_params
 
 from .plant_config import TRUTH_LINKS, PlantConfig, PlantConfigError
 
-__all__ = ["true_description", "true_physical_params", "true_base_params", "true_part"]
+__all__ = ["true_description", "true_physical_params", "true_base_params", "true_part",
+           "NO_DEVIATION", "nominal_truth"]
+
+#: the deviation of a part that is exactly as robot.yaml says
+NO_DEVIATION = {"mass_factor": 1.0, "com_shift": [0.0, 0.0, 0.0],
+                "inertia_factor": [1.0, 1.0, 1.0], "inertia_products": [0.0, 0.0, 0.0]}
 
 
 def _config(cfg: PlantConfig | None) -> PlantConfig:
@@ -104,3 +109,18 @@ def true_base_params(regressor, cfg: PlantConfig | None = None, load: str | None
     """The plant's true base parameters p = K_b pi_true (m,) in ``regressor``'s base
     (rrr_kinematics.regressor.BaseRegressor); ``load`` as in true_physical_params."""
     return regressor.K_b @ true_physical_params(cfg, load)
+
+
+def nominal_truth(cfg: PlantConfig | None = None) -> dict:
+    """A plant-config override ``{"truth": ...}`` giving every part of robot.yaml (of
+    ``cfg``'s robot.description) no deviation: ``cfg.with_overrides(nominal_truth(cfg))`` is a
+    plant whose rigid body is robot.yaml's model exactly (to check a design against the model
+    it was made from, or to compare with the old plant)."""
+    cfg = _config(cfg)
+    try:
+        desc = load_description(cfg.robot.description, cfg.robot.load)
+    except ValueError as exc:
+        raise PlantConfigError(f"robot.description: {exc}") from None
+    return {"truth": {link: {p.name: {k: (list(v) if isinstance(v, list) else v)
+                                      for k, v in NO_DEVIATION.items()} for p in parts}
+                      for link, parts in zip(TRUTH_LINKS, desc.links)}}
