@@ -59,12 +59,13 @@ friction:
 # encoder, the motor torque and the joint-1 friction act on the motor side. The stiffness is
 # set so that the free (motor torques zero), undamped torsion mode is at frequency_hz in
 # posture reference_q with load reference_load, the damping so that this mode has
-# damping_ratio (k = w^2 / Minv_tt, c = 2 zeta w / Minv_tt; with the defaults k = 2543 N·m/rad,
-# c = 0.867 N·m·s/rad). Joint-1 FRF (torque -> encoder, rod, joints 2 and 3 free): resonance
-# 26.5 Hz stretched, 28.0 at reference_q, 27.8 folded, 31.2 at (q2, q3) = (45, 90) deg; with
+# damping_ratio (k = w^2 / Minv_tt, c = 2 zeta w / Minv_tt; with the defaults and the true
+# inertials k = 2623 N·m/rad, c = 0.894 N·m·s/rad; robot.yaml's would give 2543, 0.867).
+# Joint-1 FRF (torque -> encoder, rod, joints 2 and 3 free, true inertials): resonance
+# 26.8 Hz stretched, 28.0 at reference_q, 27.8 folded, 30.6 at (q2, q3) = (45, 90) deg; with
 # the upper arm vertical (q2 = +-90 deg) it couples with the free shoulder (lateral offset
-# d2 + d3) and rises to 34-50 Hz, or 29-31 Hz if joints 2, 3 are held (Plant.linearize(
-# locked=...)). The collocated anti-resonance below it: 11-19 Hz (upper arm within +-45 deg).
+# d2 + d3) and rises to 33-41 Hz, or 29-30 Hz if joints 2, 3 are held (Plant.linearize(
+# locked=...)). The collocated anti-resonance below it: 10-18 Hz (upper arm within +-45 deg).
 # mode `base`: the stator/base (base_inertia) on a torsion spring to the ground instead. The
 # motor torque is internal to the arm, so this mode (with the motors free) does not move with
 # the posture: kept to study, not the default.
