@@ -21,6 +21,7 @@ from rrr_sim.plant_model import build_plant_model
 from rrr_sim.truth import (nominal_truth, true_base_params, true_description,
                            true_physical_params)
 
+from rrr_common.protocol import LOAD_CASES
 from rrr_common.protocol import Ts as TS  # noqa: E402
 OFF = {e: False for e in EFFECTS}
 
@@ -45,7 +46,7 @@ def _inertias_equal(a: pin.Model, b: pin.Model):
 
 # --------------------------------------------------------------------------------- truth
 
-@pytest.mark.parametrize("load", ["no_rod", "rod", "rod_payload"])
+@pytest.mark.parametrize("load", LOAD_CASES)
 def test_zero_deviations_give_robot_yaml_bit_exactly(load):
     cfg = _nominal_cfg({"robot": {"load": load}})
     rigid = Plant(cfg.with_overrides({"effects": {"flexibility": False}}))
@@ -120,7 +121,7 @@ def test_true_physical_params_by_the_parallel_axis_theorem():
         first += m * c
         I_o += Ic + m * (c @ c * np.eye(3) - np.outer(c, c))
     expect = [m_tot, *first, I_o[0, 0], I_o[0, 1], I_o[1, 1], I_o[0, 2], I_o[1, 2], I_o[2, 2]]
-    for load in ("no_rod", "rod", "rod_payload"):
+    for load in LOAD_CASES:
         pi = true_physical_params(cfg, load)
         assert PARAM_NAMES[10:20] == ("m2", "mx2", "my2", "mz2", "Ixx2", "Ixy2", "Iyy2", "Ixz2",
                                       "Iyz2", "Izz2")
