@@ -171,10 +171,19 @@ class Feeder:
         self.ctx.try_shutdown()
 
 
+def _plant_dict() -> dict:
+    """The plant of these tests: at home, encoders reading home; robot.yaml's inertials (the
+    controller's model) and no motor ripple, so the tracking bounds check the node's loop,
+    not the model error and ripple that identification and ILC address (docs/method.md §7)."""
+    from rrr_sim.plant import PlantConfig
+    from rrr_sim.truth import nominal_truth
+    return {"initial": {"q": HOME.tolist()}, "encoder": {"offset": HOME.tolist()},
+            "effects": {"cogging": False}, **nominal_truth(PlantConfig.load())}
+
+
 def plant_config(tmp: Path) -> Path:
     path = tmp / "plant_home.yaml"
-    path.write_text(yaml.safe_dump({"initial": {"q": HOME.tolist()},
-                                    "encoder": {"offset": HOME.tolist()}}))
+    path.write_text(yaml.safe_dump(_plant_dict()))
     return path
 
 
@@ -231,8 +240,7 @@ def offline_errors(refs: np.ndarray, n: int, feedback: int = 0) -> np.ndarray:
     from rrr_sim.plant import Plant, PlantConfig
     desc = load_description()
     reg = BaseRegressor(desc)
-    plant = Plant(PlantConfig.from_dict({"initial": {"q": HOME.tolist()},
-                                         "encoder": {"offset": HOME.tolist()}}), seed=0)
+    plant = Plant(PlantConfig.from_dict(_plant_dict()), seed=0)
     fbs = {0: PD(), 1: DiscreteSISO(load_controllers())}
     ct = ComputedTorque(reg, reg.base_params(), fbs[feedback],
                         JointKalman(1e-3, 1e-5, 10.0, delay=2), desc.tau_max)
