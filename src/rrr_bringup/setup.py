@@ -13,6 +13,7 @@ CONSOLE_SCRIPTS = [
     "rrr-trial = rrr_bringup.trial_cli:main",
     "rrr-replay = rrr_bringup.replay:main",
     "rrr-hinf-design = rrr_bringup.hinf_design:main",
+    "rrr-identify = rrr_bringup.identify:main",
 ]
 
 setup(

@@ -43,6 +43,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
@@ -92,6 +93,7 @@ class TrialSpec:
     n: int | None = None          # None: from the trajectory config (0 if unknown)
     name: str = ""                # folder name (default NN_<trajectory>_<feedback>)
     trial_id: int | None = None
+    tau_ff: "np.ndarray | None" = None   # (n, 3) [N·m] whole-trial torque feedforward (/tau_ff)
 
 
 @dataclass
@@ -173,7 +175,9 @@ class TrialRunner:
                     T.HOMING_STATE.name: self._on_homing_state,
                     T.PLANT_STATUS.name: self._on_plant_status,
                     T.TRIAL_STATUS.name: self._on_trial_status,
-                    T.CONTROLLER_STATUS.name: self._on_controller_status}
+                    T.CONTROLLER_STATUS.name: self._on_controller_status,
+                    # the runner's own feedforward, recorded so the bag holds what was applied
+                    T.TAU_FF.name: lambda data: self._record_event(T.TAU_FF.name, None, data)}
         for t in EVENTS:
             qos = QoSProfile(history=t.qos.history, depth=max(t.qos.depth, 16),
                              reliability=t.qos.reliability, durability=t.qos.durability)
@@ -186,6 +190,8 @@ class TrialRunner:
         self.pub_trial = self.node.create_publisher(T.TRIAL.type, T.TRIAL.ros_name, T.TRIAL.qos)
         self.pub_schedule = self.node.create_publisher(T.SCHEDULE.type, T.SCHEDULE.ros_name,
                                                        T.SCHEDULE.qos)
+        self.pub_tau_ff = self.node.create_publisher(T.TAU_FF.type, T.TAU_FF.ros_name,
+                                                     T.TAU_FF.qos)
         self.pub_status = self.node.create_publisher(T.TRIAL_STATUS.type,
                                                      T.TRIAL_STATUS.ros_name,
                                                      T.TRIAL_STATUS.qos)
@@ -406,6 +412,23 @@ class TrialRunner:
         raise TrialError(f"no accepted/refused /trial/status for trial {trial_id} within "
                          f"{self.accept_timeout:g} s (is trajectory_node running?)")
 
+    def _wait_feedforward(self, topic: str, trial_id: int, k0: int, n: int) -> None:
+        """Wait (accept_timeout) until /controller/status says the controller holds the
+        trial's feedforward on ``topic`` with this k0 and n (its ``feedforward`` field), so
+        the trial never starts without it (lock-step homing holds the arm meanwhile)."""
+        end = time.monotonic() + self.accept_timeout
+        key = topic.strip("/")
+        while time.monotonic() < end:
+            self._check(f"waiting for the controller to hold {topic}")
+            for _, st in reversed(list(self.controller_statuses)):
+                ff = (st.get("feedforward") or {}).get(key)
+                if isinstance(ff, dict) and ff.get("k0") == k0 and ff.get("n") == n:
+                    return
+            time.sleep(0.005)
+        raise TrialError(f"trial {trial_id}: controller_node did not report {topic} for k0 = "
+                         f"{k0}, n = {n} within {self.accept_timeout:g} s (/controller/status "
+                         f"'feedforward'); not started")
+
     def _plant_counters(self, k_lo: int, k_hi: int | None) -> dict | None:
         """Differences of the plant's counters between the last status at or before k_lo
         and the first at or after k_hi (None if there are not two such statuses)."""
@@ -472,6 +495,13 @@ class TrialRunner:
         self.results.append(res)
         fb = FEEDBACK_IDS[spec.feedback]
         n_req = int(spec.n or 0)
+        if spec.tau_ff is not None:
+            ff = np.asarray(spec.tau_ff, dtype=float)
+            if ff.ndim != 2 or ff.shape[1] != 3 or ff.shape[0] != n_req or \
+                    not np.all(np.isfinite(ff)):
+                raise TrialError(f"trial {trial_id}: tau_ff must be {n_req or 'n'} x 3 finite "
+                                 f"values (one row per trial sample), got shape {ff.shape}",
+                                 EXIT_REFUSED)
 
         bag_path = folder / "bag"
         if bag_path.exists():
@@ -514,6 +544,8 @@ class TrialRunner:
             gate.expect(k0)
         self._rec = rec  # from here every message of the window goes to the bag
         seq0 = self._seq
+        if spec.tau_ff is not None:   # before /trial: the controller selects it for the trial
+            self.pub_tau_ff.publish(feedforward_message(spec.tau_ff, k0))
         msg.data = [float(trial_id), float(k0), float(n_req), float(fb)]
         self.pub_trial.publish(msg)
         if late_note:
@@ -571,6 +603,8 @@ class TrialRunner:
                                  f"plant was at sample {self.k_now}, {k0 - self.k_now} samples before "
                                  f"k0 = {k0}; not started (the arm stays with homing). Use a "
                                  "larger --start-delay.")
+            if spec.tau_ff is not None:  # lock-step homing holds the arm meanwhile
+                self._wait_feedforward(T.TAU_FF.name, trial_id, k0, n)
             sch = Float64MultiArray()
             sch.data = [float(k0), float(OWNER_CONTROLLER)]
             self.pub_schedule.publish(sch)
@@ -787,6 +821,17 @@ class TrialRunner:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def feedforward_message(u, k0: int) -> Float64MultiArray:
+    """A whole-trial feedforward (N, 3) in the /u_ilc, /tau_ff layout (rrr_common.topics)."""
+    from std_msgs.msg import MultiArrayDimension
+    u = np.ascontiguousarray(u, dtype=np.float64)
+    m = Float64MultiArray()
+    m.layout.dim = [MultiArrayDimension(label=f"k0={int(k0)}", size=u.shape[0], stride=u.size),
+                    MultiArrayDimension(label="joint", size=3, stride=3)]
+    m.data = u.ravel().tolist()
+    return m
 
 
 def _phase_name(i: int) -> str:

@@ -1,0 +1,21 @@
+# rrr-identify: settings of an identification session (docs/identification.md, "Running a
+# session"). The graph itself (plant, controller gains id_kp/id_kd, the exciting
+# trajectory) comes from the bringup config; this file holds the learning law and the
+# session. Every key is checked (unknown keys are errors).
+session:
+  trials: 6                 # trials per load (the goal: every significant base parameter
+                            # within `tolerance` after at most 5)
+  start_delay: 500          # [samples] k0 = k_done + start_delay (the runner's rule)
+  margin: 500               # [samples] hand back to homing at k0 + n + margin
+  fault_timeout: 5.0        # [s] wall without /e progress that aborts a trial
+law:                        # batch-adaptive update (rrr_ilc.identification.BatchAdaptive)
+  gamma: 1.0                # adaptation gain factor of K_r (docs/identification.md: K_r rule)
+  beta: null                # weight of s(e) in dy = ed + beta s(e) [1/s]; null = the law's default
+  a: null                   # scale of the saturating s(e) [rad]; null = the law's default
+evaluation:                 # scoring against the plant's truth (never used by the estimates)
+  significance: 0.01        # a base parameter is significant if its torque contribution on
+                            # the exciting trajectory is >= this fraction of the joint's RMS torque
+  tolerance: 0.02           # relative error a significant parameter must reach
+  ls_stride: 5              # least squares: every ls_stride-th sample of each trial
+validation:
+  trajectory: writing       # the task the three models are compared on (PD feedback)

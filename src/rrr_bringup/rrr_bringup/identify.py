@@ -1,0 +1,329 @@
+"""rrr-identify: identify the dynamic model by repeated trials over the node graph.
+
+    rrr-identify --load rod|no_rod|rod_payload|all [--trials 6] [--out out/identify/<time>]
+                 [--resume] [--gamma 1.0] [--no-validate] [--write-packaged]
+                 [bringup options: --mode --seed --set node.param=value --config]
+
+One session per load case (docs/identification.md, "Running a session"):
+
+1. the exciting trajectory (trajectory_node ``type: exciting``) is checked against its
+   limits before anything runs (a violation: exit 2 with the reason);
+2. the graph starts with that trajectory, the plant and the controller on the load, and
+   the controller's ``torque_pd`` law (trial feedback 2);
+3. trial k: homing, then the runner publishes the trial's torque feedforward
+   tau_ff = R(q_r, qd_r, qdd_r) p_k on /tau_ff (computed here for the whole plan, p_0 = 0)
+   and runs the trial into ``<out>/<load>/trial_NNN/bag``; after it, the batch-adaptive
+   update p_{k+1} = p_k + K_r <R_r, ed + beta s(e)> from that bag alone
+   (``rrr_bringup.identify_data``: what the controller measured and estimated) is saved
+   as ``p_NNN.yaml`` and in ``manifest.json`` (``rrr_ilc.session``: a session folder can
+   be continued with ``--resume``);
+4. a trial that did not finish, or an update that would make p non-finite or exceed its
+   bound, stops the session with the reason; the last good estimate stays;
+5. cross-check: ordinary and weighted least squares on the same recorded samples;
+6. validation (unless ``--no-validate``): the writing task with PD feedback and the
+   nominal, the identified and the plant's true model (three graph runs), the identified
+   model's torque prediction against the applied torque (NRMSE per joint), tracking
+   errors side by side;
+7. the report: ``<out>/<load>/report.md`` and ``report.json`` (estimates per trial, their
+   error to the truth, the torque NRMSE, the tracking errors), ``convergence.png``,
+   ``validation_torque.png``; ``<out>/summary.md`` over the loads.
+
+Only the evaluation reads the plant's truth (``rrr_sim.truth``): the estimates never
+depend on it. ``--write-packaged`` copies each final estimate to the packaged
+``rrr_control/config/model_identified_<load>.yaml`` (what ``controller_node`` loads with
+``model_params: identified``).
+
+Exit codes: 0 every session (and validation) ran; 1 a trial aborted, an update was refused
+or the graph failed; 2 bad options, configuration or trajectory.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rrr_bringup.bringup import add_graph_arguments
+from rrr_bringup.graph import Graph
+from rrr_bringup.graph_config import GraphError
+from rrr_bringup.identify_config import IdentifyConfig, IdentifyConfigError
+from rrr_bringup.identify_data import ls_samples, read_trial
+from rrr_bringup.identify_report import (evaluation_truth, significant, trials_to_tolerance,
+                                         write_report, write_summary_all)
+from rrr_bringup.signals import exit_code_of, install_signal_handlers
+from rrr_bringup.trial import EXIT_ABORTED, EXIT_OK, EXIT_REFUSED, TrialError, TrialRunner, TrialSpec
+from rrr_bringup.trial_plan import PLAN_KEYS, trajectory_params
+from rrr_common.paths import config_path
+from rrr_common.protocol import LOAD_CASES
+
+EXIT_CONFIG = 2
+
+
+class SessionStop(RuntimeError):
+    """The session cannot go on (trial not finished, update refused); message says why."""
+
+
+def _plan_reference(params: dict):
+    """(plan, Q, QD, QDD) of the trajectory node's parameters (the exact joint reference
+    the graph will publish)."""
+    from rrr_trajectory.plan import joint_reference, make_plan
+    cfg = {k: v for k, v in params.items() if k.split(".", 1)[0] in PLAN_KEYS
+           and not (k == "startup.q_start" and not v)}
+    plan = make_plan(cfg)
+    Q, QD, QDD = joint_reference(plan)
+    return plan, Q, QD, QDD
+
+
+def _exciting_problems(params: dict) -> list[str]:
+    """Limit violations of the exciting trajectory the graph would run ([] = none)."""
+    from rrr_trajectory.exciting import check_limits, load_exciting
+    path = params.get("exciting.file") or None
+    traj = load_exciting(path)
+    return check_limits(traj)
+
+
+def _say(quiet: bool, text: str) -> None:
+    if not quiet:
+        print(text, flush=True)
+
+
+def _graph(args, out: Path, load: str, trajectory: str, extra: list[str]) -> Graph:
+    overrides = list(args.overrides) + [f"trajectory_node.type={trajectory}",
+                                        f"plant_node.load={load}",
+                                        f"controller_node.load={load}"] + extra
+    return Graph(args.config, mode=args.mode, seed=args.seed, overrides=overrides,
+                 namespace=args.namespace, log_dir=out / "logs", echo="warn",
+                 compose=args.compose)
+
+
+def run_session(args, cfg: IdentifyConfig, load: str, out: Path) -> dict:
+    """One identification session of ``load`` into ``out`` (its folder); returns the
+    report dict. Raises SessionStop / TrialError / GraphError."""
+    from rrr_ilc.identification import BatchAdaptive, IdentificationError, least_squares
+    from rrr_ilc.session import Session
+    from rrr_kinematics.regressor import BaseRegressor
+
+    quiet = args.quiet
+    graph = _graph(args, out, load, "exciting", [])
+    tparams = trajectory_params(graph)
+    problems = _exciting_problems(tparams)
+    if problems:
+        raise TrialError("the exciting trajectory violates its limits: " + "; ".join(problems[:5])
+                         + (f" (and {len(problems) - 5} more)" if len(problems) > 5 else ""),
+                         EXIT_REFUSED)
+    plan, Q, QD, QDD = _plan_reference(tparams)
+    cparams = trajectory_params(graph, node="controller_node")
+    kp = np.asarray(cparams.get("id_kp"), dtype=float)
+    kd = np.asarray(cparams.get("id_kd"), dtype=float)
+    delay = int(cparams.get("delay_samples", 2))
+    reg = BaseRegressor(load=load)
+    law = BatchAdaptive(reg, beta=cfg.beta, a=cfg.a, gain=cfg.gamma, Kp=kp, Kd=kd,
+                        Q=Q, QD=QD, QDD=QDD, Ts=cfg.Ts)
+    cond = law.condition
+    if not cond.ok:
+        raise TrialError(f"batch-adaptive gains violate the convergence condition: {cond.text}",
+                         EXIT_REFUSED)
+    session = Session(out, config={"load": load, **cfg.session_fields(), "id_kp": kp.tolist(),
+                                   "id_kd": kd.tolist(), "seed": graph.seed,
+                                   "mode": graph.mode, "n": int(Q.shape[0]),
+                                   "exciting_file": tparams.get("exciting.file") or "packaged"},
+                      resume=args.resume)
+    p, first = session.resume()
+    if p is None:
+        p = law.initial()
+    truth = evaluation_truth(reg, graph, load)   # evaluation only: printed, never used
+    sig = significant(reg, truth, Q, QD, QDD, cfg.significance)
+    _say(quiet, f"[identify] {load}: {reg.m} base parameters ({int(sig.sum())} significant), "
+                f"trial of {Q.shape[0]} samples, K_r from gamma {cfg.gamma}, beta {cfg.beta}; "
+                f"{cond.text}; session {out}")
+    estimates = session.estimates()          # [(n, p)] of the trials done before (resume)
+    runner = None
+    stop_reason = ""
+    try:
+        runner = TrialRunner(graph, start_delay=cfg.start_delay, margin=cfg.margin,
+                             fault_timeout=cfg.fault_timeout, progress=not quiet)
+        with runner:
+            graph.start(wait=False)
+            for k in range(first, cfg.trials + 1):
+                tau_ff = law.feedforward(p, Q, QD, QDD)
+                spec = TrialSpec("exciting", "torque_pd", n=int(Q.shape[0]),
+                                 name=session.trial_dir(k).name, trial_id=k, tau_ff=tau_ff)
+                res = runner.run_trial(spec, out, analyse=True)
+                if not res.ok:
+                    session.record_trial(k, status=res.status, reason=res.reason)
+                    stop_reason = f"trial {k} {res.status}: {res.reason}"
+                    break
+                try:
+                    data = read_trial(res.bag)
+                    p_next = law.update(p, data)
+                except IdentificationError as ex:
+                    session.record_trial(k, status="refused", reason=str(ex))
+                    stop_reason = f"trial {k}: update refused, keeping the estimate of trial " \
+                                  f"{k - 1}: {ex}"
+                    break
+                err = (p_next - truth) / np.where(np.abs(truth) > 0, np.abs(truth), 1.0)
+                session.save_estimate(k, p_next, reg, note=f"after trial {k} of {load}",
+                                      figures={"rms_e": np.sqrt(np.mean(data.e**2, axis=0)).tolist(),
+                                               "max_rel_err_significant":
+                                                   float(np.max(np.abs(err[sig])))})
+                estimates.append((k, p_next))
+                _say(quiet, f"[identify] {load} trial {k}: |dp| {np.linalg.norm(p_next - p):.4g}, "
+                            f"RMS e {np.sqrt(np.mean(data.e**2)) * 1e3:.3f} mrad, evaluation: "
+                            f"worst significant parameter {np.max(np.abs(err[sig])) * 100:.2f} % "
+                            f"off the truth")
+                p = p_next
+    finally:
+        graph.stop()
+    if not estimates:
+        raise SessionStop(stop_reason or "no trial finished")
+    # cross-check on the same recorded samples (every finished trial of the session)
+    ls = _least_squares(session, reg, delay, cfg)
+    report = {"load": load, "names": list(reg.names), "truth": truth.tolist(),
+              "significant": sig.tolist(), "trials": [n for n, _ in estimates],
+              "estimates": [q.tolist() for _, q in estimates], "stop_reason": stop_reason,
+              "condition": cond.text, "least_squares": ls,
+              "trials_to_tolerance": trials_to_tolerance(estimates, truth, sig, cfg.tolerance),
+              "tolerance": cfg.tolerance, "session": str(out)}
+    final = session.final_file()
+    report["model_file"] = str(final)
+    if args.validate:
+        report["validation"] = validate(args, cfg, load, out, final, reg, delay)
+    write_report(out, report, reg)
+    return report
+
+
+def _least_squares(session, reg, delay: int, cfg) -> dict:
+    from rrr_ilc.identification import least_squares
+    Qs, QDs, QDDs, TAUs = [], [], [], []
+    for bag in session.bags():
+        d = read_trial(bag)
+        q, qd, qdd, tau = ls_samples(d, delay)
+        step = max(1, cfg.ls_stride)
+        Qs.append(q[::step]); QDs.append(qd[::step]); QDDs.append(qdd[::step]); TAUs.append(tau[::step])
+    Q, QD, QDD, TAU = (np.vstack(x) for x in (Qs, QDs, QDDs, TAUs))
+    out = {"samples": int(Q.shape[0])}
+    for name, w in (("ols", None), ("wls", "auto")):
+        p, cov = least_squares(reg, Q, QD, QDD, TAU, weights=w)
+        out[name] = {"p": p.tolist(), "std": np.sqrt(np.clip(np.diag(cov), 0, None)).tolist()}
+    return out
+
+
+def validate(args, cfg, load: str, out: Path, model_file: Path, reg, delay: int) -> dict:
+    """The writing task with PD and the nominal, identified and true model; the
+    identified model's torque prediction on its own trial."""
+    from rrr_bringup.analysis import load_bag
+    from rrr_control.computed_torque import load_model_params
+    from rrr_ilc.identification import torque_nrmse
+    res_all = {}
+    for label, model in (("nominal", "nominal"), ("identified", str(model_file)),
+                         ("plant_truth", "plant_truth")):
+        vout = out / "validation"
+        graph = _graph(args, vout, load, cfg.validation_trajectory,
+                       [f"controller_node.model_params={model}"])
+        try:
+            runner = TrialRunner(graph, start_delay=cfg.start_delay, margin=cfg.margin,
+                                 fault_timeout=cfg.fault_timeout, progress=not args.quiet)
+            with runner:
+                graph.start(wait=False)
+                res = runner.run_trial(TrialSpec(cfg.validation_trajectory, "pd",
+                                                 name=f"{label}_{cfg.validation_trajectory}_pd"),
+                                       vout, analyse=True)
+        finally:
+            graph.stop()
+        if not res.ok:
+            raise SessionStop(f"validation trial with the {label} model {res.status}: {res.reason}")
+        s = res.summary
+        res_all[label] = {"bag": str(res.bag), "joint_error": s.get("joint_error"),
+                          "tip_error": s.get("tip_error"), "tip_error_true": s.get("tip_error_true")}
+        if label == "identified":
+            d = read_trial(res.bag)
+            q, qd, qdd, tau = ls_samples(d, delay)
+            p_hat = load_model_params(reg, model_file, load=load)
+            pred = np.einsum("nim,m->ni", reg.R_stack(q, qd, qdd), p_hat)
+            res_all["torque"] = {"nrmse": torque_nrmse(pred, tau).tolist(),
+                                 "t": (np.arange(q.shape[0]) * cfg.Ts).tolist()[::10],
+                                 "pred": pred[::10].tolist(), "applied": tau[::10].tolist()}
+        _ = load_bag  # (the summaries above come from the runner's analysis of the bag)
+    return res_all
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="rrr-identify", description=__doc__.splitlines()[0])
+    ap.add_argument("--load", default="rod", choices=(*LOAD_CASES, "all"),
+                    help="load case (all: one session per load)")
+    ap.add_argument("--trials", type=int, default=None, help="trials per session")
+    ap.add_argument("--gamma", type=float, default=None, help="adaptation gain factor")
+    ap.add_argument("--out", default=None, help="output folder (default out/identify/<time>)")
+    ap.add_argument("--resume", action="store_true",
+                    help="continue the session(s) in --out (same configuration)")
+    ap.add_argument("--no-validate", dest="validate", action="store_false",
+                    help="skip the writing-task validation")
+    ap.add_argument("--write-packaged", action="store_true",
+                    help="copy each final estimate to rrr_control's packaged "
+                         "model_identified_<load>.yaml")
+    ap.add_argument("--identify-config", default=None,
+                    help="session/law settings YAML (default rrr_bringup's config/identify.yaml)")
+    ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_graph_arguments(ap)
+    args = ap.parse_args(argv)
+    try:
+        cfg = IdentifyConfig.load(args.identify_config)
+        cfg = cfg.with_options(trials=args.trials, gamma=args.gamma)
+    except IdentifyConfigError as ex:
+        print(f"rrr-identify: {ex}", file=sys.stderr)
+        return EXIT_CONFIG
+    if args.resume and not args.out:
+        ap.error("--resume needs --out (the session folder to continue)")
+    out = Path(args.out or Path("out") / "identify" / time.strftime("%Y%m%d-%H%M%S"))
+    loads = list(LOAD_CASES) if args.load == "all" else [args.load]
+    install_signal_handlers()
+    reports = []
+    code = EXIT_OK
+    try:
+        for load in loads:
+            rep = run_session(args, cfg, load, out / load)
+            reports.append(rep)
+            if rep.get("stop_reason"):
+                print(f"rrr-identify: {load}: {rep['stop_reason']}", file=sys.stderr)
+                code = EXIT_ABORTED
+            if args.write_packaged:
+                dst = config_path("rrr_control", f"model_identified_{load}.yaml", must_exist=False)
+                _write_packaged(Path(rep["model_file"]), dst, load, rep)
+                _say(args.quiet, f"[identify] {load}: wrote {dst}")
+    except (TrialError, GraphError) as ex:
+        print(f"rrr-identify: {ex}", file=sys.stderr)
+        rc = getattr(ex, "code", None) or getattr(ex, "returncode", None)
+        return EXIT_REFUSED if rc == 2 else EXIT_ABORTED
+    except SessionStop as ex:
+        print(f"rrr-identify: {ex}", file=sys.stderr)
+        return EXIT_ABORTED
+    except KeyboardInterrupt as ex:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        print(f"rrr-identify: interrupted ({ex or 'SIGINT'}); the session folders in {out}/ "
+              "hold every finished trial and estimate (continue with --resume)", file=sys.stderr)
+        return exit_code_of(ex)
+    finally:
+        if reports:
+            write_summary_all(out, reports)
+    print(f"[identify] report: {out}/summary.md")
+    return code
+
+
+def _write_packaged(src: Path, dst: Path, load: str, rep: dict) -> None:
+    import yaml
+    doc = yaml.safe_load(src.read_text())
+    doc["load"] = load
+    doc["source"] = "identified"
+    doc["note"] = (f"identified by rrr-identify --load {load} (session {rep['session']}, "
+                   f"trials {rep['trials'][-1]}); re-derive: rrr-identify --load all "
+                   "--write-packaged")
+    dst.write_text(yaml.safe_dump(doc, sort_keys=False, allow_unicode=True))
+    json.dumps(rep.get("trials"))  # (validated serialisable: the report has it)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
