@@ -191,7 +191,10 @@ def test_foreign_joint_states_are_rejected_and_change_nothing(request, ns, tmp_p
     assert st["rejected_total"] == sum(twice.values())
     # homing: the same for both of its inputs (final status, logged at exit)
     hs = _final_status(log_dir, "homing_node")
-    assert plant["k"] <= hs["k"] < k_far, (hs["k"], plant["k"], k_far)
+    # homing owns the arm after the trial: in lock-step the plant publishes sample k + 1 only
+    # after homing answered k, so at shutdown at most the latest published sample is still in
+    # flight (homing stopped before it came: seen once with load 12 on 2 cores)
+    assert plant["k"] - 1 <= hs["k"] < k_far, (hs["k"], plant["k"], k_far)
     assert hs["rejected"]["joint_states"] == twice, hs["rejected"]
     assert hs["rejected"]["homing_sensors"] == {r: 2 * c for r, c in EXPECTED_HS.items()}
     assert hs["gates"]["joint_states"]["resyncs"] == 0
