@@ -52,8 +52,8 @@ from rrr_bringup.graph import Graph
 from rrr_bringup.graph_config import GraphError
 from rrr_bringup.identify_config import IdentifyConfig, IdentifyConfigError
 from rrr_bringup.identify_data import ls_samples, read_trial
-from rrr_bringup.identify_report import (evaluation_truth, significant, trials_to_tolerance,
-                                         write_report, write_summary_all)
+from rrr_bringup.identify_report import (evaluation_truth, relative_error, significant,
+                                         trials_to_tolerance, write_report, write_summary_all)
 from rrr_bringup.signals import exit_code_of, install_signal_handlers
 from rrr_bringup.trial import EXIT_ABORTED, EXIT_OK, EXIT_REFUSED, TrialError, TrialRunner, TrialSpec
 from rrr_bringup.trial_plan import PLAN_KEYS, trajectory_params
@@ -100,14 +100,36 @@ def _graph(args, out: Path, load: str, trajectory: str, extra: list[str]) -> Gra
                  compose=args.compose)
 
 
+def law_and_gains(graph: Graph, load: str, cfg: IdentifyConfig, Q, QD, QDD):
+    """The batch-adaptive law of a session on this graph: the controller's torque_pd gains
+    (the same rule as controller_node: rrr_control.torque_pd.resolve_gains), its delay,
+    beta, a and gamma of identify.yaml, the reference (Q, QD, QDD)."""
+    from rrr_control.torque_pd import ID_BANDWIDTH, ID_DAMPING, resolve_gains
+    from rrr_ilc.identification import BatchAdaptive
+    from rrr_kinematics.dynamics import Dynamics
+    from rrr_kinematics.regressor import BaseRegressor
+    cp = trajectory_params(graph, node="controller_node")
+    dyn = Dynamics(load=load)      # the nominal model: what a user designs the gains from
+    kp, kd = resolve_gains(cp.get("id_kp") or [], cp.get("id_kd") or [], dyn,
+                           float(cp.get("id_bandwidth", ID_BANDWIDTH)),
+                           float(cp.get("id_damping", ID_DAMPING)))
+    delay = int(cp.get("delay_samples", 2))
+    reg = BaseRegressor(load=load)
+    law = BatchAdaptive(reg, beta=cfg.beta, a=cfg.a, gain=cfg.gamma, Kp=kp, Kd=kd,
+                        reference=(Q, QD, QDD), Ts=cfg.Ts, dynamics=dyn, delay=delay)
+    return reg, law, kp, kd, delay
+
+
 def run_session(args, cfg: IdentifyConfig, load: str, out: Path) -> dict:
     """One identification session of ``load`` into ``out`` (its folder); returns the
     report dict. Raises SessionStop / TrialError / GraphError."""
-    from rrr_ilc.identification import BatchAdaptive, IdentificationError, least_squares
-    from rrr_ilc.session import Session
-    from rrr_kinematics.regressor import BaseRegressor
+    from rrr_ilc.identification import IdentificationError
+    from rrr_ilc.session import Session, SessionError
 
     quiet = args.quiet
+    if (out / "manifest.json").exists() and not args.resume:
+        raise TrialError(f"{out} holds a session already: --resume continues it, or choose "
+                         "another --out", EXIT_REFUSED)
     graph = _graph(args, out, load, "exciting", [])
     tparams = trajectory_params(graph)
     problems = _exciting_problems(tparams)
@@ -116,100 +138,113 @@ def run_session(args, cfg: IdentifyConfig, load: str, out: Path) -> dict:
                          + (f" (and {len(problems) - 5} more)" if len(problems) > 5 else ""),
                          EXIT_REFUSED)
     plan, Q, QD, QDD = _plan_reference(tparams)
-    cparams = trajectory_params(graph, node="controller_node")
-    kp = np.asarray(cparams.get("id_kp"), dtype=float)
-    kd = np.asarray(cparams.get("id_kd"), dtype=float)
-    delay = int(cparams.get("delay_samples", 2))
-    reg = BaseRegressor(load=load)
-    law = BatchAdaptive(reg, beta=cfg.beta, a=cfg.a, gain=cfg.gamma, Kp=kp, Kd=kd,
-                        Q=Q, QD=QD, QDD=QDD, Ts=cfg.Ts)
-    cond = law.condition
-    if not cond.ok:
-        raise TrialError(f"batch-adaptive gains violate the convergence condition: {cond.text}",
-                         EXIT_REFUSED)
-    session = Session(out, config={"load": load, **cfg.session_fields(), "id_kp": kp.tolist(),
-                                   "id_kd": kd.tolist(), "seed": graph.seed,
-                                   "mode": graph.mode, "n": int(Q.shape[0]),
-                                   "exciting_file": tparams.get("exciting.file") or "packaged"},
-                      resume=args.resume)
-    p, first = session.resume()
+    try:
+        reg, law, kp, kd, delay = law_and_gains(graph, load, cfg, Q, QD, QDD)
+    except IdentificationError as ex:
+        raise TrialError(f"identification law: {ex}", EXIT_REFUSED) from None
+    rep = law.report
+    if rep is None or not rep.ok:
+        raise TrialError("batch-adaptive gains violate the convergence condition: "
+                         + (rep.text if rep else "no report"), EXIT_REFUSED)
+    try:
+        session = Session(out, config={
+            "load": load, **cfg.session_fields(), "id_kp": kp.tolist(), "id_kd": kd.tolist(),
+            "delay_samples": delay, "seed": graph.seed, "mode": graph.mode, "n": int(Q.shape[0]),
+            "exciting_file": tparams.get("exciting.file") or "packaged",
+            "exciting_periods": tparams.get("exciting.periods")})
+        p, first = session.resume(reg)
+    except SessionError as ex:
+        raise TrialError(str(ex), EXIT_REFUSED) from None
     if p is None:
         p = law.initial()
     truth = evaluation_truth(reg, graph, load)   # evaluation only: printed, never used
     sig = significant(reg, truth, Q, QD, QDD, cfg.significance)
     _say(quiet, f"[identify] {load}: {reg.m} base parameters ({int(sig.sum())} significant), "
-                f"trial of {Q.shape[0]} samples, K_r from gamma {cfg.gamma}, beta {cfg.beta}; "
-                f"{cond.text}; session {out}")
-    estimates = session.estimates()          # [(n, p)] of the trials done before (resume)
-    runner = None
+                f"trial of {Q.shape[0]} samples, id_kp {np.round(kp, 2).tolist()}, id_kd "
+                f"{np.round(kd, 3).tolist()}, beta {law.beta:g}, a {law.a:g}; {rep.text}; "
+                f"session {out}" + (f" (resumed at trial {first})" if first > 1 else ""))
     stop_reason = ""
-    try:
-        runner = TrialRunner(graph, start_delay=cfg.start_delay, margin=cfg.margin,
-                             fault_timeout=cfg.fault_timeout, progress=not quiet)
-        with runner:
-            graph.start(wait=False)
-            for k in range(first, cfg.trials + 1):
-                tau_ff = law.feedforward(p, Q, QD, QDD)
-                spec = TrialSpec("exciting", "torque_pd", n=int(Q.shape[0]),
-                                 name=session.trial_dir(k).name, trial_id=k, tau_ff=tau_ff)
-                res = runner.run_trial(spec, out, analyse=True)
-                if not res.ok:
-                    session.record_trial(k, status=res.status, reason=res.reason)
-                    stop_reason = f"trial {k} {res.status}: {res.reason}"
-                    break
-                try:
-                    data = read_trial(res.bag)
-                    p_next = law.update(p, data)
-                except IdentificationError as ex:
-                    session.record_trial(k, status="refused", reason=str(ex))
-                    stop_reason = f"trial {k}: update refused, keeping the estimate of trial " \
-                                  f"{k - 1}: {ex}"
-                    break
-                err = (p_next - truth) / np.where(np.abs(truth) > 0, np.abs(truth), 1.0)
-                session.save_estimate(k, p_next, reg, note=f"after trial {k} of {load}",
-                                      figures={"rms_e": np.sqrt(np.mean(data.e**2, axis=0)).tolist(),
-                                               "max_rel_err_significant":
-                                                   float(np.max(np.abs(err[sig])))})
-                estimates.append((k, p_next))
-                _say(quiet, f"[identify] {load} trial {k}: |dp| {np.linalg.norm(p_next - p):.4g}, "
-                            f"RMS e {np.sqrt(np.mean(data.e**2)) * 1e3:.3f} mrad, evaluation: "
-                            f"worst significant parameter {np.max(np.abs(err[sig])) * 100:.2f} % "
-                            f"off the truth")
-                p = p_next
-    finally:
-        graph.stop()
+    if first <= cfg.trials:
+        runner = None
+        try:
+            runner = TrialRunner(graph, start_delay=cfg.start_delay, margin=cfg.margin,
+                                 fault_timeout=cfg.fault_timeout, progress=not quiet)
+            with runner:
+                graph.start(wait=False)
+                for k in range(first, cfg.trials + 1):
+                    tau_ff = law.feedforward(p, Q, QD, QDD)
+                    folder = session.trial_dir(k)
+                    spec = TrialSpec("exciting", "torque_pd", n=int(Q.shape[0]),
+                                     name=folder.name, trial_id=k, tau_ff=tau_ff)
+                    res = runner.run_trial(spec, out, analyse=True)
+                    if not res.ok:
+                        session.set_status(k, "failed", f"trial {res.status}: {res.reason}")
+                        stop_reason = f"trial {k} {res.status}: {res.reason}"
+                        break
+                    try:
+                        data = read_trial(res.bag)
+                        p_next = law.update(p, data, trial=k)
+                    except IdentificationError as ex:
+                        session.set_status(k, "failed", f"update refused: {ex}")
+                        stop_reason = (f"trial {k}: update refused, the estimate after trial "
+                                       f"{k - 1} is kept: {ex}")
+                        break
+                    session.save_estimate(k, p_next, reg, note=f"after trial {k} of {load}")
+                    err = relative_error(p_next, truth)
+                    _say(quiet, f"[identify] {load} trial {k}/{cfg.trials}: RMS e "
+                                f"{np.round(np.sqrt(np.mean(data.e**2, axis=0)) * 1e3, 3).tolist()} "
+                                f"mrad, |dp| {np.linalg.norm(p_next - p):.4g}; evaluation: worst "
+                                f"significant parameter {np.max(np.abs(err[sig])) * 100:.2f} % "
+                                f"off the truth")
+                    p = p_next
+        finally:
+            graph.stop()
+    estimates = session_estimates(session, reg)
     if not estimates:
         raise SessionStop(stop_reason or "no trial finished")
-    # cross-check on the same recorded samples (every finished trial of the session)
     ls = _least_squares(session, reg, delay, cfg)
     report = {"load": load, "names": list(reg.names), "truth": truth.tolist(),
               "significant": sig.tolist(), "trials": [n for n, _ in estimates],
               "estimates": [q.tolist() for _, q in estimates], "stop_reason": stop_reason,
-              "condition": cond.text, "least_squares": ls,
+              "condition": rep.text, "least_squares": ls, "id_kp": kp.tolist(),
+              "id_kd": kd.tolist(), "beta": law.beta, "a": law.a,
+              "L_r_cond": law.L_r_cond,
               "trials_to_tolerance": trials_to_tolerance(estimates, truth, sig, cfg.tolerance),
-              "tolerance": cfg.tolerance, "session": str(out)}
-    final = session.final_file()
-    report["model_file"] = str(final)
+              "tolerance": cfg.tolerance, "significance": cfg.significance,
+              "session": str(out), "validation_trajectory": cfg.validation_trajectory,
+              "model_file": str(out / f"p_{estimates[-1][0]:03d}.yaml")}
     if args.validate:
-        report["validation"] = validate(args, cfg, load, out, final, reg, delay)
+        report["validation"] = validate(args, cfg, load, out, Path(report["model_file"]), reg,
+                                        delay)
     write_report(out, report, reg)
     return report
+
+
+def session_estimates(session, reg) -> list[tuple[int, np.ndarray]]:
+    """[(trial n, p after it)] of the session's ``ok`` trials, in order."""
+    return [(int(t["n"]), np.array([t["p"][k] for k in reg.names], dtype=float))
+            for t in session.trials if t["status"] == "ok" and t.get("p") and t["n"] >= 1]
 
 
 def _least_squares(session, reg, delay: int, cfg) -> dict:
     from rrr_ilc.identification import least_squares
     Qs, QDs, QDDs, TAUs = [], [], [], []
-    for bag in session.bags():
-        d = read_trial(bag)
+    for _, folder in _ok_trials(session):
+        d = read_trial(folder / "bag")
         q, qd, qdd, tau = ls_samples(d, delay)
         step = max(1, cfg.ls_stride)
         Qs.append(q[::step]); QDs.append(qd[::step]); QDDs.append(qdd[::step]); TAUs.append(tau[::step])
     Q, QD, QDD, TAU = (np.vstack(x) for x in (Qs, QDs, QDDs, TAUs))
     out = {"samples": int(Q.shape[0])}
-    for name, w in (("ols", None), ("wls", "auto")):
-        p, cov = least_squares(reg, Q, QD, QDD, TAU, weights=w)
+    for name, w in (("ols", False), ("wls", True)):
+        p, cov = least_squares(reg, Q, QD, QDD, TAU, weights="wls" if w else None)
         out[name] = {"p": p.tolist(), "std": np.sqrt(np.clip(np.diag(cov), 0, None)).tolist()}
     return out
+
+
+def _ok_trials(session):
+    return [(t["n"], session.folder / t["folder"]) for t in session.trials
+            if t["status"] == "ok" and t.get("folder")]
 
 
 def validate(args, cfg, load: str, out: Path, model_file: Path, reg, delay: int) -> dict:

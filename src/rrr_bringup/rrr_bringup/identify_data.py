@@ -16,7 +16,7 @@ a partial trial would be a different law.
 
 The least-squares cross-check (:func:`ls_samples`) uses the same recorded samples: q from
 q_r − e, its speed and acceleration by zero-phase filtering and central differences
-(``rrr_ilc.identification.differentiate``), and the torque that acted at each sample: the
+(``rrr_ilc.identification.estimate_states``), and the torque that acted at each sample: the
 command ``delay_samples`` earlier (the loop's transport delay, a known property of the
 controller's configuration, ``controller_node.delay_samples``).
 """
@@ -28,7 +28,7 @@ import numpy as np
 
 from rrr_bringup.analysis import load_bag
 from rrr_common.protocol import Ts
-from rrr_ilc.identification import IdentificationError, TrialData, differentiate
+from rrr_ilc.identification import IdentificationError, TrialData, estimate_states
 
 NEEDED = ("/q_r", "/e", "/controller/state", "/tau")
 
@@ -57,12 +57,12 @@ def read_trial(bag: str | Path) -> TrialData:
 def ls_samples(data: TrialData, delay_samples: int, cutoff_hz: float | None = None,
                skip: int = 200):
     """(Q, QD, QDD, TAU) for least squares from one trial: q = q_r − e (encoder), its
-    derivatives by ``differentiate`` (zero-phase), TAU[i] = the command that acted at
+    derivatives by ``estimate_states`` (zero-phase), TAU[i] = the command that acted at
     sample i (``tau`` of sample i − delay_samples). ``skip`` samples at both ends are
     left out (filter transients)."""
     q = data.q_r - data.e
     kw = {} if cutoff_hz is None else {"cutoff_hz": cutoff_hz}
-    q_f, qd, qdd = differentiate(q, data.Ts, **kw)
+    q_f, qd, qdd = estimate_states(q, data.Ts, **kw)
     d = int(delay_samples)
     n = q.shape[0]
     lo, hi = max(skip, d), n - skip

@@ -86,7 +86,8 @@ from rrr_control.controller_core import (ANSWER, REFERENCE_TIMEOUT, REPEAT, Cont
                                          ControllerError, make_trial, parse_feedforward)
 from rrr_control.estimator import JointKalman
 from rrr_control.feedback import PD, DiscreteSISO
-from rrr_control.torque_pd import ID_BANDWIDTH, ID_DAMPING, TorquePD, design_gains
+from rrr_kinematics.dynamics import Dynamics
+from rrr_control.torque_pd import ID_BANDWIDTH, ID_DAMPING, TorquePD, resolve_gains
 
 NAME = "controller_node"
 
@@ -205,11 +206,8 @@ class ControllerNode(Node):
             raise ParameterError("tau_max", problem)
         est = JointKalman(Ts, p.encoder_resolution, p.accel_std, delay=p.delay_samples)
         feedbacks = {FEEDBACK_PD: PD(p.pd_kp, p.pd_kd), FEEDBACK_HINF: _load_hinf(p.hinf_config)}
-        if not (p.id_kp and p.id_kd):
-            from rrr_kinematics.dynamics import Dynamics
-            kp, kd = design_gains(Dynamics(desc), p.id_bandwidth, p.id_damping)
-        self.id_kp = np.array(p.id_kp) if p.id_kp else kp
-        self.id_kd = np.array(p.id_kd) if p.id_kd else kd
+        self.id_kp, self.id_kd = resolve_gains(p.id_kp, p.id_kd, Dynamics(desc), p.id_bandwidth,
+                                               p.id_damping)
         self.torque_pd = TorquePD(self.id_kp, self.id_kd, est, tau_max)  # shares the estimator
         law = FEEDBACK_IDS[p.feedback]
         self.ct = ComputedTorque(reg, params, feedbacks[law if law in feedbacks else FEEDBACK_PD],
@@ -486,6 +484,8 @@ class ControllerNode(Node):
             self.core.set_u_ilc(parse_feedforward(msg.data, dims, "u_ilc"))
         except ControllerError as ex:
             self._reject(self.n_u_ilc, ex, "; u_ilc unchanged")
+        else:  # at once: a trial runner waits for this before it hands the arm over
+            self._publish_status("feedforward")
         if self.core.events:
             self._drain()
 
@@ -495,13 +495,15 @@ class ControllerNode(Node):
             self.core.set_tau_ff(parse_feedforward(msg.data, dims, "tau_ff"))
         except ControllerError as ex:
             self._reject(self.n_tau_ff, ex, "; tau_ff unchanged")
+        else:  # at once: a trial runner waits for this before it hands the arm over
+            self._publish_status("feedforward")
         if self.core.events:
             self._drain()
 
     # --- status -------------------------------------------------------------------------
     def status(self, cause: str = "period") -> dict:
         """The /controller/status JSON; ``cause``: why it is published (period | fault |
-        exit)."""
+        feedforward (a valid /u_ilc or /tau_ff was taken) | exit)."""
         core = self.core
         n = min(self.n_timed, TIMING_RING)
         timing = {}
@@ -521,6 +523,8 @@ class ControllerNode(Node):
             "feedback": int(core.seg_feedback), "held": core.held,
             "offset_valid": core.offset_valid, "pending": int(core.pending_k),
             "q_r_max": int(core.refs.k_max),
+            "feedforward": {name: None if f is None else {"k0": int(f.k0), "n": int(f.n)}
+                            for name, f in (("u_ilc", core.u_ilc), ("tau_ff", core.tau_ff))},
             **core.n, "fault": None if core.fault is None else dict(core.fault),
             "rejected": {t: dict(c) for t, c in self.rejected.items()},
             "rejected_total": sum(sum(c.values()) for c in self.rejected.values()),

@@ -111,3 +111,14 @@ def design_gains(dynamics, bandwidth_hz: float = ID_BANDWIDTH, damping: float = 
     J = effective_inertia(dynamics)
     w = 2.0 * np.pi * bandwidth_hz
     return J * w * w, 2.0 * damping * J * w
+
+
+def resolve_gains(id_kp, id_kd, dynamics, bandwidth_hz: float = ID_BANDWIDTH,
+                  damping: float = ID_DAMPING):
+    """The torque_pd gains controller_node runs with: ``id_kp`` / ``id_kd`` as given (3
+    values each), or, if either is empty, :func:`design_gains` of ``dynamics`` (the load's
+    nominal model). One rule for the node and for rrr-identify, which must know the gains
+    the trials ran with."""
+    if len(id_kp) and len(id_kd):
+        return np.asarray(id_kp, dtype=float), np.asarray(id_kd, dtype=float)
+    return design_gains(dynamics, bandwidth_hz, damping)

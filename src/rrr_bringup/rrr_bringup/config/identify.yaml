@@ -10,7 +10,7 @@ session:
   fault_timeout: 5.0        # [s] wall without /e progress that aborts a trial
 law:                        # batch-adaptive update (rrr_ilc.identification.BatchAdaptive)
   gamma: 1.0                # adaptation gain factor of K_r (docs/identification.md: K_r rule)
-  beta: null                # weight of s(e) in dy = ed + beta s(e) [1/s]; null = the law's default
+  beta: 3.0                 # weight of s(e) in dy = ed + beta s(e) [1/s]; the condition needs beta D < Kd
   a: null                   # scale of the saturating s(e) [rad]; null = the law's default
 evaluation:                 # scoring against the plant's truth (never used by the estimates)
   significance: 0.01        # a base parameter is significant if its torque contribution on
