@@ -1,6 +1,6 @@
 """rrr-identify: identify the dynamic model by repeated trials over the node graph.
 
-    rrr-identify --load rod|no_rod|rod_payload|all [--trials 6] [--out out/identify/<time>]
+    rrr-identify [--load rod|no_rod|rod_payload | --all-loads] [--trials 6] [--out out/identify/<time>]
                  [--resume] [--gamma 1.0] [--no-validate] [--write-packaged]
                  [bringup options: --mode --seed --set node.param=value --config]
 
@@ -116,7 +116,8 @@ def law_and_gains(graph: Graph, load: str, cfg: IdentifyConfig, Q, QD, QDD):
     delay = int(cp.get("delay_samples", 2))
     reg = BaseRegressor(load=load)
     law = BatchAdaptive(reg, beta=cfg.beta, a=cfg.a, gain=cfg.gamma, Kp=kp, Kd=kd,
-                        reference=(Q, QD, QDD), Ts=cfg.Ts, dynamics=dyn, delay=delay)
+                        reference=(Q, QD, QDD), Ts=cfg.Ts, dynamics=dyn, delay=delay,
+                        gain_rule=cfg.gain_rule)
     return reg, law, kp, kd, delay
 
 
@@ -288,8 +289,8 @@ def validate(args, cfg, load: str, out: Path, model_file: Path, reg, delay: int)
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="rrr-identify", description=__doc__.splitlines()[0])
-    ap.add_argument("--load", default="rod", choices=(*LOAD_CASES, "all"),
-                    help="load case (all: one session per load)")
+    ap.add_argument("--all-loads", action="store_true",
+                    help="one session per load case (no_rod, rod, rod_payload) instead of --load")
     ap.add_argument("--trials", type=int, default=None, help="trials per session")
     ap.add_argument("--gamma", type=float, default=None, help="adaptation gain factor")
     ap.add_argument("--out", default=None, help="output folder (default out/identify/<time>)")
@@ -305,6 +306,11 @@ def main(argv=None) -> int:
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     add_graph_arguments(ap)
     args = ap.parse_args(argv)
+    if args.model is not None:
+        ap.error("--model: a session runs torque_pd trials (no model); the validation runs the "
+                 "nominal, identified and true models itself")
+    if args.all_loads and args.load:
+        ap.error("--all-loads and --load exclude each other")
     try:
         cfg = IdentifyConfig.load(args.identify_config)
         cfg = cfg.with_options(trials=args.trials, gamma=args.gamma)
@@ -314,7 +320,7 @@ def main(argv=None) -> int:
     if args.resume and not args.out:
         ap.error("--resume needs --out (the session folder to continue)")
     out = Path(args.out or Path("out") / "identify" / time.strftime("%Y%m%d-%H%M%S"))
-    loads = list(LOAD_CASES) if args.load == "all" else [args.load]
+    loads = list(LOAD_CASES) if args.all_loads else [args.load or "rod"]
     install_signal_handlers()
     reports = []
     code = EXIT_OK
@@ -354,7 +360,7 @@ def _write_packaged(src: Path, dst: Path, load: str, rep: dict) -> None:
     doc["load"] = load
     doc["source"] = "identified"
     doc["note"] = (f"identified by rrr-identify --load {load} (session {rep['session']}, "
-                   f"trials {rep['trials'][-1]}); re-derive: rrr-identify --load all "
+                   f"trials {rep['trials'][-1]}); re-derive: rrr-identify --all-loads "
                    "--write-packaged")
     dst.write_text(yaml.safe_dump(doc, sort_keys=False, allow_unicode=True))
     json.dumps(rep.get("trials"))  # (validated serialisable: the report has it)

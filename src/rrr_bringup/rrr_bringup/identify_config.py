@@ -19,9 +19,10 @@ _SCHEMA = {  # section.key: (field, kind, lower bound (exclusive for floats), nu
     "session.start_delay": ("start_delay", int, 0, False),
     "session.margin": ("margin", int, 0, False),
     "session.fault_timeout": ("fault_timeout", float, 0.0, False),
+    "law.gain_rule": ("gain_rule", str, None, False),
     "law.gamma": ("gamma", float, 0.0, False),
-    "law.beta": ("beta", float, 0.0, True),
-    "law.a": ("a", float, 0.0, True),
+    "law.beta": ("beta", float, 0.0, False),
+    "law.a": ("a", float, 0.0, False),
     "evaluation.significance": ("significance", float, 0.0, False),
     "evaluation.tolerance": ("tolerance", float, 0.0, False),
     "evaluation.ls_stride": ("ls_stride", int, 1, False),
@@ -35,9 +36,10 @@ class IdentifyConfig:
     start_delay: int
     margin: int
     fault_timeout: float
+    gain_rule: str
     gamma: float
-    beta: float | None
-    a: float | None
+    beta: float
+    a: float
     significance: float
     tolerance: float
     ls_stride: int
@@ -66,6 +68,9 @@ class IdentifyConfig:
             if key not in (doc.get(sec) or {}):
                 raise IdentifyConfigError(f"{path}: {dotted} is missing")
             vals[name] = _check(doc[sec][key], kind, lo, nullable, f"{path}: {dotted}")
+        from rrr_ilc.identification import GAIN_RULES
+        if vals["gain_rule"] not in GAIN_RULES:
+            raise IdentifyConfigError(f"{path}: law.gain_rule must be one of {list(GAIN_RULES)}")
         if vals["validation_trajectory"] not in ("writing", "circle"):
             raise IdentifyConfigError(f"{path}: validation.trajectory must be writing or circle")
         return cls(**vals, source=str(path))
@@ -83,7 +88,7 @@ class IdentifyConfig:
 
     def session_fields(self) -> dict:
         """What identifies a session (a resumed session must have the same)."""
-        keep = ("gamma", "beta", "a")
+        keep = ("gain_rule", "gamma", "beta", "a")
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name in keep}
 
 

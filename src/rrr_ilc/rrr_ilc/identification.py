@@ -202,6 +202,32 @@ def convergence_condition(Kp, Kd, beta: float, D, L_r=None, K_r=None, b=None,
     return ConvergenceReport(ok, passive, margin, rho, gamma, 2 * rho, srad, text)
 
 
+GAIN_RULES = ("passive", "model")
+"""How BatchAdaptive derives K_r: ``passive`` K_r = gamma L_r^-1 (the guaranteed condition
+0 < gamma < 2 rho), ``model`` K_r = gamma M_nominal^-1 (one Gauss-Newton step of the nominal
+loop model; checked over an uncertainty set, docs/identification.md "Model gain")."""
+
+ROBUST_RADIUS_MAX = 0.5
+"""The model gain is refused unless the spectral radius of I - K_r M stays below this over
+the uncertainty set (the error must at least halve per trial in every checked model)."""
+
+
+def robust_radius(R_r, K_r, D, Kp, Kd, beta, Ts, b, delay, inertia_margin):
+    """(max spectral radius of I - K_r M, number of models) over the loop models M of
+    :func:`loop_response_matrix` with inertia D/margin, D, D*margin, viscous friction 0 and
+    b, delay and delay + 2 samples: the linear recursion dp_{k+1} = (I - K_r M) dp_k converges
+    for every one of them if the result is below 1."""
+    worst, n = 0.0, 0
+    m = K_r.shape[0]
+    for f in (1.0 / inertia_margin, 1.0, inertia_margin):
+        for bb in (np.zeros(3), np.asarray(b, dtype=float)):
+            for d in (delay, delay + 2):
+                M = loop_response_matrix(R_r, f * np.asarray(D), Kp, Kd, beta, Ts, bb, d)
+                worst = max(worst, float(np.max(np.abs(np.linalg.eigvals(np.eye(m) - K_r @ M)))))
+                n += 1
+    return worst, n
+
+
 # ------------------------------------------------------------------------ batch adaptive
 class BatchAdaptive:
     """Hamamoto-Sugie batch adaptive identification (docs/identification.md).
@@ -221,8 +247,16 @@ class BatchAdaptive:
 
     def __init__(self, regressor, beta: float, a: float, gain=None, Kp=None, Kd=None,
                  reference=None, Ts: float = TS_DEFAULT, dynamics: Dynamics | None = None,
-                 inertia_margin: float = 1.3, b=None, tau_max=None, delay: int = 0):
+                 inertia_margin: float = 1.3, b=None, tau_max=None, delay: int = 0,
+                 gain_rule: str = "passive"):
         self.reg = regressor
+        if gain_rule not in GAIN_RULES:
+            raise IdentificationError(f"BatchAdaptive: gain_rule must be one of {GAIN_RULES}, "
+                                      f"got {gain_rule!r}")
+        self.gain_rule = gain_rule
+        if gain_rule == "model" and (Kp is None or Kd is None or np.ndim(gain) > 0):
+            raise IdentificationError("BatchAdaptive: gain_rule 'model' needs Kp, Kd and a "
+                                      "number (or None) as gain")
         if not (np.isfinite(beta) and beta > 0):
             raise IdentificationError(f"BatchAdaptive: beta must be > 0 [1/s], got {beta}")
         if not (np.isfinite(a) and a > 0):
@@ -246,6 +280,7 @@ class BatchAdaptive:
                                                   dtype=float), (3,)).copy()
         self.delay = int(delay)
         self.K_r = None if (gain is None or np.ndim(gain) == 0) else self._matrix(gain)
+        self.robust = None
         self.R_r = self.L_r = self.D_r = self.bound = self.report = None
         self.reference = None
         if reference is not None:
@@ -284,7 +319,16 @@ class BatchAdaptive:
         with np.errstate(divide="ignore"):
             self.bound = np.where(share > 0, BOUND_FACTOR / share, np.inf)
         L_inv = np.linalg.inv(self.L_r)
-        if self.gain is None or np.ndim(self.gain) == 0:
+        if self.gain_rule == "model":
+            gamma = 1.0 if self.gain is None else float(self.gain)
+            b_nom = dyn.b if self.b is None else self.b
+            self.M_nominal = loop_response_matrix(R_r, dyn.D_batch(self.reference[0]), self.Kp,
+                                                  self.Kd, self.beta, self.Ts, b_nom, self.delay)
+            self.K_r = gamma * np.linalg.inv(self.M_nominal)
+            self.robust = robust_radius(R_r, self.K_r, dyn.D_batch(self.reference[0]), self.Kp,
+                                        self.Kd, self.beta, self.Ts, b_nom, self.delay,
+                                        self.inertia_margin)
+        elif self.gain is None or np.ndim(self.gain) == 0:
             if self.gain is None:
                 rep = convergence_condition(self.Kp, self.Kd, self.beta, self.D_r, b=self.b)
                 if not rep.ok:
@@ -302,6 +346,17 @@ class BatchAdaptive:
             self.M = M
             self.report = convergence_condition(self.Kp, self.Kd, self.beta, self.D_r,
                                                 self.L_r, self.K_r, self.b, M)
+            if self.gain_rule == "model":
+                worst, cases = self.robust
+                ok = worst < ROBUST_RADIUS_MAX
+                self.report = ConvergenceReport(
+                    ok, self.report.passive, self.report.passivity_margin, self.report.rho,
+                    self.report.gamma, self.report.gamma_max, worst,
+                    f"model gain K_r = gamma M_nominal^-1: spectral radius of I - K_r M at most "
+                    f"{worst:.3g} over {cases} loop models (inertia x 1/{self.inertia_margin:g}.."
+                    f"{self.inertia_margin:g}, viscous friction 0..nominal, delay "
+                    f"{self.delay}..{self.delay + 2} samples): "
+                    + ("ok" if ok else f"not below {ROBUST_RADIUS_MAX:g}, refused"))
 
     # ---- the law ---------------------------------------------------------------------------
     def initial(self) -> np.ndarray:

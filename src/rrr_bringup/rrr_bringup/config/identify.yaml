@@ -9,9 +9,12 @@ session:
   margin: 500               # [samples] hand back to homing at k0 + n + margin
   fault_timeout: 5.0        # [s] wall without /e progress that aborts a trial
 law:                        # batch-adaptive update (rrr_ilc.identification.BatchAdaptive)
-  gamma: 1.0                # adaptation gain factor of K_r (docs/identification.md: K_r rule)
-  beta: 3.0                 # weight of s(e) in dy = ed + beta s(e) [1/s]; the condition needs beta D < Kd
-  a: null                   # scale of the saturating s(e) [rad]; null = the law's default
+  gain_rule: model          # K_r: model = gamma M_nominal^-1 (the nominal loop's response: about
+                            # one Gauss-Newton step per trial), passive = gamma L_r^-1 (the
+                            # guaranteed condition, slow with these soft gains); docs/identification.md
+  gamma: 1.0                # gain factor of K_r
+  beta: 3.0                 # weight of s(e) in dy = ed + beta s(e) [1/s]; passivity needs beta D < Kd
+  a: 0.05                   # scale of the saturating s(e) = a tanh(e/a) [rad]
 evaluation:                 # scoring against the plant's truth (never used by the estimates)
   significance: 0.01        # a base parameter is significant if its torque contribution on
                             # the exciting trajectory is >= this fraction of the joint's RMS torque

@@ -194,7 +194,7 @@ truth:
 # once-per-revolution ripple on joint 2 would look like gravity to an identification. At the
 # writing task's speeds (<= 2 rad/s) the highest order, 16, gives 16 * 2 / 2 pi = 5.1 Hz.
 cogging:
-  amplitude_fraction: [0.02, 0.02, 0.02]
+  amplitude_fraction: [0.025, 0.03, 0.05]
   orders: [[2, 8, 16], [2, 6, 12], [2, 4, 8]]
   weights: [[0.3, 0.45, 0.25], [0.3, 0.45, 0.25], [0.3, 0.45, 0.25]]
   phase: [[0.4, 1.9, -2.3], [-1.1, 0.7, 2.6], [2.2, -0.5, 1.3]]
