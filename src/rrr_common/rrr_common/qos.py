@@ -7,11 +7,12 @@ Why these (measured on this 2-core machine, Fast DDS, localhost, docs/interfaces
   recorders must see every sample. On localhost reliability costs little: plant ↔
   controller round trip median 320 µs RELIABLE vs 280 µs BEST_EFFORT (ping-pong of the
   same messages). KEEP_LAST, VOLATILE: a late joiner gets no history.
-  Depth 1000 for streams (1 s at 1 kHz, about 0.5 s of the composed lock-step loop at
-  ~2000 samples/s) so a recorder that stalls briefly loses nothing (a RELIABLE KEEP_LAST
-  writer overwrites unacknowledged samples once its history is full: with depth 100 a
-  trial runner busy for ~50 ms at the start of a trial lost its first /e samples); 10
-  for commands (lock-step has one command in flight).
+  Depth ``HISTORY`` (30000: a whole trial) for streams and commands, so a recorder that
+  stalls loses nothing (a RELIABLE KEEP_LAST writer overwrites unacknowledged samples once
+  its history is full: with depth 100 a trial runner busy for ~50 ms at the start of a
+  trial lost its first /e samples, with 1000 a runner short of CPU lost up to 110 of a
+  16 s trial's samples). Lock-step has one command in flight; the depth of /tau is for the
+  recorder, which must get every command too.
 - ``CLOCK``: RELIABLE depth 10 — compatible with rclpy's own /clock subscription
   (BEST_EFFORT, depth 1) and with RELIABLE readers.
 - ``STATUS`` (/plant/status, /homing/state, /trial/status) and ``TRIAL`` (whole-trial
@@ -30,6 +31,16 @@ from __future__ import annotations
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 
+HISTORY = 30000
+"""[samples] History depth of the per-sample topics (30 s at 1 kHz: a whole trial). A RELIABLE
+KEEP_LAST writer can repair a reader's loss only while it still holds the sample; a recorder
+(the trial runner) starved of CPU for a while loses what its port queue cannot hold, and with
+depth 1000 lost 10-110 samples of 16001 in about one trial in three on this 2-core machine
+with one other busy process (issue #10). With a whole trial in the history every loss is
+repaired once the recorder runs again (it lags, the trial takes longer to record, nothing is
+missing). Memory: only unacknowledged samples are kept, at most HISTORY x ~250 B per writer."""
+
+
 def _profile(depth: int, reliable: bool = True, latched: bool = False) -> QoSProfile:
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
@@ -39,10 +50,10 @@ def _profile(depth: int, reliable: bool = True, latched: bool = False) -> QoSPro
     )
 
 
-STREAM = _profile(1000)
+STREAM = _profile(HISTORY)
 """1 kHz sample streams (/joint_states, /homing_sensors, /sim/*, /p_r, /q_r, /e)."""
 
-COMMAND = _profile(10)
+COMMAND = _profile(HISTORY)
 """Per-sample commands (/tau)."""
 
 CLOCK = _profile(10)
