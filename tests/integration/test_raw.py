@@ -262,8 +262,8 @@ def test_raw_stamp_k_error_paths():
 
 # --- QoS depth ----------------------------------------------------------------------------
 def test_with_min_depth_never_lowers_the_depth():
-    deep = qos.with_min_depth(qos.STREAM, 2000)
-    assert deep.depth == 2000 and deep.reliability == qos.STREAM.reliability
+    deep = qos.with_min_depth(qos.STREAM, qos.STREAM.depth + 2000)
+    assert deep.depth == qos.STREAM.depth + 2000 and deep.reliability == qos.STREAM.reliability
     assert deep.durability == qos.STREAM.durability and deep.history == qos.STREAM.history
     assert qos.with_min_depth(qos.STREAM, 5).depth == qos.STREAM.depth
     assert qos.with_depth(qos.STREAM, 5).depth == 5

@@ -13,6 +13,7 @@ from std_msgs.msg import String
 
 from rrr_bringup.recorder import float64_array_values
 from rrr_common import topics as T
+from rrr_common.qos import HISTORY
 from rrr_common.samples import REJECT, SampleGate
 
 
@@ -41,7 +42,9 @@ STREAM_NAMES = frozenset(t.name for t in STREAMS)
 OPTIONAL = {T.TIP_TRUE.name, T.JOINT_STATES_TRUE.name}  # only if the plant publishes them
 
 
-READER_DEPTH = 10000
+READER_DEPTH = HISTORY
+"""The runner's reader history per stream: as deep as the writers' (rrr_common.qos.HISTORY),
+so a lagging runner loses nothing on its own side either."""
 
 
 class Recording:
