@@ -191,16 +191,95 @@ def test_joint_reference_of_a_circle_plan_is_the_ik_of_its_tip_rows():
     assert np.abs(np.hstack([Q, QD, QDD]) - ref).max() <= 1e-9
 
 
-def test_optimiser_improves_and_is_deterministic():
-    kw = dict(seed=7, n_starts=1, maxiter=6, n_grid=80)
+def test_optimiser_improves_the_criterion_keeps_the_limits_and_is_deterministic():
+    kw = dict(seed=7, n_starts=1, maxiter=15, n_grid=80)
     r1 = ex.optimise(3, **kw)
     r2 = ex.optimise(3, **kw)
-    assert r1.cond < r1.cond_start
+    assert r1.objective < r1.objective_start - 0.5          # a factor > 3 on 10^objective
+    assert r1.rel_std_max < r1.rel_std_max_start
+    assert r1.objective == pytest.approx(math.log10(r1.rel_std_max) + math.log10(r1.cond),
+                                         rel=1e-12)
+    assert r1.starts[0][2]                                   # feasible on its grid ...
+    assert ex.check_limits(r1.traj, q_home=HOME, t_move=4.0) == []   # ... and at 1 kHz
     assert np.array_equal(r1.traj.a, r2.traj.a) and np.array_equal(r1.traj.b, r2.traj.b)
-    assert np.array_equal(r1.traj.q0, r2.traj.q0) and r1.cond == r2.cond
+    assert np.array_equal(r1.traj.q0, r2.traj.q0) and r1.objective == r2.objective
     assert r1.traj.rest_residual() <= 1e-12
     r3 = ex.optimise(3, **{**kw, "seed": 8})
     assert not np.array_equal(r1.traj.a, r3.traj.a)
+    with pytest.raises(TrajectoryError, match="load must be one of"):
+        ex.optimise(3, **kw, load="rod_and_cat")
+    with pytest.raises(TrajectoryError, match="unmodelled_fraction must be a number > 0"):
+        ex.optimise(3, **kw, unmodelled_fraction=0.0)
+
+
+def ref_params_and_sigma():
+    """robot.yaml's rod parameters from a fresh BaseRegressor and 1 % of tau_max."""
+    p = BaseRegressor(seed=5).base_params(None, TRAJ.meta["design"]["criterion_load"])
+    lim = ex.limits_of(TRAJ)
+    return p, TRAJ.meta["design"]["unmodelled_fraction"] * np.array(lim.tau_max)
+
+
+def test_relative_deviations_recomputed_independently():
+    """On a 1000-sample grid offset by half a step, per-sample regressors of a fresh
+    BaseRegressor: sqrt(n)·std of the weighted least-squares estimate from numpy's QR of
+    S^-1/2 W (cov = (RᵀR)⁻¹) over |p_nominal| agrees with the file's rel_std within 3 %;
+    the nominally-zero parameters have none; the file's worst is the maximum."""
+    reg = BaseRegressor(seed=5)
+    p, sig = ref_params_and_sigma()
+    n = 1000
+    t = (np.arange(n) + 0.5) * (TRAJ.period / n)
+    W = np.vstack([reg.R(q, qd, qdd) for q, qd, qdd in zip(*TRAJ.sample(t))])
+    _, R = np.linalg.qr(W / np.tile(sig, n)[:, None])
+    Rinv = np.linalg.solve(R, np.eye(reg.m))
+    std = np.sqrt(n * np.sum(Rinv ** 2, axis=1))
+    a = TRAJ.meta["achieved"]
+    zero = [nm for nm, v in zip(reg.names, p) if v == 0.0]
+    assert {"my2", "Ixy2", "Iyz2", "my3", "Ixy3", "Iyz3"} <= set(zero)
+    assert set(a["rel_std"]) == set(reg.names) - set(zero)
+    for i, nm in enumerate(reg.names):
+        if nm in a["rel_std"]:
+            assert std[i] / abs(p[i]) == pytest.approx(a["rel_std"][nm], rel=0.03), nm
+    assert a["rel_std_max"] == max(a["rel_std"].values())
+    assert a["rel_std"][a["rel_std_worst"]] == a["rel_std_max"]
+
+
+def test_deviation_is_the_worst_bias_of_a_torque_of_that_size():
+    """parameter_deviations bounds the least-squares bias (numpy lstsq) of every unmodelled
+    torque d with mean_k Σ_j (d_kj/σ_j)² = 1, and the bound is reached: for random d, and
+    for the d aligned with parameter i (the Cauchy-Schwarz equality case)."""
+    _, sig = ref_params_and_sigma()
+    n = 400
+    t = np.arange(n) * (TRAJ.period / n)
+    W = ex.stack(*TRAJ.sample(t))
+    sd = ex.parameter_deviations(W, sig)
+    rng = np.random.default_rng(4)
+    S = np.tile(sig, n)                        # σ of every row of W (weights 1/σ)
+
+    def unit(d):                               # scale to mean_k Σ_j (d_kj/σ_j)² = 1
+        return d / math.sqrt(np.sum((d / S) ** 2) / n)
+
+    for _ in range(20):
+        b = np.linalg.lstsq(W / S[:, None], unit(rng.standard_normal(3 * n)) / S,
+                            rcond=None)[0]
+        assert np.all(np.abs(b) <= sd * (1 + 1e-9))
+    M = (W / S[:, None]).T @ (W / S[:, None]) / n
+    for i in (0, 3, 10, 18):
+        d = unit(W @ np.linalg.solve(M, np.eye(W.shape[1])[i]))
+        b = np.linalg.lstsq(W / S[:, None], d / S, rcond=None)[0]
+        assert abs(b[i]) == pytest.approx(sd[i], rel=1e-6)
+
+
+def test_packaged_design_excites_every_significant_parameter_better_than_its_start():
+    """The file's criterion and its parts improved over the best run's start, and joint 1
+    (whose motion the column-scaled criterion alone left small) moves at least half as
+    fast as the speed limit allows: a move whose torque is far above the assumed 1 %
+    ripple."""
+    a = TRAJ.meta["achieved"]
+    assert a["objective"] < a["objective_start"] and a["rel_std_max"] < a["rel_std_max_start"]
+    lim = ex.limits_of(TRAJ)
+    assert a["qd_peak"][0] >= 0.5 * lim.qd_max[0]
+    tau_rms = np.sqrt(np.mean(np.array(a["tau_peak"]["rod"]) ** 2))
+    assert tau_rms > 10 * TRAJ.meta["design"]["unmodelled_fraction"] * max(lim.tau_max)
 
 
 def test_design_check_of_the_packaged_file(capsys):
@@ -209,10 +288,24 @@ def test_design_check_of_the_packaged_file(capsys):
     assert "0 limit problems" in out and "DIFFERS" not in out
 
 
-def test_design_check_fails_on_a_changed_figure(tmp_path, capsys):
+@pytest.mark.parametrize("key", ["cond", "rel_std_max", "objective"])
+def test_design_check_fails_on_a_changed_figure(tmp_path, capsys, key):
     meta = dict(TRAJ.meta)
-    meta["achieved"] = {**meta["achieved"], "cond": meta["achieved"]["cond"] * 0.9}
+    meta["achieved"] = {**meta["achieved"], key: meta["achieved"][key] * 0.9}
     path = ex.save_exciting(tmp_path / "e.yaml", TRAJ, meta)
     assert design_main(["--check", "--quick", "--file", str(path)]) == 3
-    assert "DIFFERS: achieved.cond" in capsys.readouterr().out
-    assert math.isfinite(meta["achieved"]["cond"])
+    assert f"DIFFERS: achieved.{key}" in capsys.readouterr().out
+    assert math.isfinite(meta["achieved"][key])
+
+
+def test_design_check_recomputes_with_the_files_criterion(tmp_path, capsys):
+    """Another unmodelled_fraction stored in the file scales every relative deviation by
+    the same factor: the check recomputes with it and so finds the stored figures wrong."""
+    meta = {**TRAJ.meta, "design": {**TRAJ.meta["design"], "unmodelled_fraction": 0.02}}
+    path = ex.save_exciting(tmp_path / "e.yaml", TRAJ, meta)
+    assert design_main(["--check", "--quick", "--file", str(path)]) == 3
+    out = capsys.readouterr().out
+    assert "DIFFERS: achieved.rel_std_max" in out and "DIFFERS: achieved.cond" not in out
+    fig = ex.design_figures(TRAJ, TRAJ.meta["achieved"]["n_grid"], fraction=0.02)
+    assert fig["rel_std_max"] == pytest.approx(2 * TRAJ.meta["achieved"]["rel_std_max"],
+                                               rel=1e-9)

@@ -228,6 +228,94 @@ def condition_numbers(traj: ExcitingTrajectory, n_grid: int = 500) -> dict:
     return {"cond": c, "cond_information": c * c, "cond_unscaled": unscaled}
 
 
+# ------------------------------------------------------ relative parameter deviations
+UNMODELLED_FRACTION = 0.01
+"""The design's assumed unmodelled joint torque: RMS 1 % of each motor's tau_max
+(0.6, 0.3, 0.15 N·m), the size of a motor's torque ripple (docs/exciting_trajectory.md)."""
+CRITERION_LOAD = "rod"
+"""The load whose nominal base parameters scale the relative deviations (the middle one of
+the three sessions; its nominal model has the most non-zero parameters but one)."""
+REL_PNORM = 8.0
+"""The optimiser's smooth stand-in for the worst relative deviation: the 8-norm (at most
+21^(1/8) = 1.46 times the maximum)."""
+COND_WEIGHT = 1.0
+"""Weight of log10 cond(W_s) in the objective next to log10 of the worst relative deviation."""
+
+
+def significant(p_ref: np.ndarray) -> np.ndarray:
+    """Mask of the base parameters that are non-zero in the nominal model p_ref (robot.yaml's
+    zero products of inertia and off-axis first moments have no relative deviation)."""
+    p_ref = np.asarray(p_ref, dtype=float)
+    return np.abs(p_ref) > 1e-9 * max(1.0, float(np.abs(p_ref).max()))
+
+
+def parameter_deviations(W: np.ndarray, sigma_tau) -> np.ndarray:
+    """sqrt(diag(M⁻¹)) (m,), M = Wᵀ S⁻¹ W / n the mean information per sample, S =
+    diag(sigma_tau²) per joint (W stacked 3 rows per sample, n samples).
+
+    Two readings of the same number for parameter i: the worst least-squares bias that an
+    unmodelled torque d of that size causes, max |b_i| over every d with mean_k Σ_j
+    (d_kj/σ_j)² <= 1 (Cauchy-Schwarz); and sqrt(n) times the standard deviation of a
+    weighted least-squares estimate from n samples of white noise of covariance S. Inf if
+    M is singular."""
+    sig = np.asarray(sigma_tau, dtype=float).reshape(-1)
+    n = W.shape[0] // sig.size
+    Wn = W / np.tile(sig, n)[:, None]
+    M = Wn.T @ Wn / n
+    # scale to unit diagonal before inverting (the same as the column scaling of cond)
+    d = np.sqrt(np.diag(M))
+    if np.any(d == 0):
+        return np.full(W.shape[1], math.inf)
+    Ms = M / np.outer(d, d)
+    try:
+        lam, V = np.linalg.eigh(Ms)
+    except np.linalg.LinAlgError:
+        return np.full(W.shape[1], math.inf)
+    if lam[0] <= 1e-14 * lam[-1]:
+        return np.full(W.shape[1], math.inf)
+    return np.sqrt((V ** 2) @ (1.0 / lam)) / d
+
+
+def relative_deviations(W: np.ndarray, p_ref, sigma_tau) -> np.ndarray:
+    """``parameter_deviations`` / |p_ref| (m,), NaN where p_ref is nominally zero."""
+    sd = parameter_deviations(W, sigma_tau)
+    p_ref = np.asarray(p_ref, dtype=float)
+    out = np.full(sd.shape, np.nan)
+    ok = significant(p_ref)
+    out[ok] = sd[ok] / np.abs(p_ref[ok])
+    return out
+
+
+def criterion_reference(limits: "ExcitingLimits | None" = None,
+                        fraction: float = UNMODELLED_FRACTION, load: str = CRITERION_LOAD
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """(p_ref (m,), sigma_tau (3,)): the nominal parameters of ``load`` and the assumed
+    unmodelled torque RMS fraction · tau_max per joint [N·m]."""
+    lim = limits or ExcitingLimits()
+    return regressor().base_params(None, load), fraction * np.array(lim.tau_max)
+
+
+def design_figures(traj: "ExcitingTrajectory", n_grid: int = 500,
+                   limits: "ExcitingLimits | None" = None,
+                   fraction: float = UNMODELLED_FRACTION, load: str = CRITERION_LOAD,
+                   cond_weight: float = COND_WEIGHT) -> dict:
+    """``condition_numbers`` plus the relative deviations on the same grid (true sign(qd)):
+    "rel_std" {name: value} of the significant parameters, "rel_std_max", "rel_std_worst"
+    (its parameter) and "objective" = log10 rel_std_max + cond_weight · log10 cond."""
+    out = condition_numbers(traj, n_grid)
+    t = np.arange(n_grid) * (traj.period / n_grid)
+    W = stack(*traj.sample(t))
+    p_ref, sig = criterion_reference(limits, fraction, load)
+    rel = relative_deviations(W, p_ref, sig)
+    names = regressor().names
+    ok = ~np.isnan(rel)
+    k = int(np.nanargmax(rel))
+    out.update(rel_std={names[i]: float(rel[i]) for i in np.flatnonzero(ok)},
+               rel_std_max=float(rel[k]), rel_std_worst=names[k],
+               objective=float(math.log10(rel[k]) + cond_weight * math.log10(out["cond"])))
+    return out
+
+
 # --------------------------------------------------------------------------- limits
 @dataclass(frozen=True)
 class Problem:
@@ -385,13 +473,18 @@ def save_exciting(path: str | Path, traj: ExcitingTrajectory, meta: dict) -> Pat
 # -------------------------------------------------------------------------- optimiser
 @dataclass
 class DesignResult:
-    """What ``optimise`` found: the best trajectory and its figures."""
+    """What ``optimise`` found: the best trajectory and its figures (``design_figures`` on
+    the optimiser's grid, true sign(qd))."""
 
     traj: ExcitingTrajectory
-    cond: float                 # column-scaled cond(W) on the optimiser's grid, true sign
-    cond_start: float           # the same for the best start's initial point
-    starts: list = field(default_factory=list)   # per start: (cond_start, cond, feasible)
-    seconds: float = 0.0
+    objective: float            # log10 rel_std_max + cond_weight · log10 cond
+    objective_start: float      # the same for the best start's initial point
+    cond: float                 # column-scaled cond(W)
+    cond_start: float
+    rel_std_max: float          # worst relative deviation of the significant parameters
+    rel_std_max_start: float
+    starts: list = field(default_factory=list)   # per start: (objective_start, objective,
+    seconds: float = 0.0                          #   feasible)
 
 
 WORKSPACE_MARGIN = 0.005
@@ -408,7 +501,7 @@ class _Problem:
     forward-difference Jacobians of all of them from one sweep."""
 
     def __init__(self, N, lim: ExcitingLimits, n_grid, q_home, t_move, smoothing,
-                 grid_margin):
+                 grid_margin, fraction, load, cond_weight):
         self.N, self.lim = N, lim
         self.t = _design_grid(n_grid, 2.0 * math.pi / OMEGA)
         self.q_home = np.asarray(q_home, dtype=float)
@@ -419,6 +512,10 @@ class _Problem:
         self.s = grid_margin
         self.params = np.array(list(nominal_params(lim.loads).values()))  # (L, m)
         self.kin = default_kinematics()
+        p_ref, self.sigma_tau = criterion_reference(lim, fraction, load)
+        self.mask = significant(p_ref)
+        self.p_abs = np.abs(p_ref[self.mask])
+        self.cond_weight = cond_weight
         self._cache: dict = {}
         self._jac: dict = {}
 
@@ -433,7 +530,13 @@ class _Problem:
         tr = self.traj(x)
         Q, QD, QDD = tr.sample(self.t)
         W = stack(Q, QD, QDD, self.smoothing)
-        f = math.log10(scaled_cond(W))
+        rel = parameter_deviations(W, self.sigma_tau)[self.mask] / self.p_abs
+        c = scaled_cond(W)
+        if not (np.all(np.isfinite(rel)) and math.isfinite(c)):
+            f = 1e3
+        else:
+            f = (math.log10(float(np.sum(rel ** REL_PNORM)) ** (1.0 / REL_PNORM))
+                 + self.cond_weight * math.log10(c))
         lim, s = self.lim, self.s
         g = [1.0 - (QD / (s * np.array(lim.qd_max))) ** 2,
              1.0 - (QDD / (s * np.array(lim.qdd_max))) ** 2]
@@ -495,9 +598,13 @@ def _random_start(rng, N, lim: ExcitingLimits, q_home) -> np.ndarray:
 def optimise(n_harmonics: int = 6, *, seed: int = 0, n_starts: int = 4, maxiter: int = 80,
              n_grid: int = 250, limits: ExcitingLimits | None = None, q_home=None,
              t_move: float = 4.0, coulomb_smoothing: float = 0.05, grid_margin: float = 0.97,
-             progress=None) -> DesignResult:
+             unmodelled_fraction: float = UNMODELLED_FRACTION, load: str = CRITERION_LOAD,
+             cond_weight: float = COND_WEIGHT, progress=None) -> DesignResult:
     """Coefficients a, b and q0 (q0_1 = home's q1: joint 1 does not change the
-    dynamics) minimising log10 of the column-scaled condition number of W over
+    dynamics) minimising log10 of the worst relative deviation of the significant base
+    parameters of ``load`` (``relative_deviations``, an unmodelled torque of RMS
+    ``unmodelled_fraction`` · tau_max per joint; the optimiser uses its REL_PNORM-norm)
+    plus ``cond_weight`` · log10 of the column-scaled condition number of W over
     ``n_grid`` samples of one period, under the limits (on the grid, tightened by
     ``grid_margin`` so that the 1 kHz check passes between grid points) and the move from
     ``q_home`` (default robot.yaml's home) in ``t_move`` seconds. ``n_starts`` random
@@ -506,11 +613,18 @@ def optimise(n_harmonics: int = 6, *, seed: int = 0, n_starts: int = 4, maxiter:
     callable taking one line of text (e.g. print to stderr)."""
     if n_harmonics < 2:
         raise TrajectoryError(f"exciting: n_harmonics must be >= 2, got {n_harmonics}")
+    if load not in LOADS:
+        raise TrajectoryError(f"exciting: load must be one of {LOADS}, got {load!r}")
+    if isinstance(unmodelled_fraction, bool) or not isinstance(unmodelled_fraction, (int, float)) \
+            or not unmodelled_fraction > 0:
+        raise TrajectoryError(f"exciting: unmodelled_fraction must be a number > 0, got "
+                              f"{unmodelled_fraction!r}")
     lim = limits or ExcitingLimits()
     q_home = load_description().home if q_home is None else np.asarray(q_home, dtype=float)
     say = progress or (lambda s: None)
     t0 = time.monotonic()
-    prob = _Problem(n_harmonics, lim, n_grid, q_home, t_move, coulomb_smoothing, grid_margin)
+    prob = _Problem(n_harmonics, lim, n_grid, q_home, t_move, coulomb_smoothing, grid_margin,
+                    unmodelled_fraction, load, cond_weight)
     rng = np.random.default_rng(seed)
     m = 3 * (n_harmonics - 1)
     qd = np.repeat(np.array(lim.qd_max), n_harmonics - 1)
@@ -519,28 +633,33 @@ def optimise(n_harmonics: int = 6, *, seed: int = 0, n_starts: int = 4, maxiter:
     assert len(bounds) == 2 + 2 * m
     cons = {"type": "ineq", "fun": lambda x: prob.evaluate(x)[1],
             "jac": lambda x: prob.jacobians(x)[1]}
-    true_cond = lambda x: condition_numbers(prob.traj(x), n_grid)["cond"]  # noqa: E731
+    figures = lambda x: design_figures(prob.traj(x), n_grid, lim, unmodelled_fraction,  # noqa: E731
+                                       load, cond_weight)
     best = None
     starts = []
     for s in range(n_starts):
         x0 = _random_start(rng, n_harmonics, lim, q_home)
-        c0 = true_cond(x0)
+        f0 = figures(x0)
         res = scipy.optimize.minimize(
             lambda x: prob.evaluate(x)[0], x0, jac=lambda x: prob.jacobians(x)[0],
             method="SLSQP", bounds=bounds, constraints=[cons],
             options={"maxiter": maxiter, "ftol": 1e-7})
         x = res.x
         viol = float(max(0.0, -prob.evaluate(x)[1].min()))
-        c = true_cond(x)
+        f1 = figures(x)
         feasible = viol <= 1e-6
-        starts.append((c0, c, feasible))
-        say(f"start {s + 1}/{n_starts}: cond {c0:.4g} -> {c:.4g} ({res.nit} iterations, "
+        starts.append((f0["objective"], f1["objective"], feasible))
+        say(f"start {s + 1}/{n_starts}: objective {f0['objective']:.4g} -> "
+            f"{f1['objective']:.4g} (worst relative deviation {f0['rel_std_max']:.3g} -> "
+            f"{f1['rel_std_max']:.3g} {f1['rel_std_worst']}, cond {f0['cond']:.4g} -> "
+            f"{f1['cond']:.4g}; {res.nit} iterations, "
             f"{'feasible' if feasible else f'infeasible by {viol:.3g}'}; "
             f"{time.monotonic() - t0:.0f} s)")
-        rank = (not feasible, viol if not feasible else c)
+        rank = (not feasible, viol if not feasible else f1["objective"])
         if best is None or rank < best[0]:
-            best = (rank, x, c, c0)
-    _, x, c, c0 = best
+            best = (rank, x, f1, f0)
+    _, x, f1, f0 = best
     traj = prob.traj(x)
-    return DesignResult(traj, c, c0, starts, time.monotonic() - t0)
-
+    return DesignResult(traj, f1["objective"], f0["objective"], f1["cond"], f0["cond"],
+                        f1["rel_std_max"], f0["rel_std_max"], starts,
+                        time.monotonic() - t0)
