@@ -11,9 +11,12 @@ start and end at rest at the start posture q(0) = q0 − Σ_j b_j/(jω)). The op
 these two linear constraints exactly by eliminating the first harmonic:
 a_i1 = −Σ_{j≥2} a_ij, b_i1 = −Σ_{j≥2} j b_ij.
 
-``optimise`` minimises the condition number of the column-scaled stacked base regressor
-(``condition_number``) under the limits of ``ExcitingLimits`` (joint speed, acceleration,
-model torque of every load with a margin, workspace), multi-start SLSQP (scipy), seeded.
+``optimise`` minimises log10 of the worst relative deviation of the base parameters that are
+non-zero in the nominal model (``relative_deviations``: an unmodelled torque of 1 % of
+tau_max per joint) plus log10 of the condition number of the column-scaled stacked base
+regressor (``scaled_cond``), under the limits of ``ExcitingLimits`` (joint speed,
+acceleration, model torque of every load with a margin, workspace), multi-start SLSQP
+(scipy), seeded.
 ``check_limits`` lists every limit a trajectory breaks on a 1 kHz grid (empty = ok).
 """
 from __future__ import annotations
@@ -237,7 +240,7 @@ CRITERION_LOAD = "rod"
 the three sessions; its nominal model has the most non-zero parameters but one)."""
 REL_PNORM = 8.0
 """The optimiser's smooth stand-in for the worst relative deviation: the 8-norm (at most
-21^(1/8) = 1.46 times the maximum)."""
+15^(1/8) = 1.40 times the maximum over the rod load's 15 significant parameters)."""
 COND_WEIGHT = 1.0
 """Weight of log10 cond(W_s) in the objective next to log10 of the worst relative deviation."""
 
