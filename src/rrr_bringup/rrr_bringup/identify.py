@@ -57,6 +57,7 @@ from rrr_bringup.identify_report import (evaluation_truth, relative_error, signi
 from rrr_bringup.signals import exit_code_of, install_signal_handlers
 from rrr_bringup.trial import EXIT_ABORTED, EXIT_OK, EXIT_REFUSED, TrialError, TrialRunner, TrialSpec
 from rrr_bringup.trial_plan import PLAN_KEYS, trajectory_params
+from rrr_bringup.trial_summary import summarise
 from rrr_common.paths import config_path
 from rrr_common.protocol import LOAD_CASES
 
@@ -91,10 +92,18 @@ def _say(quiet: bool, text: str) -> None:
         print(text, flush=True)
 
 
+SESSION_WAITS = ["homing_node.handover_timeout=20.0", "plant_node.command_timeout=30.0"]
+"""Graph overrides of an identification session (lock-step): homing, done, holds the arm up
+to 20 s for the next trial while the update from the last bag is computed (the runner
+announces the trial at once, rrr_bringup.trial.TrialRunner.announce; the default 2 s is made
+for a runner that just waits), and the plant's command_timeout stays above it (the chain of
+waits, rrr_common.waits). The runner's fault_timeout (identify.yaml) sits above both."""
+
+
 def _graph(args, out: Path, load: str, trajectory: str, extra: list[str]) -> Graph:
-    overrides = list(args.overrides) + [f"trajectory_node.type={trajectory}",
-                                        f"plant_node.load={load}",
-                                        f"controller_node.load={load}"] + extra
+    overrides = SESSION_WAITS + list(args.overrides) + [f"trajectory_node.type={trajectory}",
+                                                        f"plant_node.load={load}",
+                                                        f"controller_node.load={load}"] + extra
     return Graph(args.config, mode=args.mode, seed=args.seed, overrides=overrides,
                  namespace=args.namespace, log_dir=out / "logs", echo="warn",
                  compose=args.compose)
@@ -177,7 +186,10 @@ def run_session(args, cfg: IdentifyConfig, load: str, out: Path) -> dict:
                     folder = session.trial_dir(k)
                     spec = TrialSpec("exciting", "torque_pd", n=int(Q.shape[0]),
                                      name=folder.name, trial_id=k, tau_ff=tau_ff)
-                    res = runner.run_trial(spec, out, analyse=True)
+                    res = runner.run_trial(spec, out, analyse=False)
+                    if res.ok and k < cfg.trials:
+                        runner.announce(k + 1)   # homing holds for it while we compute
+                    summarise(res, plots=False)  # (completeness: finished may become incomplete)
                     if not res.ok:
                         session.set_status(k, "failed", f"trial {res.status}: {res.reason}")
                         stop_reason = f"trial {k} {res.status}: {res.reason}"

@@ -312,6 +312,17 @@ class TrialRunner:
             if dead:
                 raise TrialError(f"{what}: {dead[0].describe(8)}")
 
+    def announce(self, trial_id: int | None = None) -> None:
+        """Say on /trial/status that the next trial (``trial_id``, default the next id) awaits
+        homing's next done, before :meth:`run_trial` is called. A session that computes
+        between trials (an update from the last bag) calls this right after a trial: lock-step
+        homing, once done, then holds the arm for that trial's /trial (bounded by
+        homing_node.handover_timeout) however long the computation takes, so the trial's k0 =
+        k_done + start_delay stays reproducible. run_trial announces again (the same status)."""
+        after = self.handback_k if self.handback_k is not None else -1
+        self._publish_status(trial_id=self.next_id if trial_id is None else int(trial_id),
+                             status="awaiting_homing", after=after)
+
     def _publish_status(self, **kw) -> None:
         kw.setdefault("by", "trial_runner")
         kw.setdefault("k", self.k_now)
