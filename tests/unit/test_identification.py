@@ -167,15 +167,38 @@ def test_batch_adaptive_converges_on_the_plant_from_zero(converging):
         assert np.all(rel < tol), dict(zip(names[big], rel))
 
 
+def ripple_floor(law, plant, Q, truth):
+    """What the motor ripple leaves in any rigid-body + friction model along the reference:
+    the least-squares projection dp of the plant's ripple torque (Plant.cogging_torque at
+    the encoder angles of a trial from rest at Q[0]) on the columns of R_r, as RMS of
+    R_r dp per joint relative to RMS of R_r p* (the measure of torque_error)."""
+    m = plant.reset(seed=0, q0=Q[0])
+    enc0 = m.q_true - m.q                      # true angle at encoder zero
+    tc = np.array([plant.cogging_torque(q - enc0) for q in Q])
+    R = law.R_r.reshape(-1, law.R_r.shape[2])
+    dp = np.linalg.lstsq(R, tc.reshape(-1), rcond=None)[0]
+    return np.sqrt(np.mean((law.R_r @ dp) ** 2, axis=0) / np.mean((law.R_r @ truth) ** 2, axis=0))
+
+
 def test_batch_adaptive_with_every_plant_effect(reg, ref):
     """Every effect of plant.yaml (the motor ripple too, where the plant has it): the
     parameter error still falls over the first trials and the model's torque along the
-    reference ends within 15 % per joint; what remains is the ripple's projection on R_r."""
+    reference ends within the ripple's own projection on R_r (computed independently from
+    the plant's ripple law, ripple_floor) plus 3 % per joint for the other effects; the
+    last trial tracks within 25 % of the plant's own rigid-body parameters p*."""
     law, truth, hist, rms = session(reg, ref, None, TRIALS, cfg=PlantConfig.load())
     norm = np.array([np.sqrt((p - truth) @ law.L_r @ (p - truth)) for p in hist])
     assert np.all(np.diff(norm[:5]) < 0) and norm[-1] < 0.2 * norm[0], norm
-    assert np.all(torque_error(law, hist[-1], truth) < 0.15), torque_error(law, hist[-1], truth)
-    assert np.all(rms[-1] < rms[0] / 5), (rms[0], rms[-1])
+    floor = ripple_floor(law, Plant(PlantConfig.load(), seed=0), ref[0], truth)
+    err = torque_error(law, hist[-1], truth)
+    assert np.all(err < floor + 0.03), (err, floor)
+    # tracking: the ripple also bounds what any rigid-body model can track, so the last
+    # trial is compared with a trial on the plant's own parameters p* (the best such model)
+    best = run_trial(Plant(PlantConfig.load(), seed=0), law, truth, KP, gains(reg, ref), ref,
+                     seed=TRIALS)
+    rms_best = np.sqrt(np.mean(best.e ** 2, axis=0))
+    assert np.all(rms[-1] < 1.25 * rms_best) and np.all(rms[-1] < rms[0] / 3), \
+        (rms[0], rms[-1], rms_best)
 
 
 @pytest.mark.parametrize("factor", [-1.0, 6.0])
