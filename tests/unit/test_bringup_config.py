@@ -222,3 +222,25 @@ def test_rrr_trial_feedback_accepts_torque_pd_and_names_the_choices(tmp_path, ca
     code = trial_cli.main(["--feedback", "torque_pd", "--config", str(tmp_path / "nope.yaml"),
                            "--out", str(tmp_path / "o")])
     assert code == 2 and "nope.yaml" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("load", ["no_rod", "rod", "rod_payload"])
+def test_homing_node_follows_the_plants_load(load):
+    """--load sets plant_node and controller_node; homing_node's '' follows the plant's
+    load (its no_rod joint-3 gains: HomingConfig.for_load), and the shipped graph's too."""
+    from rrr_bringup.graph_config import load_overrides
+    from rrr_kinematics.description import load_description
+    cfg = load_config(overrides=load_overrides(load))
+    assert node_param(_spec(cfg, "homing_node"), "load") == load
+    assert node_param(_spec(load_config(), "homing_node"), "load") == load_description().load
+
+
+def test_a_homing_load_other_than_the_plants_is_refused():
+    with pytest.raises(GraphError) as ei:
+        load_config(overrides=["plant_node.load=no_rod", "controller_node.load=no_rod",
+                               "homing_node.load=rod"])
+    assert ei.value.returncode == EXIT_CONFIG
+    assert "plant_node runs load 'no_rod' but homing_node.load is 'rod'" in str(ei.value)
+    # set to the plant's own load it is accepted
+    load_config(overrides=["plant_node.load=no_rod", "controller_node.load=no_rod",
+                           "homing_node.load=no_rod"])

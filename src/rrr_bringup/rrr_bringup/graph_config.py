@@ -275,6 +275,7 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
         nodes = [n for n in nodes if n.name in only]
     check_waits(nodes, mode, src)  # (the trial runner checks its fault_timeout itself)
     check_loads(nodes, src)
+    follow_load(nodes)
     processes = _load_processes(doc.get("processes"), list(by_name), [n.name for n in nodes],
                                 src) if compose is not False else {}
     ns = doc.get("namespace", "") if namespace is None else namespace
@@ -368,9 +369,16 @@ def effective_loads(nodes: list[NodeSpec]) -> dict[str, str]:
     return out
 
 
+#: nodes whose ``load`` parameter '' means "the parameters as given" rather than a load of
+#: their own: in a graph they follow the load plant_node runs (:func:`follow_load`)
+LOAD_FOLLOWERS = ("homing_node",)
+
+
 def check_loads(nodes: list[NodeSpec], src: str) -> None:
     """GraphError (exit code 2) if plant_node and controller_node model different loads:
-    the controller's model (and its identified file) would be another arm's."""
+    the controller's model (and its identified file) would be another arm's; also if a
+    :data:`LOAD_FOLLOWERS` node is set to a load other than the plant's (homing_node's
+    no_rod gains on another arm, or the rod's on the bare rotor, fail homing)."""
     try:
         loads = effective_loads(nodes)
     except ValueError as ex:  # a bad plant config: the plant names it at its start
@@ -381,6 +389,23 @@ def check_loads(nodes: list[NodeSpec], src: str) -> None:
                          f"controller_node load {loads['controller_node']!r}: set both "
                          "(rrr-bringup / rrr-trial --load LOAD, or plant_node.load and "
                          "controller_node.load)", returncode=EXIT_CONFIG)
+    plant = loads.get("plant_node")
+    for spec in nodes:
+        v = node_param(spec, "load") if spec.name in LOAD_FOLLOWERS else None
+        if plant and v and v != plant:
+            raise GraphError(f"{src}: plant_node runs load {plant!r} but {spec.name}.load is "
+                             f"{v!r}: leave it '' (it follows the plant's) or set the same",
+                             returncode=EXIT_CONFIG)
+
+
+def follow_load(nodes: list[NodeSpec]) -> None:
+    """Set ``load`` of each :data:`LOAD_FOLLOWERS` node left at '' to the load plant_node
+    runs (--load, plant_node.load or the plant config's), so that ``rrr-bringup --load
+    no_rod`` homes the bare rotor with its own joint-3 gains (rrr_control.homing.for_load)."""
+    plant = effective_loads(nodes).get("plant_node")
+    for spec in nodes:
+        if plant and spec.name in LOAD_FOLLOWERS and not node_param(spec, "load"):
+            spec.params["load"] = plant
 
 
 def _rt_priority(nd: dict, src: str, i: int) -> int:
