@@ -58,6 +58,11 @@ def test_resume_gives_last_good_estimate_and_next_trial(tmp_path, reg):
     p, n = Session(tmp_path).resume()                  # config None: the stored one
     assert np.array_equal(p, p2) and n == 4
     assert again.trials[-1]["status"] == "failed" and "fc1" in again.trials[-1]["note"]
+    again.trial_dir(4)                                 # interrupted: left pending
+    p, n = Session(tmp_path, CONFIG).resume(reg)
+    assert np.array_equal(p, p2) and n == 5
+    t4 = Session(tmp_path).trials[-1]
+    assert t4["n"] == 4 and t4["status"] == "failed" and "interrupted" in t4["note"]
 
 
 def test_resume_with_another_config_is_refused_naming_the_key(tmp_path):

@@ -201,8 +201,26 @@ def test_effective_inertia_is_the_smallest_schur_complement():
     np.testing.assert_allclose(J, want, rtol=1e-10)
     kp, kd = design_gains(dyn, 5.0, 0.7)
     w = 2 * np.pi * 5.0
-    np.testing.assert_allclose(kp, effective_inertia(dyn) * w * w)
+    np.testing.assert_allclose(kp, effective_inertia(dyn) * w * w)   # rod: no friction raise
     np.testing.assert_allclose(kd, 2 * 0.7 * effective_inertia(dyn) * w)
+
+
+@pytest.mark.parametrize("load", LOAD_CASES)
+def test_design_gains_hold_the_model_friction_within_the_friction_error(load):
+    """K_p f_c-bound: the PD alone holds each joint's nominal Coulomb friction within
+    ID_FRICTION_ERROR; where the 5 Hz gain does already (every joint but no_rod's 3) the gains
+    are the bandwidth design's; the raised joint keeps the damping ratio zeta."""
+    from rrr_control.torque_pd import ID_FRICTION_ERROR
+    dyn = Dynamics(DESC, load=load)
+    J, fc = effective_inertia(dyn), np.abs(dyn.f_c)
+    kp, kd = design_gains(dyn, 5.0, 0.7)
+    w5 = 2 * np.pi * 5.0
+    assert np.all(fc / kp <= ID_FRICTION_ERROR * (1 + 1e-12)), fc / kp
+    soft = J * w5 ** 2 < fc / ID_FRICTION_ERROR
+    np.testing.assert_allclose(kp[~soft], J[~soft] * w5 ** 2)
+    np.testing.assert_allclose(kp[soft], fc[soft] / ID_FRICTION_ERROR)
+    np.testing.assert_allclose(kd / (2 * np.sqrt(kp * J)), 0.7)       # zeta of J s^2 + kd s + kp
+    assert soft.tolist() == [False, False, load == "no_rod"]
 
 
 def _spectral_radius(plant, q, kp, kd, gain=1.0, extra_delay=0):

@@ -174,20 +174,23 @@ def run_session(args, cfg: IdentifyConfig, load: str, out: Path) -> dict:
                 f"{np.round(kd, 3).tolist()}, beta {law.beta:g}, a {law.a:g}; {rep.text}; "
                 f"session {out}" + (f" (resumed at trial {first})" if first > 1 else ""))
     stop_reason = ""
-    if first <= cfg.trials:
+    # --trials counts trials with an estimate: a resumed session repeats the failed or
+    # interrupted ones under new numbers (a number is never reused: its folder holds its bag)
+    last = cfg.trials + sum(t["status"] == "failed" for t in session.trials)
+    if first <= last:
         runner = None
         try:
             runner = TrialRunner(graph, start_delay=cfg.start_delay, margin=cfg.margin,
                                  fault_timeout=cfg.fault_timeout, progress=not quiet)
             with runner:
                 graph.start(wait=False)
-                for k in range(first, cfg.trials + 1):
+                for k in range(first, last + 1):
                     tau_ff = law.feedforward(p, Q, QD, QDD)
                     folder = session.trial_dir(k)
                     spec = TrialSpec("exciting", "torque_pd", n=int(Q.shape[0]),
                                      name=folder.name, trial_id=k, tau_ff=tau_ff)
                     res = runner.run_trial(spec, out, analyse=False)
-                    if res.ok and k < cfg.trials:
+                    if res.ok and k < last:
                         runner.announce(k + 1)   # homing holds for it while we compute
                     summarise(res, plots=False)  # (completeness: finished may become incomplete)
                     if not res.ok:
@@ -204,7 +207,7 @@ def run_session(args, cfg: IdentifyConfig, load: str, out: Path) -> dict:
                         break
                     session.save_estimate(k, p_next, reg, note=f"after trial {k} of {load}")
                     err = relative_error(p_next, truth)
-                    _say(quiet, f"[identify] {load} trial {k}/{cfg.trials}: RMS e "
+                    _say(quiet, f"[identify] {load} trial {k}/{last}: RMS e "
                                 f"{np.round(np.sqrt(np.mean(data.e**2, axis=0)) * 1e3, 3).tolist()} "
                                 f"mrad, |dp| {np.linalg.norm(p_next - p):.4g}; evaluation: worst "
                                 f"significant parameter {np.max(np.abs(err[sig])) * 100:.2f} % "

@@ -96,20 +96,33 @@ def effective_inertia(dynamics, n_grid: int = 13) -> np.ndarray:
     return J
 
 
-def design_gains(dynamics, bandwidth_hz: float = ID_BANDWIDTH, damping: float = ID_DAMPING):
+ID_FRICTION_ERROR = 0.02
+"""[rad] The torque_pd gains hold the model's Coulomb friction f_c with at most this error
+(:func:`design_gains`): a joint whose bandwidth gain is softer than f_c / ID_FRICTION_ERROR
+gets a higher bandwidth. Otherwise the first trials (p_0 = 0: no friction feedforward) stick
+for tenths of a radian and the saturating s(e) of the update learns slowly (no_rod's bare
+joint-3 rotor: 1.17 N·m/rad against f_c = 0.3 N·m gave 0.43, 0.40, 0.27 rad RMS error over
+its first three trials)."""
+
+
+def design_gains(dynamics, bandwidth_hz: float = ID_BANDWIDTH, damping: float = ID_DAMPING,
+                 friction_error: float = ID_FRICTION_ERROR):
     """torque_pd gains (kp [N·m/rad], kd [N·m·s/rad]) per joint for a load's model
-    ``dynamics`` (robot.yaml's nominal inertials: a user tunes from the CAD values, not from
-    the estimate being identified): K_p,i = J_i ω², K_d,i = 2 ζ J_i ω, ω = 2π·bandwidth,
-    J_i = :func:`effective_inertia`. At the defaults (5 Hz, ζ 0.7) the loop closed on the
-    plant's linearisation (base-torsion mode, two-sample delay, Kalman speed) is stable at
-    every checked posture of every load with a gain margin >= 3.6 and a delay margin >= 3
-    extra samples (docs/method.md §5.5; the worst posture is home, hanging)."""
+    ``dynamics`` (robot.yaml's nominal inertials and friction: a user tunes from the CAD
+    values, not from the estimate being identified): K_p,i = J_i ω_i², K_d,i = 2 ζ J_i ω_i,
+    J_i = :func:`effective_inertia`, ω_i = max(2π·bandwidth, sqrt(f_c,i / (friction_error
+    J_i))) (:data:`ID_FRICTION_ERROR`: only no_rod's joint 3 is raised, to 17.9 Hz). At the
+    defaults (5 Hz, ζ 0.7) the loop closed on the plant's linearisation (base-torsion mode,
+    two-sample delay, Kalman speed) is stable at every checked posture of every load with a
+    gain margin >= 3 and a delay margin >= 2 extra samples (docs/method.md §5.5; the worst
+    posture is home, hanging)."""
     if not (np.isfinite(bandwidth_hz) and bandwidth_hz > 0):
         raise TorquePDError(f"id_bandwidth must be > 0 Hz, got {bandwidth_hz}")
     if not (np.isfinite(damping) and damping > 0):
         raise TorquePDError(f"id_damping must be > 0, got {damping}")
     J = effective_inertia(dynamics)
-    w = 2.0 * np.pi * bandwidth_hz
+    w = np.maximum(2.0 * np.pi * bandwidth_hz,
+                   np.sqrt(np.abs(np.asarray(dynamics.f_c, dtype=float)) / (friction_error * J)))
     return J * w * w, 2.0 * damping * J * w
 
 

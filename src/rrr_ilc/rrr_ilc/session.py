@@ -188,8 +188,15 @@ class Session:
 
     def resume(self, regressor=None) -> tuple[np.ndarray | None, int]:
         """(p of the latest ``ok`` estimate, or None if there is none; the next trial number:
-        one after the highest trial listed, whatever its status). With ``regressor``, p is in
-        its order and its names must match the stored ones."""
+        one after the highest trial listed, whatever its status: a trial number is never
+        reused, its folder holds that trial's bag). A trial still ``pending`` was
+        interrupted (its bag is partial, it has no estimate): it is marked ``failed`` with
+        that note. With ``regressor``, p is in its order and its names must match the
+        stored ones."""
+        for t in self.trials:
+            if t["status"] == "pending" and t["n"] > 0:
+                self.set_status(t["n"], "failed", "interrupted: the trial did not finish (its "
+                                "bag is partial) and has no estimate; found on resume")
         good = [t for t in self.trials if t["status"] == "ok" and t.get("p")]
         next_n = max([t["n"] for t in self.trials], default=0) + 1
         if not good:

@@ -11,13 +11,14 @@
     hinf_config: ""               # H-inf controllers YAML ("" = packaged rrr_control/config/hinf.yaml)
     # torque_pd (identification trials, docs/method.md §5.5): tau = id_kp e + id_kd ed + tau_ff.
     # [] = designed per joint from the load's nominal inertia (rrr_control.torque_pd.design_gains):
-    # J_i = min over (q2, q3) of 1/(D^-1)_ii, id_kp = J_i w^2, id_kd = 2 zeta J_i w, w = 2 pi id_bandwidth:
-    #   no_rod      id_kp [141.4, 111.2, 1.17]  id_kd [6.30, 4.95, 0.052]
+    # J_i = min over (q2, q3) of 1/(D^-1)_ii, id_kp = J_i w_i^2, id_kd = 2 zeta J_i w_i,
+    # w_i = max(2 pi id_bandwidth, sqrt(f_c,i / (0.02 rad J_i))) (friction held within 0.02 rad):
+    #   no_rod      id_kp [141.4, 111.2, 15.0]  id_kd [6.30, 4.95, 0.187]
     #   rod         id_kp [147.1, 113.1, 32.3]  id_kd [6.55, 5.04, 1.44]
     #   rod_payload id_kp [148.2, 113.5, 46.5]  id_kd [6.61, 5.06, 2.07]
     # Closed on the plant's linearisation (base torsion mode, 2-sample delay, Kalman speed): stable at
-    # every checked posture of every load, gain margin >= 3.6, delay margin >= 3 extra samples (worst:
-    # home, hanging); docs/method.md §5.5 has the table.
+    # every checked posture of every load, gain margin >= 3, delay margin >= 2 extra samples (worst:
+    # home, hanging); docs/method.md §5.5.
     id_kp: []                     # [N·m/rad] per joint ([] = designed)
     id_kd: []                     # [N·m·s/rad] per joint ([] = designed)
     id_bandwidth: 5.0             # [Hz] design bandwidth where id_kp / id_kd are []
