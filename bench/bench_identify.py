@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 from bench import Row
+from rrr_common.protocol import LOAD_CASES
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "out" / "bench" / "identify"
@@ -42,7 +43,7 @@ def rows() -> list[Row]:
     wall = time.perf_counter() - t0
     out = [Row("rrr-identify --all-loads (3 sessions + 9 validation trials)", wall, "s wall", "",
                f"exit {code}, load avg {os.getloadavg()[0]:.1f}")]
-    for load in ("no_rod", "rod", "rod_payload"):
+    for load in LOAD_CASES:
         path = OUT / load / "report.json"
         if not path.exists():
             out.append(Row(f"{load}: session", float("nan"), "", ">= 0", "no report (see stderr)"))

@@ -2,9 +2,9 @@
 wait order across nodes, config errors with exit code 2."""
 from __future__ import annotations
 
-
 import pytest
 import yaml
+from rrr_common.protocol import LOAD_CASES
 
 from rrr_bringup.graph import Graph
 from rrr_bringup.graph_config import (EXIT_CONFIG, GraphError, check_waits, load_config,
@@ -224,7 +224,7 @@ def test_rrr_trial_feedback_accepts_torque_pd_and_names_the_choices(tmp_path, ca
     assert code == 2 and "nope.yaml" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("load", ["no_rod", "rod", "rod_payload"])
+@pytest.mark.parametrize("load", LOAD_CASES)
 def test_homing_node_follows_the_plants_load(load):
     """--load sets plant_node and controller_node; homing_node's '' follows the plant's
     load (its no_rod joint-3 gains: HomingConfig.for_load), and the shipped graph's too."""
