@@ -158,3 +158,29 @@ def test_model_file_load_source_note_and_its_checks(reg, tmp_path):
         resolve_model(reg, "nominal", "big")
     with pytest.raises(ModelError, match=r"need 21 finite"):
         save_model_params(f, reg, np.full(reg.m, np.nan))
+
+
+@pytest.mark.parametrize("load", LOAD_CASES)
+def test_mass_matrix_check_against_crba_and_a_negative_inertia(load, tmp_path):
+    """mass_matrix_problem: the nominal model passes; with its inertial parameters negated
+    (D -> -D: D is linear in them) it is refused, and the eigenvalue it reports is minus
+    the largest eigenvalue of pinocchio's D(q) (Dynamics, another algorithm: CRBA) over the
+    same grid; a model file with such parameters is refused when loaded."""
+    import re
+    from rrr_control.computed_torque import MASS_MATRIX_GRID, mass_matrix_problem, save_model_params
+    reg = BaseRegressor(load=load)
+    dyn = Dynamics(load=load)
+    p = reg.base_params(load=load)
+    assert mass_matrix_problem(reg, p) is None
+    friction = np.array([n.startswith("fc") or n in ("b1", "b2", "b3") for n in reg.names])
+    bad = np.where(friction, p, -p)
+    problem = mass_matrix_problem(reg, bad)
+    assert problem and "not positive definite" in problem, problem
+    a = np.linspace(-np.pi, np.pi, MASS_MATRIX_GRID, endpoint=False)
+    lam_max = max(np.linalg.eigvalsh(dyn.D(np.array([0.0, q2, q3]))).max() for q2 in a for q3 in a)
+    reported = float(re.search(r"smallest eigenvalue (\S+) kg", problem).group(1))
+    assert reported == pytest.approx(-lam_max, rel=1e-3), (reported, lam_max)
+    f = tmp_path / "bad.yaml"
+    save_model_params(f, reg, bad, load=load)
+    with pytest.raises(ModelError, match="not positive definite"):
+        load_model_params(reg, f, load=load)

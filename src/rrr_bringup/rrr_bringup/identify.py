@@ -229,9 +229,14 @@ def run_session(args, cfg: IdentifyConfig, load: str, out: Path) -> dict:
               "tolerance": cfg.tolerance, "significance": cfg.significance,
               "session": str(out), "validation_trajectory": cfg.validation_trajectory,
               "model_file": str(out / f"p_{estimates[-1][0]:03d}.yaml")}
+    from rrr_control.computed_torque import mass_matrix_problem
+    report["model_problem"] = mass_matrix_problem(reg, estimates[-1][1])
+    if report["model_problem"]:
+        _say(quiet, f"[identify] {load}: the final estimate is refused as a model: "
+                    f"{report['model_problem']}")
     if args.validate:
         report["validation"] = validate(args, cfg, load, out, Path(report["model_file"]), reg,
-                                        delay)
+                                        delay, run_identified=not report["model_problem"])
     write_report(out, report, reg)
     return report
 
@@ -263,15 +268,21 @@ def _ok_trials(session):
             if t["status"] == "ok" and t.get("folder")]
 
 
-def validate(args, cfg, load: str, out: Path, model_file: Path, reg, delay: int) -> dict:
-    """The writing task with PD and the nominal, identified and true model; the
-    identified model's torque prediction on its own trial."""
-    from rrr_bringup.analysis import load_bag
-    from rrr_control.computed_torque import load_model_params
+def validate(args, cfg, load: str, out: Path, model_file: Path, reg, delay: int,
+             run_identified: bool = True) -> dict:
+    """The writing task with PD and the nominal, identified (unless ``run_identified`` is
+    False: a model the controller would refuse) and true model; the identified model's
+    torque prediction on the nominal model's trial (the motion and torques of a loop the
+    estimate did not shape, as [T, §4.5.2] compared its model with the PD's output)."""
     from rrr_ilc.identification import torque_nrmse
     res_all = {}
-    for label, model in (("nominal", "nominal"), ("identified", str(model_file)),
-                         ("plant_truth", "plant_truth")):
+    p_hat = np.array(_read_estimate(model_file, reg), dtype=float)
+    runs = [("nominal", "nominal"), ("identified", str(model_file)), ("plant_truth", "plant_truth")]
+    for label, model in runs:
+        if label == "identified" and not run_identified:
+            res_all[label] = {"bag": None, "joint_error": None, "tip_error": None,
+                              "tip_error_true": None, "skipped": "model refused"}
+            continue
         vout = out / "validation"
         graph = _graph(args, vout, load, cfg.validation_trajectory,
                        [f"controller_node.model_params={model}"])
@@ -290,16 +301,22 @@ def validate(args, cfg, load: str, out: Path, model_file: Path, reg, delay: int)
         s = res.summary
         res_all[label] = {"bag": str(res.bag), "joint_error": s.get("joint_error"),
                           "tip_error": s.get("tip_error"), "tip_error_true": s.get("tip_error_true")}
-        if label == "identified":
+        if label == "nominal":
             d = read_trial(res.bag)
             q, qd, qdd, tau = ls_samples(d, delay)
-            p_hat = load_model_params(reg, model_file, load=load)
             pred = np.einsum("nim,m->ni", reg.R_stack(q, qd, qdd), p_hat)
-            res_all["torque"] = {"nrmse": torque_nrmse(pred, tau).tolist(),
+            res_all["torque"] = {"nrmse": torque_nrmse(pred, tau).tolist(), "trial": label,
                                  "t": (np.arange(q.shape[0]) * cfg.Ts).tolist()[::10],
                                  "pred": pred[::10].tolist(), "applied": tau[::10].tolist()}
-        _ = load_bag  # (the summaries above come from the runner's analysis of the bag)
     return res_all
+
+
+def _read_estimate(path: Path, reg) -> list[float]:
+    """The base parameters of a session's p_NNN.yaml in the regressor's order (no model
+    checks: the estimate is evaluated even where the controller would refuse it)."""
+    import yaml
+    bp = yaml.safe_load(Path(path).read_text())["base_parameters"]
+    return [float(bp[k]) for k in reg.names]
 
 
 def main(argv=None) -> int:
@@ -346,7 +363,11 @@ def main(argv=None) -> int:
             if rep.get("stop_reason"):
                 print(f"rrr-identify: {load}: {rep['stop_reason']}", file=sys.stderr)
                 code = EXIT_ABORTED
-            if args.write_packaged:
+            if args.write_packaged and rep.get("model_problem"):
+                print(f"rrr-identify: {load}: not packaged: {rep['model_problem']}",
+                      file=sys.stderr)
+                code = EXIT_ABORTED
+            elif args.write_packaged:
                 dst = config_path("rrr_control", f"model_identified_{load}.yaml", must_exist=False)
                 _write_packaged(Path(rep["model_file"]), dst, load, rep)
                 _say(args.quiet, f"[identify] {load}: wrote {dst}")

@@ -145,6 +145,10 @@ def write_report(folder: Path, report: dict, reg) -> list[Path]:
              f"{report['trials'][-1]}; {report['condition']}.", ""]
     if report.get("stop_reason"):
         lines += [f"**Stopped:** {report['stop_reason']}", ""]
+    if report.get("model_problem"):
+        lines += [f"**The final estimate is refused as a model** (controller_node would not load "
+                  f"it; its validation trial is not run and --write-packaged leaves the packaged "
+                  f"model as it is): {report['model_problem']}", ""]
     tt = report["trials_to_tolerance"]
     lines += [f"Trials until every significant base parameter is within "
               f"{report['tolerance'] * 100:g} % of its true value: "
@@ -163,7 +167,8 @@ def write_report(folder: Path, report: dict, reg) -> list[Path]:
     if val:
         nr = val["torque"]["nrmse"]
         lines += ["## Validation", "",
-                  "Torque prediction of the identified model against the applied torque "
+                  "Torque prediction of the identified model against the torque applied in "
+                  f"the {val['torque'].get('trial', 'identified')} model's trial "
                   "(NRMSE = RMS(pred − applied) / RMS(applied), per joint): "
                   + ", ".join(f"{x * 100:.2f} %" for x in nr) + ".", "",
                   "| model | joint RMS e1/e2/e3 [mrad] | tip RMS x/y/z [mm] (encoders) | "

@@ -122,7 +122,42 @@ def load_model_params(regressor, path: str | Path | None = None, load: str | Non
             raise ModelError(f"{path}: base_parameters['{n}'] is not a number: {given[n]!r}") from None
         if not np.isfinite(p[i]):
             raise ModelError(f"{path}: base_parameters['{n}'] is not finite")
+    problem = mass_matrix_problem(regressor, p)
+    if problem:
+        raise ModelError(f"{path}: {problem}")
     return p
+
+
+MASS_MATRIX_GRID = 16
+"""(q2, q3) grid points per joint over [-π, π) on which :func:`mass_matrix_problem` checks
+D̄(q) (q1 does not change it)."""
+
+
+def mass_matrix_problem(regressor, p, n_grid: int = MASS_MATRIX_GRID) -> str | None:
+    """None if the model's mass matrix D̄(q) = [R(q, 0, e_j) − R(q, 0, 0)] p is symmetric
+    positive definite at every (q2, q3) of an n_grid² grid, else what is wrong and where.
+    An identified p can fit the trials' torques and still have a negative inertia (a weakly
+    excited combination absorbing unmodelled torque): the computed torque would then
+    multiply its feedback by a matrix with a negative eigenvalue and drive that direction
+    unstable, so such a model is refused before any torque is computed."""
+    p = np.asarray(p, dtype=float)
+    a = np.linspace(-np.pi, np.pi, n_grid, endpoint=False)
+    zero, eye = np.zeros(3), np.eye(3)
+    worst = (np.inf, None)
+    for q2 in a:
+        for q3 in a:
+            q = np.array([0.0, q2, q3])
+            t0 = regressor.R(q, zero, zero) @ p
+            D = np.column_stack([regressor.R(q, zero, eye[j]) @ p - t0 for j in range(3)])
+            lam = float(np.linalg.eigvalsh(0.5 * (D + D.T)).min())
+            if lam < worst[0]:
+                worst = (lam, q)
+    lam, q = worst
+    if lam > 0:
+        return None
+    return (f"the mass matrix D(q) of these parameters is not positive definite: smallest "
+            f"eigenvalue {lam:.4g} kg·m² at q = [{q[0]:.3f}, {q[1]:.3f}, {q[2]:.3f}] rad "
+            f"(a physically impossible model; the computed torque would be unstable)")
 
 
 def save_model_params(path: str | Path, regressor, p, note: str = "", load: str | None = None,
