@@ -16,15 +16,17 @@ docs/architecture.md "A trial, sample by sample":
    topics (/trial, /schedule, /homing/state, /plant/status, /trial/status), into a
    rosbag2 folder (MCAP, written with rosbags: recorder.py), stamped with sample time
    k·Ts; progress about twice a second;
-5. publish /schedule [k0+n+margin, 1] (``margin`` samples before the trial's end, so it is
-   never late) and /trial/status finished; summary.json, summary.md and plots
+5. the hand-back /schedule [k0+n+margin, 1] goes out right after [k0, 2], before the
+   trial runs (thousands of samples ahead: a runner lagging behind the plant cannot make
+   it late); at the end /trial/status finished; summary.json, summary.md and plots
    (analysis.py) into the trial's folder.
 
 Faults: a node of the graph dies (with --bringup / the Graph API: the process monitor),
 or /e makes no progress for ``fault_timeout`` wall seconds -> the trial is aborted: the
 bag recorded so far is closed (readable), the summary says aborted and why, /trial/status
-aborted is published, and the arm is NOT handed back to homing (the plant goes to zero
-torque after its command_timeout: safe by default). Exit codes: 0 all trials finished,
+aborted is published, and the arm is NOT handed back to homing: [k0+n+margin, 2] overrides
+the hand-back (the controller holds, or the plant goes to zero torque after its
+command_timeout: safe by default); a fault the controller reports is handed back. Exit codes: 0 all trials finished,
 1 a trial aborted (or the graph failed), 2 a trial refused / bad arguments.
 
 The parts: the recorded streams and their bookkeeping (:mod:`rrr_bringup.trial_streams`),
@@ -60,6 +62,7 @@ from rrr_bringup.trial_streams import (EVENTS, MAX_JUMP, OPTIONAL, READER_DEPTH,
                                        k_or_none, status_id, status_json, status_kind, take)
 from rrr_bringup.trial_summary import summarise, summarise_all
 from rrr_common import topics as T
+from rrr_common.qos import SCHEDULE_DEPTH, with_depth
 from rrr_common.node import spin
 from rrr_common.protocol import FEEDBACK_IDS, OWNER_CONTROLLER, OWNER_HOMING
 from rrr_common.samples import SampleGate
@@ -188,8 +191,8 @@ class TrialRunner:
         self.subs = subs
         self.node.hot_subscriptions = subs
         self.pub_trial = self.node.create_publisher(T.TRIAL.type, T.TRIAL.ros_name, T.TRIAL.qos)
-        self.pub_schedule = self.node.create_publisher(T.SCHEDULE.type, T.SCHEDULE.ros_name,
-                                                       T.SCHEDULE.qos)
+        self.pub_schedule = self.node.create_publisher(
+            T.SCHEDULE.type, T.SCHEDULE.ros_name, with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH))
         self.pub_tau_ff = self.node.create_publisher(T.TAU_FF.type, T.TAU_FF.ros_name,
                                                      T.TAU_FF.qos)
         self.pub_status = self.node.create_publisher(T.TRIAL_STATUS.type,
@@ -578,6 +581,7 @@ class TrialRunner:
         reason = ""
         status = "aborted"
         n = n_req
+        handback = prev_handback = None
         try:
             kind, st = self._wait_accept(trial_id, k0, seq0)
             if kind == "refused":
@@ -622,7 +626,15 @@ class TrialRunner:
             if self.k_now >= k0:
                 raise TrialError(f"schedule entry [k0 {k0}, controller] published late, at "
                                  f"sample {self.k_now}")
+            # the hand-back goes out with the start, thousands of samples ahead: a runner
+            # that lags behind the plant (a busy process) can never publish it late
+            prev_handback = self.handback_k
+            handback = k0 + n + self.margin
+            self._schedule(handback, OWNER_HOMING)
+            self.handback_k = handback
             status, reason = self._record(rec, bag, name, k0, n, trial_id)
+            if status == "aborted" and not reason.startswith("controller_node fault"):
+                self._cancel_handback(handback, prev_handback)
         except TrialError as ex:
             reason = reason or str(ex)
             res.reason = reason
@@ -638,6 +650,11 @@ class TrialRunner:
                 raise TrialError(reason, EXIT_REFUSED) from None
             return res
         except BaseException as ex:  # Ctrl-C, SIGTERM, a bug: the bag is closed (readable)
+            if handback is not None:
+                try:
+                    self._cancel_handback(handback, prev_handback)
+                except Exception:  # the context may be gone with the signal
+                    pass
             self._close(rec, bag)  # and the summary written all the same, then re-raised
             sig = isinstance(ex, KeyboardInterrupt)
             res.status = "interrupted" if sig else "aborted"
@@ -704,8 +721,6 @@ class TrialRunner:
         t_prog = time.monotonic()
         t_print = 0.0
         k_prog = self.k_seen[e_name]
-        handback = k0 + n + self.margin
-        handed = False
         t_end_e = None
         k_print, t_rate = max(k_prog, k0), time.monotonic()
         while True:
@@ -718,7 +733,6 @@ class TrialRunner:
             fault = self.controller_fault(trial_id, k0, k_last)
             if fault is not None:
                 self._drain(rec, bag)
-                self._handback(handback, handed)
                 return "aborted", (f"controller_node fault at sample {fault.get('k')} "
                                    f"({fault.get('kind', 'fault')}): {fault.get('text', '')}")
             ke = self.k_seen[e_name]
@@ -734,15 +748,6 @@ class TrialRunner:
                 where = f"last /e sample {ke}" if ke >= k0 else "no /e sample of the trial"
                 return "aborted", (f"no /e progress for {self.fault_timeout:g} s ({where}, plant "
                                    f"at sample {self.k_now}, trial {k0}..{k_last})")
-            if not handed and self.k_now >= k0 + n - self.margin:
-                sch = Float64MultiArray()
-                sch.data = [float(handback), float(OWNER_HOMING)]
-                self.pub_schedule.publish(sch)
-                self.handback_k = handback
-                handed = True
-                if self.k_now >= handback:
-                    return "aborted", (f"hand-back [k {handback}, homing] published late, at "
-                                       f"sample {self.k_now}")
             if ke >= k_last:
                 if t_end_e is None:
                     t_end_e = now
@@ -757,7 +762,6 @@ class TrialRunner:
                     done = n - max((m["count"] for m in missing.values()), default=0)
                     if self.progress:
                         self._progress(name, done, n, now - t_rate, k_last - k_print, final=True)
-                    self._handback(handback, handed)
                     req = {s: m for s, m in missing.items() if s in REQUIRED}
                     if req:
                         return "incomplete", "the bag lacks samples of the trial: " + "; ".join(
@@ -770,13 +774,20 @@ class TrialRunner:
                 t_print = now
             time.sleep(0.01)
 
-    def _handback(self, handback: int, handed: bool) -> None:
-        """The schedule entry [handback, homing], unless it went out already."""
-        if not handed:
-            sch = Float64MultiArray()
-            sch.data = [float(handback), float(OWNER_HOMING)]
-            self.pub_schedule.publish(sch)
-            self.handback_k = handback
+    def _schedule(self, k_from: int, owner: int) -> None:
+        sch = Float64MultiArray()
+        sch.data = [float(k_from), float(owner)]
+        self.pub_schedule.publish(sch)
+
+    def _cancel_handback(self, handback: int, prev: int | None) -> None:
+        """An aborted trial is not handed back to homing (module docstring; a controller
+        fault is: homing holds the arm): [handback, controller], received after the
+        hand-back entry of the same k_from, overrides it (rrr_common.protocol.Schedule), so
+        the controller keeps holding its last reference, or the plant goes to zero torque
+        after its command_timeout if the controller is gone."""
+        if self.k_now < handback:
+            self._schedule(handback, OWNER_CONTROLLER)
+            self.handback_k = prev
 
     def _progress(self, name, done, n, dt, dk, final=False) -> None:
         rate = dk / dt if dt > 0 else 0.0

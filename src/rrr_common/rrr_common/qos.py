@@ -41,6 +41,12 @@ repaired once the recorder runs again (it lags, the trial takes longer to record
 missing). Memory: only unacknowledged samples are kept, at most HISTORY x ~250 B per writer."""
 
 
+SCHEDULE_DEPTH = 16
+"""History of /schedule on its writer (the trial runner) and its readers (controller_node,
+homing_node): a trial's two entries, [k0, controller] and the hand-back, go out together;
+a depth-1 writer or reader could replace the first by the second before it is taken."""
+
+
 def _profile(depth: int, reliable: bool = True, latched: bool = False) -> QoSProfile:
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,

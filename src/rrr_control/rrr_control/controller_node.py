@@ -96,11 +96,7 @@ CONTROLLER_STATUS = T.CONTROLLER_STATUS  # (rrr_common.topics: its one home)
 Q_R_DEPTH = 2000
 """Reader history of /q_r: references come up to ``lead`` (default 500) samples ahead,
 in bursts at a trial's start; a shallower KEEP_LAST reader would drop some."""
-WRITER_DEPTH = 2000
-"""Writer history of /tau, /e, /controller/state (topics.py: 10 and 100): a recorder may
-lag up to this many samples without losing any (lock-step runs at 2-3 kHz)."""
-SCHEDULE_DEPTH = 16
-"""Reader history of /schedule (a late joiner gets as many entries as the writer keeps)."""
+SCHEDULE_DEPTH = Q.SCHEDULE_DEPTH  # (rrr_common.qos: its one home)
 JS_MAX_JUMP = 100
 """/joint_states sample gate window [samples] (rrr_common.samples: the plant's stream
 advances by one; a larger jump is followed after 3 consecutive samples)."""
@@ -237,10 +233,12 @@ class ControllerNode(Node):
         # deep writer histories: a RELIABLE KEEP_LAST writer drops samples a lagging reader
         # (the trial runner's recorder) has not acknowledged once the history is full
         mk = self.create_publisher
-        self.pub_tau = mk(T.TAU.type, T.TAU.ros_name, Q.with_depth(T.TAU.qos, WRITER_DEPTH))
-        self.pub_e = mk(T.E.type, T.E.ros_name, Q.with_depth(T.E.qos, WRITER_DEPTH))
+        # writer histories of the topics' profiles (qos.HISTORY: a whole trial), so that a
+        # recorder that lags loses nothing (a shallower override lost /tau samples, #10)
+        self.pub_tau = mk(T.TAU.type, T.TAU.ros_name, T.TAU.qos)
+        self.pub_e = mk(T.E.type, T.E.ros_name, T.E.qos)
         self.pub_state = mk(T.CONTROLLER_STATE.type, T.CONTROLLER_STATE.ros_name,
-                            Q.with_depth(T.CONTROLLER_STATE.qos, WRITER_DEPTH))
+                            T.CONTROLLER_STATE.qos)
         self.pub_status = publisher(self, CONTROLLER_STATUS)
         self.diag = DiagnosticsPublisher(self)  # /diagnostics with each status
         subs = [

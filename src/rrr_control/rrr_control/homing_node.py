@@ -73,8 +73,7 @@ from rrr_control.homing import (DESCRIPTIONS, LOADS, PHASE_INDEX, PHASES,
                                 trial_pending)
 
 NAME = "homing_node"
-SCHEDULE_DEPTH = 16   # reader history of /schedule (a late joiner gets what the writer keeps)
-TAU_WRITER_DEPTH = 2000  # writer history of /tau (as controller_node's)
+SCHEDULE_DEPTH = Q.SCHEDULE_DEPTH  # (rrr_common.qos: its one home)
 PAIR_BUFFER = 64      # samples an input waits for its partner on the other topic
 READER_DEPTH = 2000   # reader history of /joint_states, /homing_sensors
 THROTTLE = 1.0        # [s] between errors of one kind
@@ -165,7 +164,7 @@ class HomingNode(Node):
         # deep writer history: a RELIABLE KEEP_LAST writer overwrites samples a lagging
         # recorder has not acknowledged yet (the plant itself waits for each one)
         self.pub_tau = self.create_publisher(T.TAU.type, T.TAU.ros_name,
-                                             Q.with_depth(T.TAU.qos, TAU_WRITER_DEPTH))
+                                             T.TAU.qos)
         self.pub_state = publisher(self, T.HOMING_STATE)
         # deep reader history: not owning, the node is off the critical path and may lag
         # behind a fast lock-step loop for a while without losing samples
