@@ -229,14 +229,31 @@ def run_session(args, cfg: IdentifyConfig, load: str, out: Path) -> dict:
               "tolerance": cfg.tolerance, "significance": cfg.significance,
               "session": str(out), "validation_trajectory": cfg.validation_trajectory,
               "model_file": str(out / f"p_{estimates[-1][0]:03d}.yaml")}
-    from rrr_control.computed_torque import mass_matrix_problem
-    report["model_problem"] = mass_matrix_problem(reg, estimates[-1][1])
-    if report["model_problem"]:
-        _say(quiet, f"[identify] {load}: the final estimate is refused as a model: "
-                    f"{report['model_problem']}")
+    from rrr_control.computed_torque import mass_matrix_problem, save_model_params
+    # the candidates for the load's model: the batch-adaptive estimate and the two least-
+    # squares fits of the same samples (files next to the p_NNN.yaml)
+    cands = {"batch_adaptive": (estimates[-1][1], Path(report["model_file"]))}
+    for name in ("wls", "ols"):
+        f = out / f"p_{name}.yaml"
+        save_model_params(f, reg, np.asarray(ls[name]["p"]), load=load,
+                          note=f"{name.upper()} of the session's trials {report['trials']}")
+        cands[name] = (np.asarray(ls[name]["p"]), f)
+    problems = {k: mass_matrix_problem(reg, v[0]) for k, v in cands.items()}
+    report["model_problems"] = {k: v for k, v in problems.items() if v}
+    report["model_problem"] = problems["batch_adaptive"]
+    for k, v in report["model_problems"].items():
+        _say(quiet, f"[identify] {load}: the {k} estimate is refused as a model: {v}")
     if args.validate:
-        report["validation"] = validate(args, cfg, load, out, Path(report["model_file"]), reg,
-                                        delay, run_identified=not report["model_problem"])
+        report["validation"] = validate(args, cfg, load, out, cands, problems, reg, delay,
+                                        truth)
+        choice = report["validation"]["choice"]
+        report["model_choice"] = choice
+        report["model_file"] = str(cands[choice][1])
+        report["model_problem"] = problems[choice]
+    elif report["model_problem"]:
+        report["model_choice"] = None
+    else:
+        report["model_choice"] = "batch_adaptive"
     write_report(out, report, reg)
     return report
 
@@ -268,21 +285,37 @@ def _ok_trials(session):
             if t["status"] == "ok" and t.get("folder")]
 
 
-def validate(args, cfg, load: str, out: Path, model_file: Path, reg, delay: int,
-             run_identified: bool = True) -> dict:
-    """The writing task with PD and the nominal, identified (unless ``run_identified`` is
-    False: a model the controller would refuse) and true model; the identified model's
-    torque prediction on the nominal model's trial (the motion and torques of a loop the
-    estimate did not shape, as [T, §4.5.2] compared its model with the PD's output)."""
+def validate(args, cfg, load: str, out: Path, cands: dict, problems: dict, reg, delay: int,
+             truth) -> dict:
+    """Validation on the writing task with PD (docs/identification.md, "Validation").
+
+    1. A trial with the nominal model: a loop no estimate shaped. Every candidate's torque
+       prediction R(q, qd, qdd) p̂ against the torque applied there (NRMSE per joint, as
+       [T, §4.5.2] compared its model with the PD's output), and the plant truth's (the
+       floor no rigid-body + friction model can beat: ripple, Stribeck).
+    2. The load's model: the candidate (batch adaptive, WLS, OLS) with the least mean NRMSE
+       among those the controller accepts (positive-definite D): chosen on data that
+       none of them was fitted to, never on the truth.
+    3. Trials with it and with the plant's true model; tracking errors side by side."""
     from rrr_ilc.identification import torque_nrmse
     res_all = {}
-    p_hat = np.array(_read_estimate(model_file, reg), dtype=float)
-    runs = [("nominal", "nominal"), ("identified", str(model_file)), ("plant_truth", "plant_truth")]
+    runs = [("nominal", "nominal"), ("identified", None), ("plant_truth", "plant_truth")]
     for label, model in runs:
-        if label == "identified" and not run_identified:
-            res_all[label] = {"bag": None, "joint_error": None, "tip_error": None,
-                              "tip_error_true": None, "skipped": "model refused"}
-            continue
+        if label == "identified":
+            ok = {k: v for k, v in res_all["candidates"].items() if not problems[k]}
+            choice = min(ok, key=lambda k: float(np.mean(ok[k]))) if ok else None
+            res_all["choice"] = choice
+            Rn, tau, nq = res_all.pop("_nominal_trial")
+            pred = Rn @ cands[choice or "batch_adaptive"][0]
+            res_all["torque"] = {"nrmse": torque_nrmse(pred, tau).tolist(), "trial": "nominal",
+                                 "model": choice or "batch_adaptive",
+                                 "t": (np.arange(nq) * cfg.Ts).tolist()[::10],
+                                 "pred": pred[::10].tolist(), "applied": tau[::10].tolist()}
+            if not ok:
+                res_all[label] = {"bag": None, "joint_error": None, "tip_error": None,
+                                  "tip_error_true": None, "skipped": "every candidate refused"}
+                continue
+            model = str(cands[choice][1])
         vout = out / "validation"
         graph = _graph(args, vout, load, cfg.validation_trajectory,
                        [f"controller_node.model_params={model}"])
@@ -304,19 +337,12 @@ def validate(args, cfg, load: str, out: Path, model_file: Path, reg, delay: int,
         if label == "nominal":
             d = read_trial(res.bag)
             q, qd, qdd, tau = ls_samples(d, delay)
-            pred = np.einsum("nim,m->ni", reg.R_stack(q, qd, qdd), p_hat)
-            res_all["torque"] = {"nrmse": torque_nrmse(pred, tau).tolist(), "trial": label,
-                                 "t": (np.arange(q.shape[0]) * cfg.Ts).tolist()[::10],
-                                 "pred": pred[::10].tolist(), "applied": tau[::10].tolist()}
+            Rn = reg.R_stack(q, qd, qdd)
+            res_all["candidates"] = {k: torque_nrmse(Rn @ v[0], tau).tolist()
+                                     for k, v in cands.items()}
+            res_all["truth_nrmse"] = torque_nrmse(Rn @ np.asarray(truth), tau).tolist()
+            res_all["_nominal_trial"] = (Rn, tau, q.shape[0])
     return res_all
-
-
-def _read_estimate(path: Path, reg) -> list[float]:
-    """The base parameters of a session's p_NNN.yaml in the regressor's order (no model
-    checks: the estimate is evaluated even where the controller would refuse it)."""
-    import yaml
-    bp = yaml.safe_load(Path(path).read_text())["base_parameters"]
-    return [float(bp[k]) for k in reg.names]
 
 
 def main(argv=None) -> int:
@@ -363,8 +389,9 @@ def main(argv=None) -> int:
             if rep.get("stop_reason"):
                 print(f"rrr-identify: {load}: {rep['stop_reason']}", file=sys.stderr)
                 code = EXIT_ABORTED
-            if args.write_packaged and rep.get("model_problem"):
-                print(f"rrr-identify: {load}: not packaged: {rep['model_problem']}",
+            if args.write_packaged and (rep.get("model_problem") or not rep.get("model_choice")):
+                print(f"rrr-identify: {load}: not packaged: "
+                      f"{rep.get('model_problem') or 'no candidate model accepted'}",
                       file=sys.stderr)
                 code = EXIT_ABORTED
             elif args.write_packaged:
@@ -396,8 +423,9 @@ def _write_packaged(src: Path, dst: Path, load: str, rep: dict) -> None:
     doc["load"] = load
     doc["source"] = "identified"
     doc["note"] = (f"identified by rrr-identify --load {load} (session {rep['session']}, "
-                   f"trials {rep['trials'][-1]}); re-derive: rrr-identify --all-loads "
-                   "--write-packaged")
+                   f"trials {rep['trials'][0]}-{rep['trials'][-1]}, {rep.get('model_choice')} "
+                   "estimate, chosen by the validation torque NRMSE); re-derive: rrr-identify "
+                   "--all-loads --write-packaged")
     dst.write_text(yaml.safe_dump(doc, sort_keys=False, allow_unicode=True))
     json.dumps(rep.get("trials"))  # (validated serialisable: the report has it)
 

@@ -166,8 +166,24 @@ def write_report(folder: Path, report: dict, reg) -> list[Path]:
     val = report.get("validation")
     if val:
         nr = val["torque"]["nrmse"]
-        lines += ["## Validation", "",
-                  "Torque prediction of the identified model against the torque applied in "
+        lines += ["## Validation", ""]
+        cands = val.get("candidates") or {}
+        if cands:
+            probs = report.get("model_problems") or {}
+            lines += ["Torque prediction on the writing-task trial with the nominal model "
+                      "(NRMSE = RMS(R p̂ − applied) / RMS(applied), per joint); the load's "
+                      "model is the accepted candidate with the least mean NRMSE:", "",
+                      "| candidate | NRMSE j1 / j2 / j3 | |", "|---|---|---|"]
+            for k, v in cands.items():
+                mark = ("**chosen**" if k == val.get("choice") else
+                        ("refused: D not positive definite" if probs.get(k) else ""))
+                lines.append(f"| {k} | " + " / ".join(f"{x * 100:.2f} %" for x in v)
+                             + f" | {mark} |")
+            if val.get("truth_nrmse"):
+                lines.append("| plant truth (the floor: ripple, Stribeck) | " + " / ".join(
+                    f"{x * 100:.2f} %" for x in val["truth_nrmse"]) + " | evaluation only |")
+            lines.append("")
+        lines += ["Torque prediction of the load's model against the torque applied in "
                   f"the {val['torque'].get('trial', 'identified')} model's trial "
                   "(NRMSE = RMS(pred − applied) / RMS(applied), per joint): "
                   + ", ".join(f"{x * 100:.2f} %" for x in nr) + ".", "",
@@ -177,7 +193,8 @@ def write_report(folder: Path, report: dict, reg) -> list[Path]:
             v = val[label]
             je = v.get("joint_error") or {}
             jr = "/".join(f"{x * 1e3:.3f}" for x in je.get("rms", [])) or "-"
-            lines.append(f"| {label} | {jr} | {_mm(v.get('tip_error'))} | "
+            shown = f"identified ({val.get('choice')})" if label == "identified" else label
+            lines.append(f"| {shown} | {jr} | {_mm(v.get('tip_error'))} | "
                          f"{_mm(v.get('tip_error_true'))} |")
         lines.append("")
         files.append(plot_validation_torque(report, folder / "validation_torque.png"))
