@@ -468,3 +468,23 @@ def test_torque_nrmse_definition():
     assert np.all(torque_nrmse(meas, meas) == 0)
     with pytest.raises(IdentificationError, match="joint 2 is zero"):
         torque_nrmse(meas, meas * [1.0, 0.0, 1.0])
+
+
+def test_least_squares_fixed_holds_the_prior_and_fits_the_rest(reg, ref):
+    """Torques of known p (the rod's nominal) plus joint-dependent noise: with the prior
+    exact, the free parameters come back to within 5 OLS standard deviations; the fixed
+    ones are the prior's; a bad mask is refused by name."""
+    from rrr_ilc.identification import least_squares_fixed
+    Q, QD, QDD = (x[::10] for x in ref)
+    p = reg.base_params()
+    rng = np.random.default_rng(3)
+    TAU = reg.R_stack(Q, QD, QDD) @ p + rng.normal(size=(Q.shape[0], 3)) * [0.02, 0.01, 0.005]
+    fixed = np.zeros(reg.m, dtype=bool)
+    fixed[[reg.names.index("Ixy2"), reg.names.index("Iyz3")]] = True
+    got = least_squares_fixed(reg, Q, QD, QDD, TAU, fixed, p)
+    assert np.array_equal(got[fixed], p[fixed])
+    ols, cov = least_squares(reg, Q, QD, QDD, TAU)
+    std = np.sqrt(np.diag(cov))
+    assert np.all(np.abs(got[~fixed] - p[~fixed]) < 5 * std[~fixed]), (got - p) / std
+    with pytest.raises(IdentificationError, match="21 entries"):
+        least_squares_fixed(reg, Q, QD, QDD, TAU, fixed[:3], p)

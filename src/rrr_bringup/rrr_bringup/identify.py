@@ -218,7 +218,7 @@ def run_session(args, cfg: IdentifyConfig, load: str, out: Path) -> dict:
     estimates = session_estimates(session, reg)
     if not estimates:
         raise SessionStop(stop_reason or "no trial finished")
-    ls = _least_squares(session, reg, delay, cfg)
+    ls = _least_squares(session, reg, delay, cfg, (Q, QD, QDD))
     report = {"load": load, "names": list(reg.names), "truth": truth.tolist(),
               "significant": sig.tolist(), "trials": [n for n, _ in estimates],
               "estimates": [q.tolist() for _, q in estimates], "stop_reason": stop_reason,
@@ -233,7 +233,7 @@ def run_session(args, cfg: IdentifyConfig, load: str, out: Path) -> dict:
     # the candidates for the load's model: the batch-adaptive estimate and the two least-
     # squares fits of the same samples (files next to the p_NNN.yaml)
     cands = {"batch_adaptive": (estimates[-1][1], Path(report["model_file"]))}
-    for name in ("wls", "ols"):
+    for name in ("wls", "ols", "wls_prior"):
         f = out / f"p_{name}.yaml"
         save_model_params(f, reg, np.asarray(ls[name]["p"]), load=load,
                           note=f"{name.upper()} of the session's trials {report['trials']}")
@@ -264,8 +264,11 @@ def session_estimates(session, reg) -> list[tuple[int, np.ndarray]]:
             for t in session.trials if t["status"] == "ok" and t.get("p") and t["n"] >= 1]
 
 
-def _least_squares(session, reg, delay: int, cfg) -> dict:
-    from rrr_ilc.identification import least_squares
+def _least_squares(session, reg, delay: int, cfg, ref) -> dict:
+    """OLS and WLS of the session's samples; ``wls_prior``: WLS with the combinations that
+    carry less than ``significance`` of a joint's torque on the reference *in the nominal
+    model* (what a user knows beforehand; never the truth) held at their nominal values."""
+    from rrr_ilc.identification import least_squares, least_squares_fixed
     Qs, QDs, QDDs, TAUs = [], [], [], []
     for _, folder in _ok_trials(session):
         d = read_trial(folder / "bag")
@@ -277,6 +280,10 @@ def _least_squares(session, reg, delay: int, cfg) -> dict:
     for name, w in (("ols", False), ("wls", True)):
         p, cov = least_squares(reg, Q, QD, QDD, TAU, weights="wls" if w else None)
         out[name] = {"p": p.tolist(), "std": np.sqrt(np.clip(np.diag(cov), 0, None)).tolist()}
+    p_nom = reg.base_params()
+    weak = ~significant(reg, p_nom, *ref, cfg.significance)
+    out["wls_prior"] = {"p": least_squares_fixed(reg, Q, QD, QDD, TAU, weak, p_nom).tolist(),
+                        "fixed": [n for n, w in zip(reg.names, weak) if w]}
     return out
 
 

@@ -544,3 +544,36 @@ def torque_nrmse(tau_pred, tau_meas) -> np.ndarray:
 __all__ = ["IdentificationError", "TrialData", "BatchAdaptive", "ConvergenceReport",
            "convergence_condition", "loop_response_matrix", "least_squares", "estimate_states",
            "torque_nrmse", "saturation", "inner", "SATURATION", "BOUND_FACTOR"]
+
+
+def least_squares_fixed(regressor, Q, QD, QDD, TAU, fixed, p_fixed) -> np.ndarray:
+    """Two-step WLS (as ``least_squares(weights="wls")``) of the parameters not ``fixed``,
+    the ``fixed`` ones (bool mask (m,)) held at their ``p_fixed`` values (a prior, e.g. the
+    nominal model, for the combinations the trajectory hardly excites: fitted freely they
+    take up unmodelled torque and can make D(q) indefinite). Returns p (m,)."""
+    fixed = np.asarray(fixed, dtype=bool)
+    p_fixed = np.asarray(p_fixed, dtype=float)
+    if fixed.shape != (regressor.m,) or p_fixed.shape != (regressor.m,):
+        raise IdentificationError(f"least_squares_fixed: fixed and p_fixed must have "
+                                  f"{regressor.m} entries, got {fixed.shape}, {p_fixed.shape}")
+    W = regressor.R_stack(Q, QD, QDD, flat=True)
+    tau = np.asarray(TAU, dtype=float)
+    if tau.shape != (W.shape[0] // 3, 3) or not np.all(np.isfinite(tau)):
+        raise IdentificationError(f"least_squares_fixed: TAU must be finite, shape "
+                                  f"({W.shape[0] // 3}, 3), got {tau.shape}")
+    N = tau.shape[0]
+    free = ~fixed
+    if 3 * N <= int(free.sum()):
+        raise IdentificationError(f"least_squares_fixed: {N} samples for {int(free.sum())} "
+                                  "free parameters")
+    y = tau.reshape(-1) - W[:, fixed] @ p_fixed[fixed]
+    Wf = W[:, free]
+    p0 = np.linalg.lstsq(Wf, y, rcond=None)[0]
+    r = (y - Wf @ p0).reshape(N, 3)
+    var = np.mean(r * r, axis=0)
+    if not np.all(var > 0):
+        raise IdentificationError("least_squares_fixed: a joint has zero residual variance")
+    sw = np.sqrt(np.tile(1.0 / var, N))
+    p = p_fixed.copy()
+    p[free] = np.linalg.lstsq(Wf * sw[:, None], y * sw, rcond=None)[0]
+    return p
