@@ -248,8 +248,9 @@ def run_session(args, cfg: IdentifyConfig, load: str, out: Path) -> dict:
                                         truth)
         choice = report["validation"]["choice"]
         report["model_choice"] = choice
-        report["model_file"] = str(cands[choice][1])
-        report["model_problem"] = problems[choice]
+        if choice is not None:   # else every candidate was refused: model_problem says why
+            report["model_file"] = str(cands[choice][1])
+            report["model_problem"] = problems[choice]
     elif report["model_problem"]:
         report["model_choice"] = None
     else:
