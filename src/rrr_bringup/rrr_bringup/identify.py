@@ -307,6 +307,10 @@ def validate(args, cfg, load: str, out: Path, cands: dict, problems: dict, reg, 
     3. Trials with it and with the plant's true model; tracking errors side by side."""
     from rrr_ilc.identification import torque_nrmse
     res_all = {}
+    vout = out / "validation"
+    if vout.exists():   # a resumed session validates again; the earlier validation is kept
+        vout.rename(out / time.strftime("validation.%Y%m%d-%H%M%S",
+                                        time.localtime(vout.stat().st_mtime)))
     runs = [("nominal", "nominal"), ("identified", None), ("plant_truth", "plant_truth")]
     for label, model in runs:
         if label == "identified":
@@ -324,7 +328,6 @@ def validate(args, cfg, load: str, out: Path, cands: dict, problems: dict, reg, 
                                   "tip_error_true": None, "skipped": "every candidate refused"}
                 continue
             model = str(cands[choice][1])
-        vout = out / "validation"
         graph = _graph(args, vout, load, cfg.validation_trajectory,
                        [f"controller_node.model_params={model}"])
         try:
