@@ -1,28 +1,27 @@
-note: 'Base parameters of load rod_payload for controller_node.model_params = identified.
-  Today these are robot.yaml''s nominal values (source: nominal): `rrr-identify --load
-  rod_payload --write-packaged` replaces this file with the estimate identified on
-  the plant.'
+note: 'identified by rrr-identify --load rod_payload (session out/id-all1/rod_payload,
+  trials 1-7, ols estimate, chosen by the validation torque NRMSE); re-derive: rrr-identify
+  --all-loads --write-packaged'
 load: rod_payload
-source: nominal
 base_parameters:
-  Izz1 + Iyy2 + 0.068561 m3 + 0.338 mz3 + Iyy3: 0.6907997449999999
-  mx2 + 0.2 m3: 1.1740000000000006
-  my2: 0.0
-  Ixx2 - Iyy2 - 0.04 m3: -0.22480000000000017
-  Ixy2: 0.0
-  Ixz2 - 0.0338 m3 - 0.2 mz3: -0.19078599999999957
-  Iyz2: 0.0
-  Izz2 + 0.04 m3: 0.23080000000000014
-  mx3: 0.43989999999999996
-  my3: 0.0
-  Ixx3 - Iyy3: -0.14748987499999988
-  Ixy3: 0.0
-  Ixz3: -0.039591
-  Iyz3: 0.0
-  Izz3: 0.148829875
-  fc1: 1.2
-  fc2: 0.8
-  fc3: 0.3
-  b1: 0.6
-  b2: 0.3
-  b3: 0.1
+  Izz1 + Iyy2 + 0.068561 m3 + 0.338 mz3 + Iyy3: 0.8034099345994998
+  mx2 + 0.2 m3: 1.244388613837764
+  my2: 0.06113445375348264
+  Ixx2 - Iyy2 - 0.04 m3: -0.3162832075073152
+  Ixy2: -0.038876920737872515
+  Ixz2 - 0.0338 m3 - 0.2 mz3: -0.21430896947564249
+  Iyz2: -0.055522047125126185
+  Izz2 + 0.04 m3: 0.2913722381020601
+  mx3: 0.4270824752447366
+  my3: -0.005168166331851604
+  Ixx3 - Iyy3: -0.1826134830016225
+  Ixy3: -0.010664925237780388
+  Ixz3: -0.040600722965703634
+  Iyz3: 0.009492334567384913
+  Izz3: 0.13560973521051312
+  fc1: 1.3095249136062677
+  fc2: 0.39518298177445355
+  fc3: 0.3190497159692946
+  b1: 0.5299986239828194
+  b2: 0.5899276280799097
+  b3: 0.08227088067082106
+source: identified
