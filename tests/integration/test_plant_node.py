@@ -230,3 +230,80 @@ def test_signal_gives_clean_exit(nodes, sig, delay):
     p.signal(sig)
     assert p.wait(timeout=10) == 0
     assert "Traceback" not in p.log(), p.log()
+
+
+def _recorded_publisher(ns: str):
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = Node("fake_recorder", namespace=ns, context=ctx, start_parameter_services=False)
+    pub = node.create_publisher(T.RECORDED.type, T.RECORDED.ros_name, T.RECORDED.qos)
+    return ctx, node, pub
+
+
+def _recorded(pub, trial: int, k: int, active: int) -> None:
+    from std_msgs.msg import Float64MultiArray
+    m = Float64MultiArray()
+    m.data = [float(trial), float(k), float(active)]
+    pub.publish(m)
+
+
+def _settled_max_k(rec, above: int, quiet: float = 1.0, limit: float = 60.0) -> int:
+    """The last /joint_states sample once it is past ``above`` and no new one came for
+    ``quiet`` seconds."""
+    end = time.monotonic() + limit
+    last, t_last = -1, time.monotonic()
+    while time.monotonic() < end:
+        msgs = rec.messages(T.JOINT_STATES)
+        st = msgs[-1].header.stamp if msgs else None
+        k = round(st.sec * 1000 + st.nanosec / 1e6) if msgs else -1   # stamp = k Ts
+        if k != last or k <= above:
+            last, t_last = k, time.monotonic()
+        elif time.monotonic() - t_last > quiet:
+            return last
+        time.sleep(0.05)
+    raise AssertionError(f"/joint_states never settled (last {last})")
+
+
+def test_lockstep_plant_waits_for_a_lagging_recorder(nodes):
+    """/trial/recorded [trial, k, 1] holds the lock-step loop at k + recorder_lag: the plant
+    publishes nothing beyond it until the recorder catches up, goes on when it does or when
+    it stops recording (active 0), and gives up after recorder_timeout with an error."""
+    lag, n = 200, 3000
+    ctx, node, pub = _recorded_publisher(nodes.ns)
+    try:
+        with Recorder([T.JOINT_STATES], namespace=nodes.ns) as rec:
+            p = nodes.start("plant_node", {"max_samples": n, "recorder_lag": lag,
+                                           "recorder_timeout": 4.0, "command_timeout": 5.0})
+            end = time.monotonic() + 30
+            while pub.get_subscription_count() == 0 and time.monotonic() < end:
+                time.sleep(0.02)
+            _recorded(pub, 1, 300, 1)       # latched: the plant has it before it runs
+            assert rec.wait_for_publishers(timeout=30)
+            c = nodes.start("pd_test_node", {})
+            assert _settled_max_k(rec, 0) == 300 + lag       # held there, nothing beyond
+            _recorded(pub, 1, 1500, 1)
+            assert _settled_max_k(rec, 300 + lag) == 1500 + lag
+            _recorded(pub, 1, 1500, 0)       # stopped recording: no more waiting
+            assert p.wait(timeout=60) == 0, p.log()[-3000:]
+            c.stop(grace=20.0)
+        s = p.status()
+        assert s["k"] == n and s["recorder_waits"] == 2 and s["recorder_timeouts"] == 0, s
+        assert s["timeouts"] == 0, s   # a held sample is no missing command
+
+        # a recorder that never catches up: the plant gives up after recorder_timeout
+        with Recorder([T.JOINT_STATES], namespace=nodes.ns) as rec:
+            _recorded(pub, 2, 100, 1)
+            p = nodes.start("plant_node", {"max_samples": 1000, "recorder_lag": lag,
+                                           "recorder_timeout": 1.0, "command_timeout": 5.0},
+                            name="plant_node")
+            assert rec.wait_for_publishers(timeout=30)
+            c = nodes.start("pd_test_node", {})
+            assert p.wait(timeout=60) == 0, p.log()[-3000:]
+            c.stop(grace=20.0)
+        s = p.status()
+        assert s["k"] == 1000 and s["recorder_timeouts"] == 1, s
+        assert "has taken samples only up to 100; sample 301 held 1 s (recorder_timeout)" \
+            in p.log()
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)

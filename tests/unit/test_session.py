@@ -28,7 +28,7 @@ def test_new_session_layout_and_manifest(tmp_path, reg):
     assert man["trials"] == []
     d = s.trial_dir(1)
     assert d == folder / "trial_001" and d.is_dir()
-    p = np.linspace(-1, 1, reg.m)
+    p = reg.base_params() * np.linspace(0.9, 1.1, reg.m)   # a physically possible model
     path = s.save_estimate(1, p, reg, note="after trial 1")
     assert path == folder / "p_001.yaml"
     assert np.array_equal(load_model_params(reg, path), p)       # the controller reads it

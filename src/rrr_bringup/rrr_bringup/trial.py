@@ -72,6 +72,12 @@ from rrr_control.homing import PHASE_INDEX, PHASES, start_delay_problem
 DONE, FAILED = PHASE_INDEX["done"], PHASE_INDEX["failed"]
 
 
+RECORDED_EVERY = 20
+"""[samples] The runner publishes /trial/recorded when its k has advanced this much ..."""
+RECORDED_PERIOD = 0.05
+"""[s] ... or this long after the last one (a stalled stream is reported too)."""
+
+
 GUARD_MAX = 200
 """[samples] The runner does not start a trial accepted less than
 min(max(20, start_delay/10), GUARD_MAX) samples before its k0 (the schedule entry would be late). Below
@@ -198,6 +204,9 @@ class TrialRunner:
         self.pub_status = self.node.create_publisher(T.TRIAL_STATUS.type,
                                                      T.TRIAL_STATUS.ros_name,
                                                      T.TRIAL_STATUS.qos)
+        self.pub_recorded = self.node.create_publisher(T.RECORDED.type, T.RECORDED.ros_name,
+                                                       T.RECORDED.qos)
+        self._recorded_last = (None, -2, 0.0)   # (trial id, k, wall) of the last /trial/recorded
         self.error: BaseException | None = None
         self._thread = threading.Thread(target=self._spin, name="trial-runner", daemon=True)
         self._thread.start()
@@ -452,7 +461,8 @@ class TrialRunner:
         if not before or not after:
             return None
         a, b = before[-1], after[0]
-        keys = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed")
+        keys = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed",
+                "recorder_waits", "recorder_timeouts")
         out = {k: int(b.get(k, 0)) - int(a.get(k, 0)) for k in keys if k in b}
         out["window"] = [a["k"], b["k"]]
         out["mode"] = b.get("mode")
@@ -711,11 +721,45 @@ class TrialRunner:
 
     def _record(self, rec: Recording, bag: BagWriter, name: str, k0: int, n: int,
                 trial_id: int = -1) -> tuple[str, str]:
-        """Record until every stream has sample k0+n−1 (or a fault); hand back to homing
-        ``margin`` samples before the end. Returns (status, reason): "finished" only if the
+        """Record until every stream has sample k0+n−1 (or a fault), telling the plant how
+        far it got (/trial/recorded; active 0 at the end, whatever the end). Returns (status, reason): "finished" only if the
         bag holds every sample of the REQUIRED streams, else "incomplete" naming the first
         missing one; "aborted" at a fault (a dead node, no /e progress for fault_timeout,
         a fault the controller reports for this trial, e.g. a reference that never came)."""
+        try:
+            return self._record_loop(rec, bag, name, k0, n, trial_id)
+        finally:
+            self._recorded(trial_id, -1, active=False)
+
+    def _recorded(self, trial_id: int, k: int, active: bool = True) -> None:
+        """/trial/recorded [trial_id, k, active]: lock-step plant_node does not run more
+        than its recorder_lag samples ahead of k, so a runner short of CPU slows the loop
+        down instead of losing samples (a DDS reader that falls far behind loses messages
+        that reliability does not repair: whole stretches of /joint_states and /tau in an
+        identification session on a loaded machine)."""
+        last_id, last_k, t_last = self._recorded_last
+        now = time.monotonic()
+        if active and last_id == trial_id and k - last_k < RECORDED_EVERY \
+                and now - t_last < RECORDED_PERIOD:
+            return
+        m = Float64MultiArray()
+        m.data = [float(trial_id), float(k), 1.0 if active else 0.0]
+        try:
+            self.pub_recorded.publish(m)
+        except Exception:  # noqa: BLE001 - the context may be gone (a signal)
+            return
+        self._recorded_last = (trial_id, k, now)
+
+    def _taken(self, k0: int) -> int:
+        """The last sample taken (by the subscription callbacks) of every stream seen in
+        this trial: /joint_states and /e always count (the plant and the controller publish
+        every sample), the others once their first sample of the trial came."""
+        ks = [self.k_seen[t.name] for t in self.streams
+              if self.k_seen[t.name] >= k0 or t.name in (T.JOINT_STATES.name, T.E.name)]
+        return min(ks) if ks else k0 - 1
+
+    def _record_loop(self, rec: Recording, bag: BagWriter, name: str, k0: int, n: int,
+                     trial_id: int) -> tuple[str, str]:
         k_last = k0 + n - 1
         e_name = T.E.name
         t_prog = time.monotonic()
@@ -724,6 +768,7 @@ class TrialRunner:
         t_end_e = None
         k_print, t_rate = max(k_prog, k0), time.monotonic()
         while True:
+            self._recorded(trial_id, max(self._taken(k0), k0 - 1))
             self._drain(rec, bag)
             now = time.monotonic()
             try:

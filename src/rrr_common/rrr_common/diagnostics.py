@@ -42,6 +42,7 @@ PERIOD = 1.0
 
 WARN_COUNTERS = (
     "rejected", "rejected_total", "timeouts", "late", "missed",             # plant (and others)
+    "recorder_timeouts",                                                    # plant
     "faults", "ref_timeouts", "ref_missing", "refused", "abandoned",        # controller
     "late_schedule", "handover_timeouts",                                   # controller, homing
     "unseeded", "jumps", "bad_q_r",                                         # ik

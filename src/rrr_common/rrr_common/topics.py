@@ -121,6 +121,12 @@ TRIAL = Topic("/trial", Float64MultiArray, _qos.TRIAL,
 TRIAL_STATUS = Topic("/trial/status", String, _qos.STATUS,
                      description="JSON: trial accepted/refused by trajectory_node (with the "
                                  "sample and reason), aborted/finished by the runner")
+RECORDED = Topic("/trial/recorded", Float64MultiArray, _qos.STATUS,
+                 fields=("trial_id", "k", "active"),
+                 description="the trial runner's recording: active 1 while it records trial "
+                             "trial_id, k = the last sample it has taken of every stream of "
+                             "the trial; active 0 when it stops. Lock-step plant_node holds "
+                             "sample k' until k' - k <= recorder_lag (docs/interfaces.md)")
 HOMING_STATE = Topic("/homing/state", Float64MultiArray, _qos.STATUS,
                      fields=("k", "phase", *_j("offset")),
                      description="homing phase (index in rrr_control.homing.PHASES) since "
@@ -144,6 +150,7 @@ DIAGNOSTICS = Topic("/diagnostics", DiagnosticArray, _qos.DIAGNOSTICS, global_na
                                 "rate; header stamp = the node's ROS time (sim time in lock-step)")
 
 ALL = (CLOCK, JOINT_STATES, HOMING_SENSORS, JOINT_STATES_TRUE, TIP_TRUE, PLANT_STATUS, TAU,
-       P_R, Q_R, E, U_ILC, TAU_FF, SCHEDULE, TRIAL, TRIAL_STATUS, HOMING_STATE, CONTROLLER_STATE,
+       P_R, Q_R, E, U_ILC, TAU_FF, SCHEDULE, TRIAL, TRIAL_STATUS, RECORDED, HOMING_STATE,
+       CONTROLLER_STATE,
        CONTROLLER_STATUS, DIAGNOSTICS)
 BY_NAME = {t.name: t for t in ALL}

@@ -10,7 +10,10 @@ match hold):
    < ``plant_node.command_timeout`` < ``trial.fault_timeout`` (the trial runner's "no /e
    progress"; ``trial:`` block of config/bringup.yaml or ``--fault-timeout``);
 2. ``homing_node.handover_timeout`` < ``plant_node.command_timeout``, if
-   ``homing_node.hold_pace`` > 0 (the hand-over wait exists only then: lock-step).
+   ``homing_node.hold_pace`` > 0 (the hand-over wait exists only then: lock-step);
+3. ``plant_node.recorder_timeout`` < ``trial.fault_timeout``, if ``plant_node.recorder_lag``
+   > 0: the plant gives up waiting for a lagging recorder (an error, the trial incomplete)
+   before the runner would call the stopped loop a fault.
 
 Both modes: in lock-step the plant waits for /tau that long (then zero torque); in real
 time it holds the last command that long, then zero: the controller's fault (which holds
@@ -57,8 +60,9 @@ CONTROLLER = Wait("controller_node", ("reference_timeout",))
 PLANT = Wait("plant_node", ("command_timeout",))
 RUNNER = Wait(TRIAL, ("fault_timeout",))
 HOMING = Wait("homing_node", ("handover_timeout",), when="hold_pace")
+RECORDER = Wait("plant_node", ("recorder_timeout",), when="recorder_lag")
 
-CHAINS = ((IK, CONTROLLER, PLANT, RUNNER), (HOMING, PLANT))
+CHAINS = ((IK, CONTROLLER, PLANT, RUNNER), (HOMING, PLANT), (RECORDER, RUNNER))
 """Every chain of nested waits, upstream first (module doc)."""
 
 Value = Callable[[str, str], object]  # (node, parameter) -> value, None if unknown

@@ -79,10 +79,18 @@ PARAMS = (
           "counted late [s]", greater_than(0.0)),
     Param("status_period", 0.1, "wall seconds between /plant/status messages",
           greater_than(0.0)),
+    Param("recorder_lag", 200, "lockstep: while a trial runner records (/trial/recorded "
+          "active), publish sample k only once the runner has taken every stream up to "
+          "k - recorder_lag (0 = never wait for it) [samples]", at_least(0)),
+    Param("recorder_timeout", 3.0, "lockstep: wall seconds to hold a sample for a lagging "
+          "recorder before going on without it (an error; its trial ends incomplete; below "
+          "the trial runner's fault_timeout: rrr_common.waits)",
+          greater_than(0.0)),
 )
 
 RT_RING = 1 << 15  # real time: last tick lateness / command latency samples kept
-COUNTERS = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed")
+COUNTERS = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed",
+            "recorder_waits", "recorder_timeouts")
 
 
 class PlantNode(Node):
@@ -108,7 +116,8 @@ class PlantNode(Node):
         self.log = self.get_logger()
 
         self.n = {c: 0 for c in COUNTERS}
-        self.timing = {"step": 0.0, "publish": 0.0, "wait": 0.0}  # sums [s], lock-step
+        self.timing = {"step": 0.0, "publish": 0.0, "wait": 0.0,  # sums [s], lock-step
+                       "recorder_wait": 0.0}
         self.zero = np.zeros(3)
         self.last_tau = self.zero.copy()    # last valid command (ZOH, bad-input fallback)
         self.t_last_valid = None            # wall time of the last valid command
@@ -140,7 +149,14 @@ class PlantNode(Node):
         # stalled; each is taken, checked and counted (stale/rejected) instead of dropped
         self.sub_tau = self.create_subscription(T.TAU.type, T.TAU.ros_name, self._on_tau,
                                                 qos.with_depth(T.TAU.qos, 100), raw=True)
-        self.hot_subscriptions = [self.sub_tau]  # rrr_common.node fast path
+        # the trial runner's recording progress (lock-step backpressure, recorder_lag)
+        self.rec_k = None          # last sample the active recorder has taken (None: none)
+        self.rec_trial = None      # its trial id
+        self.rec_given_up = None   # trial id whose recorder timed out (not waited for again)
+        self.held = None           # wall time a sample was held for the recorder
+        self.sub_rec = self.create_subscription(T.RECORDED.type, T.RECORDED.ros_name,
+                                                self._on_recorded, T.RECORDED.qos, raw=True)
+        self.hot_subscriptions = [self.sub_tau, self.sub_rec]  # rrr_common.node fast path
         # let the executor (parameter services, QoS events) run only every 50 ms (lock-
         # step) / 0.5 s (real time) instead of 10 ms: each run costs 0.3-1 ms in the
         # composed loop (time off the loop; in real time it delays the next tick)
@@ -194,6 +210,12 @@ class PlantNode(Node):
         t0 = time.perf_counter()
         m = self.m = self.plant.step(tau)
         t1 = time.perf_counter()
+        if self.lockstep and self._recorder_behind(m.k):
+            self.held = time.monotonic()   # published by _on_recorded / the watchdog
+            self.n["recorder_waits"] += 1
+            self.n["samples"] += 1
+            self.timing["step"] += t1 - t0
+            return
         self._publish(m)
         t2 = time.perf_counter()
         self.timing["step"] += t1 - t0
@@ -248,6 +270,42 @@ class PlantNode(Node):
         else:
             self.cmd_k = k
 
+    def _recorder_behind(self, k: int) -> bool:
+        lag = self.p.recorder_lag
+        return bool(lag) and self.rec_k is not None and k - self.rec_k > lag
+
+    def _on_recorded(self, raw: bytes) -> None:
+        try:
+            d = list(deserialize_message(raw, T.RECORDED.type).data)   # 20-50 Hz: no raw path
+            trial, k, active = (float(x) for x in d[:3])
+            if not all(np.isfinite([trial, k, active])) or len(d) != 3:
+                raise ValueError(d)
+        except Exception:  # noqa: BLE001 - a message that does not belong: counted
+            self.n["rejected"] += 1
+            self.log.error(f"{T.RECORDED.name}: malformed message ignored",
+                           throttle_duration_sec=1.0)
+            return
+        if active and int(trial) != self.rec_given_up:
+            self.rec_trial, self.rec_k = int(trial), int(k)
+        elif not active and (self.rec_trial is None or int(trial) == self.rec_trial):
+            self.rec_trial = self.rec_k = None
+        self._release_if_caught_up()
+
+    def _release_if_caught_up(self, force: bool = False) -> None:
+        if self.held is None or (not force and self._recorder_behind(self.m.k)):
+            return
+        now = time.monotonic()
+        self.timing["recorder_wait"] += now - self.held
+        self.held = None
+        t1 = time.perf_counter()
+        self._publish(self.m)
+        t2 = time.perf_counter()
+        self.timing["publish"] += t2 - t1
+        self.t_sent = time.monotonic()
+        self._t_sent_perf = t2
+        if self.p.max_samples and self.m.k >= self.p.max_samples:
+            self._finish()
+
     def _count_wait(self, t_in: float) -> None:
         t_sent = self._t_sent_perf
         if t_sent is not None:
@@ -281,6 +339,16 @@ class PlantNode(Node):
             elif now - self.t_sent >= START_REPUBLISH:
                 self._publish(self.m)  # sample 0 again: start order does not matter
                 self.t_sent = now
+        elif self.held is not None:
+            if now - self.held >= self.p.recorder_timeout:
+                self.n["recorder_timeouts"] += 1
+                self.log.error(f"the trial runner recording trial {self.rec_trial} has taken "
+                               f"samples only up to {self.rec_k}; sample {self.m.k} held "
+                               f"{self.p.recorder_timeout:g} s (recorder_timeout): going on "
+                               "without it (its bag will lack samples: the trial is "
+                               "incomplete)")
+                self.rec_given_up, self.rec_trial, self.rec_k = self.rec_trial, None, None
+                self._release_if_caught_up(force=True)
         elif self.lockstep and now - self.t_sent >= self.p.command_timeout:
             self.n["timeouts"] += 1
             self.log.error(f"no {self.tau_name} command for sample {self.m.k} within "
