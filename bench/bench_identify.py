@@ -66,8 +66,16 @@ def rows() -> list[Row]:
         if not val:
             continue
         nr = np.asarray(val["torque"]["nrmse"]) * 100
+        floor = np.asarray(val.get("truth_nrmse") or [np.nan] * 3) * 100
+        choice = r.get("model_choice")
         for j in range(3):
-            out.append(Row(f"{load}: writing torque NRMSE joint {j + 1}", nr[j], "%", "<= 5", ""))
+            out.append(Row(f"{load}: writing torque NRMSE joint {j + 1}", nr[j], "%", "<= 5",
+                           f"model {choice or 'none accepted'}; the true parameters' {floor[j]:.1f} %"))
+        if not val["identified"].get("tip_error_true") and not val["identified"].get("tip_error"):
+            out.append(Row(f"{load}: writing tip RMS identified / true model (worst axis)",
+                           float("nan"), "ratio", "<= 1.1",
+                           f"not run: {r.get('model_problem') or 'no model accepted'}"))
+            continue
         tips = {m: np.asarray((val[m].get("tip_error_true") or val[m]["tip_error"])["rms"])
                 for m in ("nominal", "identified", "plant_truth")}
         ratio = tips["identified"] / tips["plant_truth"]
