@@ -10,10 +10,13 @@ match hold):
    < ``plant_node.command_timeout`` < ``trial.fault_timeout`` (the trial runner's "no /e
    progress"; ``trial:`` block of config/bringup.yaml or ``--fault-timeout``);
 2. ``homing_node.handover_timeout`` < ``plant_node.command_timeout``, if
-   ``homing_node.hold_pace`` > 0 (the hand-over wait exists only then: lock-step);
-3. ``plant_node.recorder_timeout`` < ``trial.fault_timeout``, if ``plant_node.recorder_lag``
-   > 0: the plant gives up waiting for a lagging recorder (an error, the trial incomplete)
-   before the runner would call the stopped loop a fault.
+   ``homing_node.hold_pace`` > 0 (the hand-over wait exists only then: lock-step).
+
+``plant_node.recorder_timeout`` is in no chain: the plant holds for the recorder only while
+the recorder is behind, so the hold ends when it catches up or stops (it says so: active 0,
+also when it aborts a trial); the timeout bounds only a recorder that vanished without a
+word, and is long (30 s) because a runner starved of CPU (two CPU hogs beside a test run)
+took more than 2 s to take 200 samples.
 
 Both modes: in lock-step the plant waits for /tau that long (then zero torque); in real
 time it holds the last command that long, then zero: the controller's fault (which holds
@@ -60,9 +63,8 @@ CONTROLLER = Wait("controller_node", ("reference_timeout",))
 PLANT = Wait("plant_node", ("command_timeout",))
 RUNNER = Wait(TRIAL, ("fault_timeout",))
 HOMING = Wait("homing_node", ("handover_timeout",), when="hold_pace")
-RECORDER = Wait("plant_node", ("recorder_timeout",), when="recorder_lag")
 
-CHAINS = ((IK, CONTROLLER, PLANT, RUNNER), (HOMING, PLANT), (RECORDER, RUNNER))
+CHAINS = ((IK, CONTROLLER, PLANT, RUNNER), (HOMING, PLANT))
 """Every chain of nested waits, upstream first (module doc)."""
 
 Value = Callable[[str, str], object]  # (node, parameter) -> value, None if unknown

@@ -82,9 +82,9 @@ PARAMS = (
     Param("recorder_lag", 200, "lockstep: while a trial runner records (/trial/recorded "
           "active), publish sample k only once the runner has taken every stream up to "
           "k - recorder_lag (0 = never wait for it) [samples]", at_least(0)),
-    Param("recorder_timeout", 2.0, "lockstep: wall seconds to hold a sample for a lagging "
-          "recorder before going on without it (an error; its trial ends incomplete; below "
-          "the trial runner's fault_timeout: rrr_common.waits)",
+    Param("recorder_timeout", 30.0, "lockstep: wall seconds to hold a sample for a lagging "
+          "recorder before going on without it (an error; its trial ends incomplete); it "
+          "bounds a recorder that vanished: a live one catches up or says it stopped",
           greater_than(0.0)),
 )
 

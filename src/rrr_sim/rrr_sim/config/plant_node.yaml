@@ -17,5 +17,5 @@
     status_period: 0.1        # [s] wall between /plant/status messages
     recorder_lag: 200         # [samples] lock-step: hold sample k until the trial runner has taken
                               # every stream up to k - 200 (/trial/recorded; 0 = never wait)
-    recorder_timeout: 2.0     # [s] wall: hold that long at most, then go on (an error; the trial
-                              # is incomplete); below the runner's fault_timeout (bringup checks)
+    recorder_timeout: 30.0    # [s] wall: hold that long at most, then go on (an error; the trial
+                              # is incomplete): a recorder that vanished (a live one catches up)
