@@ -142,11 +142,11 @@ def test_integer_for_a_float_parameter_is_accepted(nodes):
     assert p.wait(timeout=30) == 0, p.log()
 
 
-def _publisher(ns: str):
+def _publisher(ns: str, topic=T.TAU, name: str = "injector"):
     ctx = Context()
     rclpy.init(context=ctx)
-    node = Node("injector", namespace=ns, context=ctx, start_parameter_services=False)
-    pub = node.create_publisher(T.TAU.type, T.TAU.ros_name, T.TAU.qos)
+    node = Node(name, namespace=ns, context=ctx, start_parameter_services=False)
+    pub = node.create_publisher(topic.type, topic.ros_name, topic.qos)
     return ctx, node, pub
 
 
@@ -232,14 +232,6 @@ def test_signal_gives_clean_exit(nodes, sig, delay):
     assert "Traceback" not in p.log(), p.log()
 
 
-def _recorded_publisher(ns: str):
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = Node("fake_recorder", namespace=ns, context=ctx, start_parameter_services=False)
-    pub = node.create_publisher(T.RECORDED.type, T.RECORDED.ros_name, T.RECORDED.qos)
-    return ctx, node, pub
-
-
 def _recorded(pub, trial: int, k: int, active: int) -> None:
     from std_msgs.msg import Float64MultiArray
     m = Float64MultiArray()
@@ -269,7 +261,7 @@ def test_lockstep_plant_waits_for_a_lagging_recorder(nodes):
     publishes nothing beyond it until the recorder catches up, goes on when it does or when
     it stops recording (active 0), and gives up after recorder_timeout with an error."""
     lag, n = 200, 3000
-    ctx, node, pub = _recorded_publisher(nodes.ns)
+    ctx, node, pub = _publisher(nodes.ns, T.RECORDED, "fake_recorder")
     try:
         with Recorder([T.JOINT_STATES], namespace=nodes.ns) as rec:
             p = nodes.start("plant_node", {"max_samples": n, "recorder_lag": lag,
