@@ -1,0 +1,105 @@
+"""The learning filter L: a stable inverse of a discrete model by ZPETC (docs/frf.md). ROS-free.
+
+For G(z) = z^-d B(z^-1) / A(z^-1) (rrr_ilc.fit.DiscreteModel with rigid = 0, e.g. the
+nominal process sensitivity P⁰S), split B = B_s · B_u into the factors of its stable zeros
+(|z| < ``radius``) and the others (on or outside the circle, or too close to it to invert
+without a ringing pole). Zero Phase Error Tracking Control (Tomizuka, 1987):
+
+    L(z) = z^d · A(z^-1) · B_u(z) / (B_s(z^-1) · B_u(1)²)
+
+inverts the poles and the stable zeros, and cancels the phase of the unstable zeros:
+
+    L G = B_u(z) B_u(z^-1) / B_u(1)² = |B_u(e^jw)|² / B_u(1)²       (real, >= 0, 1 at DC)
+
+L is non-causal (z^d and B_u(z) use later samples), so it is applied offline to a whole
+recorded signal (:meth:`Zpetc.apply`): the causal part A / B_s by scipy.signal.lfilter from
+rest, then the advance, a finite impulse response read forward; samples after the end of
+the signal are taken as zero (an error at rest after the trial).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.signal
+
+from rrr_ilc.fit import DiscreteModel, FitError
+
+#: zeros with |z| >= this are treated as unstable (their phase is cancelled, not inverted)
+STABLE_RADIUS = 0.98
+
+
+@dataclass
+class Zpetc:
+    """L = z^advance · num(z^-1) / den(z^-1) · fir(z) (see module doc).
+
+    num: A(z^-1) / B_u(1)², den: B_s(z^-1) (den[0] != 0), fir: B_u(z)'s coefficients of
+    z^0, z^1, ... (the non-causal FIR), advance: d."""
+
+    num: np.ndarray
+    den: np.ndarray
+    fir: np.ndarray
+    advance: int
+    fs: float = 1000.0
+
+    def response(self, f_hz) -> np.ndarray:
+        z = np.exp(2j * np.pi * np.asarray(f_hz, dtype=float) / self.fs)
+        zi = 1 / z
+        return (z**self.advance * np.polyval(self.num[::-1], zi) / np.polyval(self.den[::-1], zi)
+                * np.polyval(self.fir[::-1], z))
+
+    def apply(self, x) -> np.ndarray:
+        """L applied to x (n,) or (n, m) along axis 0 (see module doc)."""
+        x = np.asarray(x, dtype=float)
+        y = scipy.signal.lfilter(self.num, self.den, x, axis=0)
+        n = x.shape[0]
+        out = np.zeros_like(y)
+        for k, c in enumerate(self.fir):
+            s = k + self.advance
+            if s < n:
+                out[:n - s] += c * y[s:]
+        return out
+
+    def to_dict(self) -> dict:
+        return {"num": [float(v) for v in self.num], "den": [float(v) for v in self.den],
+                "fir": [float(v) for v in self.fir], "advance": int(self.advance),
+                "fs": float(self.fs)}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "L") -> "Zpetc":
+        try:
+            z = cls(np.asarray(d["num"], float), np.asarray(d["den"], float),
+                    np.asarray(d["fir"], float), int(d["advance"]), float(d.get("fs", 1000.0)))
+        except (KeyError, TypeError, ValueError) as ex:
+            raise FitError(f"{where}: needs num, den, fir, advance: {ex}") from None
+        if z.den.size == 0 or z.den[0] == 0 or not np.all(np.isfinite(np.r_[z.num, z.den, z.fir])):
+            raise FitError(f"{where}: den[0] must be non-zero and every coefficient finite")
+        if np.any(np.abs(np.roots(z.den)) >= 1) if z.den.size > 1 else False:
+            raise FitError(f"{where}: den has roots on or outside the unit circle (L unstable)")
+        return z
+
+
+def zpetc(model: DiscreteModel, radius: float = STABLE_RADIUS) -> Zpetc:
+    """ZPETC of ``model`` (rigid = 0; poles inside the unit circle)."""
+    if model.rigid:
+        raise FitError("ZPETC needs a model without rigid-body poles at z = 1 (invert P S, not P)")
+    if model.poles.size and np.max(np.abs(model.poles)) >= 1:
+        raise FitError(f"ZPETC needs stable poles; the model has |p| = {np.max(np.abs(model.poles)):.4f}")
+    b = np.asarray(model.b, float)
+    # leading zero coefficients of B(z^-1) are extra delay
+    lead = 0
+    while lead < len(b) - 1 and b[lead] == 0:
+        lead += 1
+    b = b[lead:]
+    gain = b[0]
+    roots = np.roots(b) if len(b) > 1 else np.zeros(0)
+    stable = roots[np.abs(roots) < radius]
+    unstable = roots[np.abs(roots) >= radius]
+    bs = gain * np.real(np.poly(stable))           # B_s(z^-1) = gain · prod(1 - z_i z^-1)
+    bu = np.real(np.poly(unstable))                 # B_u(z^-1) = prod(1 - z_i z^-1)
+    bu1 = float(np.sum(bu))
+    if abs(bu1) < 1e-12:
+        raise FitError("the model has a zero at z = 1: no inverse at DC")
+    num = np.asarray(model.a, float) / bu1**2
+    # B_u(z) = sum bu_k z^k: the FIR read forward
+    return Zpetc(num, bs, bu.copy(), model.delay + lead, model.fs)
