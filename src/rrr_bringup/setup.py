@@ -14,6 +14,8 @@ CONSOLE_SCRIPTS = [
     "rrr-replay = rrr_bringup.replay:main",
     "rrr-hinf-design = rrr_bringup.hinf_design:main",
     "rrr-identify = rrr_bringup.identify:main",
+    "rrr-frf = rrr_bringup.frf:main",
+    "rrr-ilc-design = rrr_bringup.ilc_design:main",
 ]
 
 setup(

@@ -14,6 +14,7 @@
        this key in skip-keys, then pip install Hershey-Fonts (README) -->
   <exec_depend>python3-hershey-fonts-pip</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rrr_common</exec_depend>
   <exec_depend>rrr_kinematics</exec_depend>

@@ -62,13 +62,13 @@ def _warnings(request, tag: str, n: int = 12) -> str:
 
 
 def _run_one(request, ns, tag, tmp_path, extra=(), runner_kw=None, during=None, after=None,
-             compose=None):
+             compose=None, plots=False):
     """Bring up, home, run one circle trial; ``during(graph, runner)`` runs while the trial
     does, ``after(graph, result)`` before the graph stops. Returns (result, after's value)."""
     g = _graph(request, ns, tag, extra, compose=compose)
     n = plan_n(trajectory_params(g))
     assert n >= 2000, f"the short circle should be >= 2 s of sim time, got {n} samples"
-    with g, TrialRunner(g, progress=False, **(runner_kw or {})) as runner:
+    with g, TrialRunner(g, progress=False, plots=plots, **(runner_kw or {})) as runner:
         g.start(wait=False)
         if during is None:
             res = runner.run_trial(TrialSpec("circle", "pd", n=n), tmp_path / tag)
@@ -85,7 +85,7 @@ def _run_one(request, ns, tag, tmp_path, extra=(), runner_kw=None, during=None, 
 
 
 def test_graph_homes_and_runs_a_trial_reproducibly(request, ns, tmp_path):
-    res_a, _ = _run_one(request, ns + "a", "a", tmp_path)
+    res_a, _ = _run_one(request, ns + "a", "a", tmp_path, plots=True)
     assert res_a.status == "finished", res_a.reason
     s = res_a.summary
     n = res_a.n
@@ -103,6 +103,9 @@ def test_graph_homes_and_runs_a_trial_reproducibly(request, ns, tmp_path):
     assert max(s["joint_error"]["max"]) < 0.05, s["joint_error"]
     assert s["tip_error"]["rms_norm"] < 0.01
     assert s["plant"] is None or s["plant"]["timeouts"] == 0
+    # the analysis' plots of the trial (the other graph tests skip them: plots=False)
+    for png in ("errors.png", "tip_path.png"):
+        assert (res_a.folder / png).stat().st_size > 1000, png
 
     # run b: every node in its own process (no composition): the same numbers
     res_b, _ = _run_one(request, ns + "b", "b", tmp_path, compose=False)
@@ -132,7 +135,7 @@ def test_two_trials_in_a_row_are_both_complete(request, ns, tmp_path):
     'incomplete' (/q_r, /e 2 of 11806 missing, first k = k0)."""
     g = _graph(request, ns, "two")
     n = plan_n(trajectory_params(g))
-    with g, TrialRunner(g, progress=False) as runner:
+    with g, TrialRunner(g, progress=False, plots=False) as runner:
         g.start(wait=False)
         res = [runner.run_trial(TrialSpec("circle", fb, n=n), tmp_path / "two")
                for fb in ("pd", "hinf")]
@@ -253,7 +256,7 @@ def test_refused_trial_names_sample_and_reason_and_runs_nothing(request, ns, tmp
                                         "trajectory_node.circle.r=0.3",
                                         "trajectory_node.circle.A=0.8"])
     n = plan_n(trajectory_params(g))
-    with g, TrialRunner(g, progress=False) as runner:
+    with g, TrialRunner(g, progress=False, plots=False) as runner:
         g.start(wait=False)
         with pytest.raises(TrialError) as ei:
             runner.run_trial(TrialSpec("circle", "pd", n=n), tmp_path)

@@ -9,7 +9,7 @@
   the reason named, no trial folder);
 - a folder that holds a session is not overwritten without --resume.
 
-The trials run the packaged exciting trajectory (16 s); validation is left out here
+The trials run the packaged exciting trajectory (13.1 s with the shorter move and rests); validation is left out here
 (--no-validate: it is the writing task three times, measured by bench/run instead).
 """
 from __future__ import annotations
@@ -29,9 +29,13 @@ from rrr_control.computed_torque import load_model_params
 from rrr_kinematics.regressor import BaseRegressor
 
 
+# a shorter move from home and rests (13.1 s a trial instead of 16; the series is the same)
+SHORT = ["trajectory_node.exciting.t_move=2.5", "trajectory_node.exciting.t_rest=0.3"]
+
+
 def _args(out, ns, *extra):
     return ["--load", "rod", "--out", str(out), "--namespace", ns, "--no-validate", "--quiet",
-            "--seed", "3", *extra]
+            "--seed", "3", *[a for o in SHORT for a in ("--set", o)], *extra]
 
 
 def test_session_resume_and_reproducible_update(tmp_path, ns, capsys):
@@ -54,7 +58,7 @@ def test_session_resume_and_reproducible_update(tmp_path, ns, capsys):
     # the update from the stored bag alone reproduces the stored estimate bit for bit
     g = Graph(None, mode="lockstep", seed=3, namespace=ns,
               overrides=["trajectory_node.type=exciting", "plant_node.load=rod",
-                         "controller_node.load=rod"])
+                         "controller_node.load=rod", *SHORT])
     _, Q, QD, QDD = identify._plan_reference(trajectory_params(g))
     _, law, _, _, _ = identify.law_and_gains(g, "rod", IdentifyConfig.load(), Q, QD, QDD)
     d2 = read_trial(sess / "trial_002" / "bag")

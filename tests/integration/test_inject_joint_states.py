@@ -122,7 +122,7 @@ def test_foreign_joint_states_are_rejected_and_change_nothing(request, ns, tmp_p
     seen = {}
     try:
         with Recorder([T.TAU, CONTROLLER_STATUS, T.PLANT_STATUS], namespace=ns) as rec:
-            with g, TrialRunner(g, progress=False) as runner:
+            with g, TrialRunner(g, progress=False, plots=False) as runner:
                 g.start(wait=False)
                 box = {}
                 th = threading.Thread(target=lambda: box.update(

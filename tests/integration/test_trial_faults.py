@@ -109,7 +109,7 @@ def _graph(request, ns, tag, extra=()):
 def _run(request, ns, tmp_path, tag, during, extra=(), runner_kw=None, runner_cls=None):
     g = _graph(request, ns, tag, extra)
     n = plan_n(trajectory_params(g))
-    with g, (runner_cls or TrialRunner)(g, progress=False, **(runner_kw or {})) as runner:
+    with g, (runner_cls or TrialRunner)(g, progress=False, plots=False, **(runner_kw or {})) as runner:
         g.start(wait=False)
         box = {}
 

@@ -152,6 +152,32 @@ def test_zpetc_of_a_model_with_an_unstable_zero_is_zero_phase():
     assert np.max(np.abs(back - ref)[200:-200]) < 1e-6 * np.max(np.abs(ref))
 
 
+def test_zpetc_inverts_a_near_circle_anti_resonance_instead_of_cancelling_its_phase():
+    """A lightly damped zero pair at 14 Hz just outside the circle (|z| = 1.001, what a fit
+    of joint 1's anti-resonance gives) and a stable real zero. Phase cancellation would make
+    |L G| = |B_u|² / B_u(1)² ~ 10⁴ at high frequency; moved inside and inverted, more than
+    10 Hz from 14 Hz |L G| is within 1 % of 1 and its phase within 10° (|1 - L G| < 0.2,
+    learning converges there), 1 at DC, |L G| <= 1.01 everywhere, and L is stable."""
+    th = 2 * np.pi * 14 / FS
+    zr = 1.001 * np.exp(1j * th)
+    pair = np.real(np.poly([zr, np.conj(zr)]))
+    a = np.array([1.0, -1.5, 0.6])
+    b = 0.2 * np.convolve(pair, [1, -0.3])
+    g = DiscreteModel(b, a, delay=2)
+    L = zpetc(g)
+    assert np.all(np.abs(np.roots(L.den)) < 1)
+    f = np.linspace(0.2, 499, 2000)
+    lg = L.response(f) * g.response(f)
+    far = np.abs(f - 14) > 10
+    assert np.max(np.abs(np.abs(lg[far]) - 1)) < 0.01
+    assert np.max(np.abs(np.angle(lg[far]))) < np.radians(10)
+    assert np.max(np.abs(1 - lg[far])) < 0.2
+    assert np.max(np.abs(lg)) < 1.01
+    assert abs(L.response([0.0])[0] * g.response([0.0])[0] - 1) < 1e-9
+    # the dip: at 14 Hz the model's zero is not cancelled (|L G| well below 1)
+    assert abs(L.response([14.0])[0] * g.response([14.0])[0]) < 0.3
+
+
 def _ps_family(scales, f, delay_s=2.5e-3, resonance=True):
     """A family of closed loops: plant 1 / s² with a resonance near 28 Hz (moved by the
     posture's scale), the delay, PD feedback."""

@@ -127,7 +127,13 @@ class ProcessSpec:
 
     @property
     def wait(self) -> bool:
-        return any(n.wait for n in self.nodes)
+        """Start only once the processes before are on the ROS graph: if a node here says
+        ``wait`` and starts something by itself (homing_node with ``own_at_start``, the
+        default, starts the lock-step clock). A trial runner sets own_at_start false and
+        starts homing by its schedule once it sees the graph, so then every process starts
+        at once (about 2-4 s sooner per bring-up)."""
+        return any(n.wait and n.params.get("own_at_start", True) is not False
+                   for n in self.nodes)
 
     @property
     def nice(self) -> int:

@@ -103,6 +103,12 @@ class TrialSpec:
     name: str = ""                # folder name (default NN_<trajectory>_<feedback>)
     trial_id: int | None = None
     tau_ff: "np.ndarray | None" = None   # (n, 3) [N·m] whole-trial torque feedforward (/tau_ff)
+    u_ilc: "np.ndarray | None" = None    # (n, 3) [rad/s²] whole-trial feedforward (/u_ilc)
+
+    def feedforwards(self) -> list[tuple[str, "np.ndarray"]]:
+        """(topic name, array) of each feedforward the trial publishes."""
+        return [(name, ff) for name, ff in (("/tau_ff", self.tau_ff), ("/u_ilc", self.u_ilc))
+                if ff is not None]
 
 
 @dataclass
@@ -133,9 +139,11 @@ class TrialRunner:
     def __init__(self, graph: Graph | None = None, namespace: str | None = None,
                  start_delay: int = 500, margin: int = 500, fault_timeout: float = 5.0,
                  homing_timeout: float = 180.0, accept_timeout: float = 30.0,
-                 progress: bool = True, name: str = "trial_runner", streams=None):
+                 progress: bool = True, name: str = "trial_runner", streams=None,
+                 plots: bool = True):
         ensure_env()
         self.graph = graph
+        self.plots = plots   # PNGs of each analysed trial (summary.json/md always)
         if graph is not None:  # no /e progress for fault_timeout: the outermost wait
             check_waits(graph.cfg.nodes, graph.mode, graph.cfg.source,
                         {"fault_timeout": float(fault_timeout)})
@@ -186,7 +194,8 @@ class TrialRunner:
                     T.TRIAL_STATUS.name: self._on_trial_status,
                     T.CONTROLLER_STATUS.name: self._on_controller_status,
                     # the runner's own feedforward, recorded so the bag holds what was applied
-                    T.TAU_FF.name: lambda data: self._record_event(T.TAU_FF.name, None, data)}
+                    T.TAU_FF.name: lambda data: self._record_event(T.TAU_FF.name, None, data),
+                    T.U_ILC.name: lambda data: self._record_event(T.U_ILC.name, None, data)}
         for t in EVENTS:
             qos = QoSProfile(history=t.qos.history, depth=max(t.qos.depth, 16),
                              reliability=t.qos.reliability, durability=t.qos.durability)
@@ -199,8 +208,8 @@ class TrialRunner:
         self.pub_trial = self.node.create_publisher(T.TRIAL.type, T.TRIAL.ros_name, T.TRIAL.qos)
         self.pub_schedule = self.node.create_publisher(
             T.SCHEDULE.type, T.SCHEDULE.ros_name, with_depth(T.SCHEDULE.qos, SCHEDULE_DEPTH))
-        self.pub_tau_ff = self.node.create_publisher(T.TAU_FF.type, T.TAU_FF.ros_name,
-                                                     T.TAU_FF.qos)
+        self.pub_ff = {t.name: self.node.create_publisher(t.type, t.ros_name, t.qos)
+                       for t in (T.TAU_FF, T.U_ILC)}
         self.pub_status = self.node.create_publisher(T.TRIAL_STATUS.type,
                                                      T.TRIAL_STATUS.ros_name,
                                                      T.TRIAL_STATUS.qos)
@@ -503,6 +512,31 @@ class TrialRunner:
         finally:
             client.destroy() if hasattr(client, "destroy") else None
 
+    def set_remote_params(self, values: dict, node: str = "trajectory_node",
+                          timeout: float = 20.0) -> None:
+        """Set parameters of a running node (between trials: trajectory_node takes a new
+        plan only after validating it); TrialError naming the node's reason if it refuses
+        or does not answer within ``timeout``."""
+        from rclpy.parameter import Parameter
+        from rclpy.parameter_client import AsyncParameterClient
+
+        client = AsyncParameterClient(self.node, node)
+        try:
+            if not client.wait_for_services(timeout_sec=timeout):
+                raise TrialError(f"{node} has no parameter services within {timeout:g} s")
+            fut = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+            end = time.monotonic() + timeout
+            while not fut.done() and time.monotonic() < end:
+                self._check(f"setting parameters of {node}")
+                time.sleep(0.005)
+            if not fut.done() or fut.result() is None:
+                raise TrialError(f"{node} did not answer the parameter change within {timeout:g} s")
+            for (k, v), r in zip(values.items(), fut.result().results):
+                if not r.successful:
+                    raise TrialError(f"{node} refused {k} = {v!r}: {r.reason}", EXIT_REFUSED)
+        finally:
+            client.destroy() if hasattr(client, "destroy") else None
+
     # --- one trial ------------------------------------------------------------------------
     def run_trial(self, spec: TrialSpec, out: str | Path, analyse: bool = True) -> TrialResult:
         """Home (wait), run, record and summarise one trial into ``out``/<name>/.
@@ -519,13 +553,13 @@ class TrialRunner:
         self.results.append(res)
         fb = FEEDBACK_IDS[spec.feedback]
         n_req = int(spec.n or 0)
-        if spec.tau_ff is not None:
-            ff = np.asarray(spec.tau_ff, dtype=float)
+        for topic, ff in spec.feedforwards():
+            ff = np.asarray(ff, dtype=float)
             if ff.ndim != 2 or ff.shape[1] != 3 or ff.shape[0] != n_req or \
                     not np.all(np.isfinite(ff)):
-                raise TrialError(f"trial {trial_id}: tau_ff must be {n_req or 'n'} x 3 finite "
-                                 f"values (one row per trial sample), got shape {ff.shape}",
-                                 EXIT_REFUSED)
+                raise TrialError(f"trial {trial_id}: {topic.strip('/')} must be {n_req or 'n'} "
+                                 f"x 3 finite values (one row per trial sample), got shape "
+                                 f"{ff.shape}", EXIT_REFUSED)
 
         bag_path = folder / "bag"
         if bag_path.exists():
@@ -568,8 +602,8 @@ class TrialRunner:
             gate.expect(k0)
         self._rec = rec  # from here every message of the window goes to the bag
         seq0 = self._seq
-        if spec.tau_ff is not None:   # before /trial: the controller selects it for the trial
-            self.pub_tau_ff.publish(feedforward_message(spec.tau_ff, k0))
+        for topic, ff in spec.feedforwards():   # before /trial: the controller selects it
+            self.pub_ff[topic].publish(feedforward_message(ff, k0))
         msg.data = [float(trial_id), float(k0), float(n_req), float(fb)]
         self.pub_trial.publish(msg)
         if late_note:
@@ -628,8 +662,8 @@ class TrialRunner:
                                  f"plant was at sample {self.k_now}, {k0 - self.k_now} samples before "
                                  f"k0 = {k0}; not started (the arm stays with homing). Use a "
                                  "larger --start-delay.")
-            if spec.tau_ff is not None:  # lock-step homing holds the arm meanwhile
-                self._wait_feedforward(T.TAU_FF.name, trial_id, k0, n)
+            for topic, _ in spec.feedforwards():  # lock-step homing holds the arm meanwhile
+                self._wait_feedforward(topic, trial_id, k0, n)
             sch = Float64MultiArray()
             sch.data = [float(k0), float(OWNER_CONTROLLER)]
             self.pub_schedule.publish(sch)
@@ -655,7 +689,7 @@ class TrialRunner:
             self._close(rec, bag)
             res.meta = self._finish_meta(rec, meta, status, reason, t_wall0, k0, n)
             res.bag = bag_path
-            summarise(res)  # no next trial after a fault: at once
+            summarise(res, plots=self.plots)  # no next trial after a fault: at once
             if status == "refused":
                 raise TrialError(reason, EXIT_REFUSED) from None
             return res
@@ -686,7 +720,7 @@ class TrialRunner:
         res.meta = self._finish_meta(rec, meta, status, reason, t_wall0, k0, n)
         res.bag = bag_path
         if analyse:
-            summarise(res)
+            summarise(res, plots=self.plots)
         return res
 
     def _drain(self, rec: Recording, bag: BagWriter) -> int:

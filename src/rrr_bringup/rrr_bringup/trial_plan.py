@@ -9,7 +9,7 @@ import yaml
 from rrr_bringup.graph import Graph
 
 
-PLAN_KEYS = ("type", "startup", "ik", "margins", "limits", "circle", "writing", "exciting")
+PLAN_KEYS = ("type", "startup", "ik", "margins", "limits", "circle", "writing", "exciting", "static")
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:

@@ -105,16 +105,38 @@ def _coerce(p: Param, ptype: Parameter.Type, value: Any) -> Any:
                          f"{value!r} ({_TYPE_NAMES.get(vtype, vtype.name)})")
 
 
-def declare(node, specs: list[Param] | tuple[Param, ...], check_unknown: bool = True
-            ) -> SimpleNamespace:
-    """Declare ``specs`` on ``node``, validate, and return the values as attributes."""
+def check_value(p: Param, value: Any) -> Any:
+    """``value`` of parameter ``p`` (declared type already), checked: finite, p's rule;
+    ParameterError otherwise. Lists come back as lists."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ParameterError(p.name, f"must be finite, got {value!r}")
+    if isinstance(value, (list, tuple, array.array)):
+        value = list(value)
+        if any(isinstance(v, float) and not math.isfinite(v) for v in value):
+            raise ParameterError(p.name, f"must be finite, got {value!r}")
+    if p.rule is not None:
+        ok = False
+        try:
+            ok = bool(p.rule[1](value))
+        except (TypeError, ValueError):
+            pass
+        if not ok:
+            raise ParameterError(p.name, f"{p.rule[0]}, got {value!r}")
+    return value
+
+
+def declare(node, specs: list[Param] | tuple[Param, ...], check_unknown: bool = True,
+            writable=frozenset()) -> SimpleNamespace:
+    """Declare ``specs`` on ``node``, validate, and return the values as attributes.
+    Every parameter is read-only except those named in ``writable`` (the node then checks
+    changes itself, e.g. with :func:`check_value` in an on-set-parameters callback)."""
     overrides = dict(getattr(node, "_parameter_overrides", {}))  # rclpy keeps no public getter
     values = {}
     for p in specs:
         ptype = _ptype(p)
         rule_text = f" ({p.rule[0]})" if p.rule else ""
         descriptor = ParameterDescriptor(
-            name=p.name, type=ptype.value, read_only=True,
+            name=p.name, type=ptype.value, read_only=p.name not in writable,
             description=p.description + rule_text)
         has = p.name in overrides
         override = overrides[p.name].value if has else None
@@ -132,17 +154,7 @@ def declare(node, specs: list[Param] | tuple[Param, ...], check_unknown: bool = 
                                                ignore_override=True).value
         except InvalidParameterTypeException as ex:  # normally caught by _coerce already
             raise ParameterError(p.name, f"has the wrong type: {ex}") from None
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ParameterError(p.name, f"must be finite, got {value!r}")
-        if p.rule is not None:
-            ok = False
-            try:
-                ok = bool(p.rule[1](value))
-            except (TypeError, ValueError):
-                pass
-            if not ok:
-                raise ParameterError(p.name, f"{p.rule[0]}, got {value!r}")
-        values[p.name] = list(value) if isinstance(value, (list, tuple, array.array)) else value
+        values[p.name] = check_value(p, value)
     if check_unknown:
         known = set(values) | set(_BUILTIN)
         unknown = sorted(n for n in overrides

@@ -178,10 +178,10 @@ def fit(f_hz, H, nb: int, na: int, delay: int = 0, rigid: int = 0, fs: float = 1
 
 def fit_auto(f_hz, H, delay: int = 0, rigid: int = 0, fs: float = 1000.0, weight=None,
              f_max_hz: float | None = None, max_order: int = 8,
-             tolerance: float = 0.1) -> tuple[FitResult, list[dict]]:
+             tolerance: float = 0.25) -> tuple[FitResult, list[dict]]:
     """Fits of equal orders n = 1 .. max_order (nb = na = n); the lowest order whose median
-    relative error is within ``tolerance`` (absolute) of the best order's, or below it. Returns
-    the choice and every order's summary."""
+    relative error is at most (1 + ``tolerance``) times the best order's (or below 0.02).
+    Returns the choice and every order's summary."""
     results, table = [], []
     for n in range(1, max_order + 1):
         try:
@@ -196,7 +196,7 @@ def fit_auto(f_hz, H, delay: int = 0, rigid: int = 0, fs: float = 1000.0, weight
         raise FitError("no order could be fitted: " + "; ".join(t.get("error", "") for t in table))
     best = min(float(np.median(r.rel_error)) for r in results)
     for r in results:
-        if float(np.median(r.rel_error)) <= max(best + tolerance, tolerance):
+        if float(np.median(r.rel_error)) <= max(best * (1 + tolerance), 0.02):
             return r, table
     return results[-1], table
 

@@ -46,6 +46,10 @@ class Excitation:
     rms: RMS of the signal [rad/s²]; shape: amplitude per line ``flat`` or ``rising``
     (proportional to f above f_knee_hz: the double integrator's response falls with f², so
     this keeps the angle's response above the encoder's quantisation at high frequency);
+    low_boost: the amplitude of the lines at or below f_boost_hz is multiplied by this (the
+    few low lines cost little RMS, and a larger motion there keeps the response above the
+    friction's stick-slip, which otherwise makes the low-frequency response amplitude
+    dependent: docs/frf.md §2);
     kind: ``multisine`` (Schroeder phases: low crest factor) or ``random`` (random phases
     and Rayleigh amplitudes, one period repeated); seed: of the random kind's draw.
     """
@@ -58,6 +62,8 @@ class Excitation:
     rms: float = 30.0
     shape: str = "rising"
     f_knee_hz: float = 20.0
+    low_boost: float = 1.0
+    f_boost_hz: float = 10.0
     kind: str = "multisine"
     seed: int = 0
     fs: float = 1000.0
@@ -85,6 +91,10 @@ class Excitation:
             raise FrfError(f"kind {self.kind!r}: one of {', '.join(KINDS)}")
         if self.shape == "rising" and not self.f_knee_hz > 0:
             raise FrfError(f"f_knee_hz {self.f_knee_hz}: must be > 0")
+        if not (np.isfinite(self.low_boost) and self.low_boost >= 1):
+            raise FrfError(f"low_boost {self.low_boost}: must be >= 1")
+        if not (np.isfinite(self.f_boost_hz) and self.f_boost_hz >= 0):
+            raise FrfError(f"f_boost_hz {self.f_boost_hz}: must be >= 0")
 
     @property
     def lines(self) -> np.ndarray:
@@ -111,6 +121,7 @@ class Excitation:
         amp = np.ones(len(lines))
         if self.shape == "rising":
             amp = np.maximum(1.0, f / self.f_knee_hz)
+        amp = np.where(f <= self.f_boost_hz + 1e-9, amp * self.low_boost, amp)
         if self.kind == "multisine":
             # Schroeder phases for an arbitrary amplitude spectrum: low crest factor
             p = amp**2 / np.sum(amp**2)
@@ -289,20 +300,26 @@ def _min_circle(pts):
     return c
 
 
-def cross_coupling(PS: list[Frf], joint: int, bands_hz) -> list[dict]:
-    """The largest |PS_ji| / |PS_ii| (j != i) per band [lo, hi) Hz for excited ``joint``."""
+def cross_coupling(PS: list[Frf], joint: int, bands_hz, k_sigma: float = 3.0) -> list[dict]:
+    """The largest |PS_ji| / |PS_ii| (j != i) per band [lo, hi) Hz for excited ``joint``,
+    over the lines where the cross term is measured (|PS_ji| > k_sigma · its sigma); where it
+    is not, the other joints' motion is not caused by the excitation (friction, noise) and
+    only bounds the coupling: ``floor`` is the largest k_sigma · sigma_ji / |PS_ii| there."""
     own = np.abs(PS[joint].H)
     f = PS[joint].f_hz
     out = []
     for lo, hi in bands_hz:
         m = (f >= lo) & (f < hi)
-        worst, at, by = 0.0, None, None
+        worst, at, by, floor = 0.0, None, None, 0.0
         for j, fr in enumerate(PS):
             if j == joint or not m.any():
                 continue
-            ratio = np.abs(fr.H[m]) / own[m]
+            sig = np.abs(fr.H[m]) > k_sigma * fr.sigma[m]
+            ratio = np.where(sig, np.abs(fr.H[m]) / own[m], 0.0)
+            floor = max(floor, float(np.max(np.where(~sig, k_sigma * fr.sigma[m] / own[m], 0.0))))
             i = int(np.argmax(ratio))
             if ratio[i] > worst:
                 worst, at, by = float(ratio[i]), float(f[m][i]), j + 1
-        out.append({"band_hz": [lo, hi], "max_ratio": worst, "at_hz": at, "output_joint": by})
+        out.append({"band_hz": [lo, hi], "max_ratio": worst, "at_hz": at, "output_joint": by,
+                    "floor": floor})
     return out

@@ -11,6 +11,17 @@ inverts the poles and the stable zeros, and cancels the phase of the unstable ze
 
     L G = B_u(z) B_u(z^-1) / B_u(1)² = |B_u(e^jw)|² / B_u(1)²       (real, >= 0, 1 at DC)
 
+A complex pair of zeros in the ring ``radius`` <= |z| < 1/``radius`` (a lightly damped
+anti-resonance that the fit put just outside or just inside the circle) is not
+phase-cancelled: |B_u|² / B_u(1)² of such a pair is ~|1 - z|⁻⁴ times larger at high
+frequency than at DC (10⁴-10⁵ for an anti-resonance at 10-20 Hz), which no Q could
+tame. Such a pair is moved to radius ``ring_radius`` (0.995, the same angle) and inverted
+like a stable zero; the gain is kept at DC (the pair's factor is scaled to its DC value).
+L G then has |.| ≈ 1 away from the anti-resonance (within 1 % and 10° of phase 10 Hz from
+it, the phase error falling with the distance), and a dip of a few Hz around it where the
+model's zero is not cancelled: the Q design sees both through the measured postures
+(docs/frf.md §4).
+
 L is non-causal (z^d and B_u(z) use later samples), so it is applied offline to a whole
 recorded signal (:meth:`Zpetc.apply`): the causal part A / B_s by scipy.signal.lfilter from
 rest, then the advance, a finite impulse response read forward; samples after the end of
@@ -27,6 +38,8 @@ from rrr_ilc.fit import DiscreteModel, FitError
 
 #: zeros with |z| >= this are treated as unstable (their phase is cancelled, not inverted)
 STABLE_RADIUS = 0.98
+#: radius a near-circle zero pair is moved to before it is inverted (module doc)
+RING_RADIUS = 0.995
 
 
 @dataclass
@@ -79,8 +92,11 @@ class Zpetc:
         return z
 
 
-def zpetc(model: DiscreteModel, radius: float = STABLE_RADIUS) -> Zpetc:
-    """ZPETC of ``model`` (rigid = 0; poles inside the unit circle)."""
+def zpetc(model: DiscreteModel, radius: float = STABLE_RADIUS,
+          ring_radius: float = RING_RADIUS) -> Zpetc:
+    """ZPETC of ``model`` (rigid = 0; poles inside the unit circle). Zeros with |z| <
+    ``radius`` are inverted, complex pairs with ``radius`` <= |z| < 1/``radius`` are moved
+    to ``ring_radius`` and inverted, the rest are phase-cancelled (module doc)."""
     if model.rigid:
         raise FitError("ZPETC needs a model without rigid-body poles at z = 1 (invert P S, not P)")
     if model.poles.size and np.max(np.abs(model.poles)) >= 1:
@@ -93,10 +109,15 @@ def zpetc(model: DiscreteModel, radius: float = STABLE_RADIUS) -> Zpetc:
     b = b[lead:]
     gain = b[0]
     roots = np.roots(b) if len(b) > 1 else np.zeros(0)
-    stable = roots[np.abs(roots) < radius]
-    unstable = roots[np.abs(roots) >= radius]
-    bs = gain * np.real(np.poly(stable))           # B_s(z^-1) = gain · prod(1 - z_i z^-1)
-    bu = np.real(np.poly(unstable))                 # B_u(z^-1) = prod(1 - z_i z^-1)
+    mag = np.abs(roots)
+    stable = roots[mag < radius]
+    ring = roots[(mag >= radius) & (mag < 1 / radius) & (np.abs(roots.imag) > 1e-9)]
+    unstable = roots[(mag >= radius) & ~np.isin(roots, ring)]
+    moved = ring_radius * np.exp(1j * np.angle(ring))
+    # keep the DC gain: prod(1 - z_i) over the ring over prod(1 - moved_i) (real for pairs)
+    dc = float(np.real(np.prod(1 - ring) / np.prod(1 - moved))) if ring.size else 1.0
+    bs = gain * dc * np.atleast_1d(np.real(np.poly(np.r_[stable, moved])))  # B_s(z^-1) = gain · prod(1 - z_i z^-1)
+    bu = np.atleast_1d(np.real(np.poly(unstable)))               # B_u(z^-1) = prod(1 - z_i z^-1)
     bu1 = float(np.sum(bu))
     if abs(bu1) < 1e-12:
         raise FitError("the model has a zero at z = 1: no inverse at DC")

@@ -9,11 +9,11 @@ errors of ``rrr_kinematics`` propagate with the sample and time in the message.
 """
 from .circle import Circle
 from .errors import TrajectoryError
-from .plan import (ExcitingPlan, Limits, Plan, PlanCheck, default_config_path, joint_reference,
+from .plan import (ExcitingPlan, Limits, Plan, PlanCheck, StaticPlan, default_config_path, joint_reference,
                    load_config, make_path, make_plan, merge_config)
 from .profiles import JointMove, Line, cycloidal, quintic
 from .writing import Writing, text_strokes
 
-__all__ = ["Circle", "ExcitingPlan", "JointMove", "Limits", "Line", "Plan", "PlanCheck", "TrajectoryError",
+__all__ = ["Circle", "ExcitingPlan", "JointMove", "Limits", "Line", "Plan", "PlanCheck", "StaticPlan", "TrajectoryError",
            "Writing", "cycloidal", "default_config_path", "joint_reference", "load_config", "make_path",
            "make_plan", "merge_config", "quintic", "text_strokes"]

@@ -51,7 +51,7 @@ from .writing import Writing
 
 TWO_PI = 2.0 * math.pi
 PATH_TYPES = ("circle", "writing")
-PLAN_TYPES = PATH_TYPES + ("exciting",)
+PLAN_TYPES = PATH_TYPES + ("exciting", "static")
 ELBOWS = ("down", "up")
 WAISTS = ("front", "back")
 
@@ -326,6 +326,7 @@ _SECTIONS = {
     "writing": {"text", "font", "width", "x_c", "y_c", "z_c", "v_max", "a_max",
                 "corner_angle", "t_min"},
     "exciting": {"file", "periods", "t_move", "t_rest"},
+    "static": {"q", "t_move", "t_hold"},
 }
 
 
@@ -395,8 +396,9 @@ def make_plan(cfg: dict | None = None, *, validate: bool = True,
     config dict: the keys of config/trajectory.yaml, nested or dotted, over the packaged
     defaults. Unknown keys or bad values raise TrajectoryError naming the key."""
     c = merge_config(cfg, defaults)
-    if c.get("type") == "exciting":
-        plan = make_exciting_plan(c.get("exciting", {}), c.get("margins", {}))
+    if c.get("type") in ("exciting", "static"):
+        make = make_exciting_plan if c["type"] == "exciting" else make_static_plan
+        plan = make(c.get(c["type"], {}), c.get("margins", {}))
         if validate:
             plan.validate()
         return plan
@@ -514,7 +516,9 @@ class ExcitingPlan:
         J9 = self.joint_reference(t)
         P = default_kinematics().forward(J9[:, :3])
         floor = np.full(t.size, self.limits.z_min)
-        mv = t < self.t_move
+        # the move from home may start below z_min (home hangs down), never lower than home;
+        # a held posture (StaticPlan) has the same floor throughout (home is one of them)
+        mv = t < self.t_move if self.name != "static" else np.ones(t.size, dtype=bool)
         floor[mv] = move_floor(P[mv], self.limits.z_min)
         return sample_problems(t, J9[:, :3], J9[:, 3:6], J9[:, 6:9], self.limits,
                                what=f"exciting ({self.source or 'packaged exciting.yaml'})",
@@ -556,6 +560,65 @@ def make_exciting_plan(sec: dict, margins: dict | None = None) -> ExcitingPlan:
         raise TrajectoryError(f"margins: {exc}") from None
     return ExcitingPlan(traj, periods=sec.get("periods", 1), t_move=sec.get("t_move", 4.0),
                         t_rest=sec.get("t_rest", 1.0), margins=mg, source=f)
+
+
+# -- a held posture (FRF measurements, docs/frf.md) ----------------------------------
+class _Hold:
+    """The 'series' of a StaticPlan: q held for ``period`` seconds (ExcitingPlan's
+    interface: start, period, sample, meta)."""
+
+    def __init__(self, q, t_hold: float):
+        self.q = np.asarray(q, dtype=float)
+        self.period = float(t_hold)
+        self.meta: dict = {}
+
+    def start(self):
+        return self.q
+
+    def sample(self, t):
+        t = np.asarray(t, dtype=float).reshape(-1)
+        z = np.zeros((t.size, 3))
+        return np.tile(self.q, (t.size, 1)), z, z.copy()
+
+
+class StaticPlan(ExcitingPlan):
+    """A trial that moves from home to the posture q (joint-space quintic over t_move) and
+    holds it for t_hold: the reference of a frequency-response measurement, whose
+    excitation comes as the trial's /u_ilc (rrr-frf, docs/frf.md). Joint space only (ik = 0);
+    each joint of q is taken at the 2π multiple nearest home (the shortest move). Checked
+    like the exciting trajectory (speed, acceleration, every load's model torque, the
+    workspace; the floor is the home tip's height throughout, home being a posture too)."""
+
+    def __init__(self, q, *, t_move: float = 3.0, t_hold: float = 8.0, q_home=None,
+                 margins: Margins | None = None):
+        qv = _vec3(q, "static.q")
+        for name, v in (("static.t_move", t_move), ("static.t_hold", t_hold)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or v <= 0:
+                raise TrajectoryError(f"{name} must be a number > 0 s, got {v!r}")
+        home = _vec3(q_home if q_home is not None else default_kinematics().desc.home,
+                     "static: q_home")
+        qv = home + (qv - home + math.pi) % TWO_PI - math.pi
+        # the move and the hold; no rest after (t_rest is the smallest allowed)
+        super().__init__(_Hold(qv, t_hold), periods=1, t_move=t_move, t_rest=1e-9,
+                         q_home=home, margins=margins, source="static")
+        self.name = "static"
+        self.duration = self.t_end
+
+    def segment(self, t: float) -> str:
+        return "joint move" if t < self.t_move else "hold"
+
+
+def make_static_plan(sec: dict, margins: dict | None = None) -> StaticPlan:
+    """The StaticPlan of a merged config's ``static`` section."""
+    try:
+        mg = Margins(**(margins or {}))
+    except (KinematicsError, TypeError) as exc:
+        raise TrajectoryError(f"margins: {exc}") from None
+    if "q" not in sec:
+        raise TrajectoryError("static.q: the posture [rad] is required")
+    return StaticPlan(sec["q"], t_move=sec.get("t_move", 3.0), t_hold=sec.get("t_hold", 8.0),
+                      margins=mg)
 
 
 def joint_reference(plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -9,8 +9,13 @@ Parameters: the trajectory parameters are the keys of rrr_trajectory's packaged
 config/trajectory.yaml (the source of truth for their defaults), flattened with dots
 (``type``, ``circle.r``, ``writing.text``, ``startup.t_joint``, ``limits.pd_max``, ...),
 plus ``startup.q_start`` ([] = computed) and the node's own ``lead``, ``pace``,
-``invalid_plan``. All are read once at start-up; the plan is built and validated then
-(IK of every 1 kHz sample, limits), and its rows are computed once (vectorised).
+``invalid_plan``. The plan is built and validated at start-up (IK of every 1 kHz sample,
+limits), and its rows are computed once (vectorised). The trajectory parameters can be
+changed between trials (``ros2 param set``, or a runner's parameter client: rrr-frf sets
+``static.q`` per posture): the change is checked the same way, the new plan built and
+validated, and only then taken; a bad value or invalid plan is refused with the reason
+(nothing changes), and so is any change while a trial's samples are being published.
+The node's own parameters are read-only.
 A bad value, or (``invalid_plan: exit``, the default) a plan that leaves the workspace
 or breaks a limit, ends the node with one line naming the parameter or the sample, time
 and reason, exit code 2. With ``invalid_plan: refuse`` the node starts anyway and refuses
@@ -95,7 +100,8 @@ from std_msgs.msg import String
 from rrr_common import topics as T
 from rrr_common.node import (LogThrottle, NotExecutedGroup, publisher, report_exit, run,
                              subscription)
-from rrr_common.params import Param, at_least, greater_than, in_range, length, one_of, declare
+from rrr_common.params import (Param, ParameterError, at_least, check_value, declare,
+                               greater_than, in_range, length, one_of)
 from rrr_common.qos import with_min_depth
 from rrr_common.raw import RawArray
 from rrr_kinematics import KinematicsError
@@ -135,8 +141,9 @@ NODE_PARAMS = (
 # descriptions and rules of the trajectory parameters (defaults: the packaged yaml)
 _DOC = {
     "type": ("path after the start-up segment: circle (docs/method.md §3.2) or writing (§3.3); "
-             "or exciting (identification, docs/exciting_trajectory.md: joint space only)",
-             one_of("circle", "writing", "exciting")),
+             "or exciting (identification, docs/exciting_trajectory.md: joint space only), "
+             "or static (a held posture, FRF measurements, docs/frf.md)",
+             one_of("circle", "writing", "exciting", "static")),
     "startup.t_joint": ("[s] joint-space move home -> q_start (quintic), docs/method.md §3.1",
                         greater_than(0.0)),
     "startup.t_line": ("[s] straight line forward(q_start) -> path start (cycloidal)",
@@ -185,8 +192,13 @@ _DOC = {
                         greater_than(0.0)),
     "exciting.t_rest": ("[s] rest at the start posture before and after the periods",
                         greater_than(0.0)),
+    "static.q": ("[rad] the held posture (each joint reached by the shortest way from home)",
+                 length(3)),
+    "static.t_move": ("[s] joint-space move home -> static.q (quintic)", greater_than(0.0)),
+    "static.t_hold": ("[s] time held at static.q", greater_than(0.0)),
 }
-_FLOAT_LISTS = {"startup.start_offset", "startup.q_start", "limits.qd_max", "limits.qdd_max"}
+_FLOAT_LISTS = {"startup.start_offset", "startup.q_start", "limits.qd_max", "limits.qdd_max",
+                "static.q"}
 _INTS = {"circle.n_circles", "exciting.periods"}
 _OPTIONAL = {"startup.q_start": []}  # keys the packaged defaults may leave out
 
@@ -244,7 +256,11 @@ class TrajectoryNode(Node):
         # node_kwargs: rclpy.node.Node options (cli_args, ... : rrr_common.container)
         super().__init__(NAME, **node_kwargs)
         self.log = self.get_logger()
-        p = self.p = declare(self, NODE_PARAMS + tuple(trajectory_params()))
+        tparams = trajectory_params()
+        self._tparams = {q.name: q for q in tparams}
+        # the trajectory parameters can be changed between trials (ros2 param set, or a
+        # runner such as rrr-frf: one posture per trial); the node's own are read-only
+        p = self.p = declare(self, NODE_PARAMS + tuple(tparams), writable=set(self._tparams))
         self.cfg = {key: val for key, val in vars(p).items()
                     if key not in {q.name for q in NODE_PARAMS}
                     and not (key in _OPTIONAL and val == _OPTIONAL[key])}
@@ -252,6 +268,7 @@ class TrajectoryNode(Node):
         self.invalid: Exception | None = None   # why there is no valid plan
         self.base = None                        # ReferenceStream at k0 = 0
         self._build_plan()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.n = {"trials_accepted": 0, "trials_refused": 0, "trials_rejected": 0,
                   "trial_duplicates": 0, "p_r": 0, "q_r": 0, "paces": 0, "bad_pace": 0,
@@ -347,6 +364,53 @@ class TrajectoryNode(Node):
             return self._invalid(exc)
         self.plan = plan
         self.base = reference_stream(plan, 0)
+
+    def _on_set_parameters(self, params):
+        """A change of trajectory parameters between trials: checked like at start-up
+        (type, rule, the whole plan validated), then the plan is replaced; refused (with
+        the reason, nothing changed) while a trial's samples are being published or a
+        /trial waits for its check."""
+        from rcl_interfaces.msg import SetParametersResult
+
+        def refuse(reason: str):
+            self.log.error(f"parameter change refused: {reason}")
+            return SetParametersResult(successful=False, reason=reason)
+
+        if self.active is not None and self.k_next <= self.active.k_end:
+            return refuse(f"trial {self.active_key[0]} is being published (samples "
+                          f"{self.k_next}..{self.active.k_end} to go): change trajectory "
+                          "parameters between trials")
+        if self.pending:
+            return refuse("a /trial is waiting for its check: change trajectory parameters "
+                          "between trials")
+        cfg = dict(self.cfg)
+        try:
+            for prm in params:
+                spec = self._tparams.get(prm.name)
+                if spec is None:
+                    return refuse(f"parameter '{prm.name}' is read-only")
+                value = check_value(spec, prm.value)
+                if prm.name in _OPTIONAL and value == _OPTIONAL[prm.name]:
+                    cfg.pop(prm.name, None)
+                else:
+                    cfg[prm.name] = value
+        except ParameterError as exc:
+            return refuse(str(exc))
+        try:
+            plan = make_plan(cfg, validate=True)
+        except (KinematicsError, TrajectoryError) as exc:
+            return refuse(f"the trajectory would be invalid: {exc}")
+        except Exception as exc:     # e.g. an unknown font
+            return refuse(f"cannot build the trajectory: {type(exc).__name__}: {exc}")
+        self.cfg, self.plan, self.invalid = cfg, plan, None
+        self.base = reference_stream(plan, 0)
+        for prm in params:
+            setattr(self.p, prm.name, cfg.get(prm.name, _OPTIONAL.get(prm.name)))
+        self.log.info("trajectory parameters changed ("
+                      + ", ".join(f"{prm.name} = {prm.value!r}" for prm in params)
+                      + f"): {self.p.type} plan ready, {self.base.n} samples "
+                      f"({self.base.n_joint} joint-space), duration {plan.duration:.3f} s")
+        return SetParametersResult(successful=True)
 
     def _invalid(self, exc: Exception) -> None:
         msg = f"the {self.p.type} trajectory is invalid: {exc}"

@@ -43,3 +43,7 @@ exciting:                # docs/exciting_trajectory.md: joint-space Fourier seri
   periods: 1             # periods of the series (10 s each), integer >= 1
   t_move: 4.0            # [s] joint-space move home -> the series' start posture (quintic)
   t_rest: 1.0            # [s] rest at the start posture before and after the periods
+static:                  # a held posture (FRF measurements, docs/frf.md): joint space only
+  q: [0.0, 0.0, 1.5707963267948966]   # [rad] the posture (each joint moved by the shortest way from home)
+  t_move: 3.0            # [s] joint-space move home -> q (quintic; 3 s keeps a half turn below qd_max 2.5 rad/s)
+  t_hold: 8.0            # [s] held at q (the excitation, if any, comes on /u_ilc)
