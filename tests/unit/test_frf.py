@@ -204,6 +204,9 @@ def test_automatic_q_meets_the_criterion_and_a_breaking_posture_is_reported():
     L = 1 / _ps_family([1.0], f, delay_s=1.5e-3, resonance=False)[0]
     d = design(f, PS, L, L_func=lambda fa: np.abs(L[-1]) * (fa / f[-1]) ** 2)
     assert d.crit.worst <= 0.5
+    # notches are taken only where they widen the band in which learning acts
+    assert (not d.q.notches and d.pass_band_hz == d.no_notch_pass_band_hz) or \
+        d.pass_band_hz >= d.no_notch_pass_band_hz + 3.0
     c = criterion(d.q, f, PS, L)
     assert np.max(c.curves) <= 0.5 + 1e-12
     # the limit is real: a slightly higher cut-off (same notches) violates

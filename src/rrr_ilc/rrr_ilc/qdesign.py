@@ -10,10 +10,14 @@ Design criterion (docs/method.md §6.4, the source's margin): for every measured
 
 and above the measured band, where no PS_l is known, |Q(f)| (1 + |L(f)| |PS_bound(f)|)
 <= margin, PS_bound the largest measured |PS_l| at the band's top falling as 1/f² (the
-double integrator). :func:`design` finds the largest cut-off on a grid that meets it; if
-notches (at most ``max_notches``, widths from ``notch_widths_hz``, narrowest first) let the
-cut-off rise by at least ``notch_gain_hz``, the notched design wins, with the fewest and
-narrowest notches. The result names the frequency and posture that limit the cut-off.
+double integrator). :func:`design` finds the largest cut-off on a grid that meets it
+without notches. Notched designs (at most ``max_notches``, widths from ``notch_widths_hz``,
+narrowest first, placed greedily at the worst violation) are tried at every higher cut-off;
+one wins only if its **pass band** (the width of the frequencies up to ``f_max_hz`` where
+|Q| >= 0.5, i.e. where learning acts) is at least ``notch_gain_hz`` wider than the
+un-notched design's: a higher cut-off whose notches remove as much as it adds is no gain.
+Among the notched designs the widest pass band wins (ties: the higher cut-off; at each
+cut-off the fewest and narrowest notches that meet the criterion). The result names the frequency and posture that limit the cut-off.
 """
 from __future__ import annotations
 
@@ -122,6 +126,12 @@ def criterion(q: QFilter, f_hz, PS, L_resp, above_hz=None, L_above=None,
     return Criterion(worst, at, post, curves)
 
 
+def pass_band_hz(q: QFilter, f_max_hz: float, step_hz: float = 0.1) -> float:
+    """Width [Hz] of the frequencies in (0, f_max_hz] where |Q| >= 0.5 (learning acts)."""
+    f = np.arange(step_hz, f_max_hz + 1e-9, step_hz)
+    return float(np.count_nonzero(q.response(f) >= 0.5) * step_hz)
+
+
 @dataclass
 class Design:
     q: QFilter
@@ -130,6 +140,8 @@ class Design:
     no_notch_crit: Criterion
     limit: dict                 # what stops the cut-off from rising further
     tried: int
+    pass_band_hz: float = 0.0   # of q (pass_band_hz)
+    no_notch_pass_band_hz: float = 0.0
 
 
 def design(f_hz, PS, L_resp, margin: float = MARGIN, order: int = 4, f_min_hz: float = 2.0,
@@ -168,21 +180,26 @@ def design(f_hz, PS, L_resp, margin: float = MARGIN, order: int = 4, f_min_hz: f
                            f"{grid[0]} Hz the worst is {c.worst:.3f} at {c.at_hz:g} Hz, posture "
                            f"{c.posture}")
     chosen, fail = best0, fail0
-    # notched designs: from the top of the grid down to fc0 + notch_gain_hz
+    f_top = float(grid[-1])
+    w0 = pass_band_hz(best0[0], f_top)
+    best_w = w0
+    # notched designs: every cut-off above fc0 (from the top); the widest pass band wins
     fc0 = best0[0].cutoff_hz
     fail_n = None
     for fc in grid[::-1]:
-        if fc < fc0 + notch_gain_hz:
+        if fc <= fc0:
             break
         found, c = _with_notches(float(fc), order, fs, ok, max_notches, notch_widths_hz)
-        if found is not None:
-            chosen, fail = (found, c), fail_n
-            break
-        fail_n = (float(fc), c)
+        if found is None:
+            fail_n = (float(fc), c)
+            continue
+        w = pass_band_hz(found, f_top)
+        if w >= w0 + notch_gain_hz and w > best_w + 1e-9:
+            chosen, fail, best_w = (found, c), fail_n, w
     # what limits it: the criterion at the next cut-off up, as tried (None: top of the grid)
     limit = None if fail is None else {"next_cutoff_hz": fail[0], "worst": fail[1].worst,
                                        "at_hz": fail[1].at_hz, "posture": fail[1].posture}
-    return Design(chosen[0], chosen[1], best0[0], best0[1], limit, tried)
+    return Design(chosen[0], chosen[1], best0[0], best0[1], limit, tried, best_w, w0)
 
 
 def _with_notches(fc, order, fs, ok, max_notches, widths):
