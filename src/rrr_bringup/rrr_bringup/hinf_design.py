@@ -1,6 +1,6 @@
 """rrr-hinf-design: re-derive the three H∞ joint controllers (docs/method.md §5.2) and report them.
 
-    rrr-hinf-design [--config PATH] [--out PATH | --write-config] [--check]
+    rrr-hinf-design [--config PATH] [--out PATH | --write-config] [--check] [--frf SESSION]
 
 Reads the design settings (model, weights) per joint from ``--config`` (default: the
 packaged config/hinf.yaml; joints or keys it lacks take the defaults of
@@ -17,6 +17,13 @@ the loop.
 
 A MIMO check on rrr_sim's linearised arm (all couplings and the torsion mode, 576
 postures) follows the table; the three controllers must keep every posture stable.
+``--frf SESSION`` (an rrr-frf session, docs/frf.md) adds the check on the *measured* plant
+FRFs of every posture (rrr_bringup.hinf_measured): margins, worst posture, Nyquist count,
+joint 1's measured torsion modes against the design model; written to
+``SESSION/hinf_measured/``. Where the H∞ loop's resolved Nyquist count differs from its
+model's at a posture where the PD's (the law in the loop during the measurement, stable by
+construction) holds, a warning names it; the data below a few Hz of a static posture are
+friction-dominated, so this is a report, not a gate (docs/hinf.md).
 
 Exit codes: 0 ok; 1 synthesis failed or a loop is unstable (message names the joint and
 the reason, or the MIMO check); 2 bad arguments or unreadable/invalid config; 3 ``--check`` found a stored
@@ -152,7 +159,11 @@ def main(argv=None) -> int:
                       help="overwrite the packaged config/hinf.yaml")
     ap.add_argument("--check", action="store_true",
                     help="write nothing; compare the re-derived controllers with the stored ones")
+    ap.add_argument("--frf", type=Path, default=None,
+                    help="an rrr-frf session: check the controllers on its measured plant FRFs")
     args = ap.parse_args(argv)
+    if args.frf is not None and not (args.frf / "models.yaml").exists():
+        ap.error(f"--frf {args.frf}: not an analysed rrr-frf session (no models.yaml)")
 
     prog = "rrr-hinf-design"
     try:
@@ -190,6 +201,25 @@ def main(argv=None) -> int:
         print(f"{prog}: synthesis failed: the controllers destabilise rrr_sim's linearised arm at "
               f"{plant_bad} postures (see the MIMO check above)", file=sys.stderr)
         return 1
+
+    if args.frf is not None:
+        from rrr_bringup import hinf_measured
+        res = hinf_measured.analyse_session(args.frf, [d.controller for d in designs], settings)
+        text, _ = hinf_measured.report(res)
+        print(text)
+        dst = args.frf / "hinf_measured"
+        hinf_measured.write(res, dst)
+        print(f"measured-FRF report: {dst}/report.md")
+        # the data decide only where the PD count, the law in the loop while measuring (stable
+        # by construction), is resolved and stable; elsewhere they are not conclusive
+        seen = [(j, dj["postures_deg"][i]) for j, dj in res["joints"].items()
+                for i, (m, p) in enumerate(zip(dj["hinf"]["loops"], dj["pd"]["loops"]))
+                if m["winding_resolved"] and not m["stable"] and p["stable"]]
+        if seen:
+            print(f"{prog}: warning: on the measured FRFs the H-inf loop winds differently from "
+                  f"its model at {len(seen)} postures where the PD count holds (e.g. joint "
+                  f"{seen[0][0]} at {seen[0][1]} deg): see docs/hinf.md on the measured "
+                  "frequency responses", file=sys.stderr)
 
     if args.check:
         return _check(prog, args.config, designs)

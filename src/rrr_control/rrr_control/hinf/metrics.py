@@ -57,16 +57,27 @@ def loop_metrics(L, f_hz: np.ndarray | None = None, *, L_frf: np.ndarray | None 
 
     ``L_frf`` (optional): L's frequency response on ``f_hz``, if already known.
 
-    rho: spectral radius of the closed loop (< 1 = stable); fc_hz: first gain crossover;
-    bw_hz: first frequency where |T| < 1/√2; pm_deg: smallest distance of the phase to
-    −180° over all gain crossovers; gm_db: smallest gain increase to instability over
-    the phase crossovers with |L| < 1 (inf if none); gm_low_db: the same for a gain
-    decrease (crossovers with |L| > 1; conditionally stable loops); modulus_margin:
-    1/max|S| (the distance of L to −1); s_peak_db: max|S| in dB.
+    rho: spectral radius of the closed loop (< 1 = stable); the rest: :func:`frf_metrics`.
     """
     ct = _ct()
     f = freq_grid() if f_hz is None else np.asarray(f_hz, dtype=float)
     Lf = dfreq(L, f) if L_frf is None else np.asarray(L_frf)
+    cl = ct.feedback(ct.ss(L), 1)
+    rho = float(np.max(np.abs(cl.poles()))) if cl.nstates else 0.0
+    return dict(rho=rho, stable=rho < 1.0, **frf_metrics(f, Lf))
+
+
+def frf_metrics(f_hz, Lf) -> dict[str, Any]:
+    """Margins of a loop known only by its frequency response Lf on f_hz (increasing; a
+    measured loop has no state space): fc_hz: first gain crossover; bw_hz: first frequency
+    where |T| < 1/√2; pm_deg: smallest distance of the phase to −180° over all gain
+    crossovers; gm_db: smallest gain increase to instability over the phase crossovers with
+    |L| < 1 (inf if none); gm_low_db: the same for a gain decrease (crossovers with |L| > 1;
+    conditionally stable loops); modulus_margin: 1/max|S| (the distance of L to −1);
+    s_peak_db: max|S| in dB; delay_margin_s. Crossings are interpolated between samples in
+    log frequency."""
+    f = np.asarray(f_hz, dtype=float)
+    Lf = np.asarray(Lf)
     mag = np.abs(Lf)
     ph = np.degrees(np.unwrap(np.angle(Lf)))
     S = 1.0 / (1.0 + Lf)
@@ -90,11 +101,8 @@ def loop_metrics(L, f_hz: np.ndarray | None = None, *, L_frf: np.ndarray | None 
         db = 20 * lmx / np.log(10)
         (gm_up if db < 0 else gm_low).append(abs(db))
     below = np.where(np.abs(T) < 1 / np.sqrt(2))[0]
-    cl = ct.feedback(ct.ss(L), 1)
-    rho = float(np.max(np.abs(cl.poles()))) if cl.nstates else 0.0
     smax = float(np.max(np.abs(S)))
-    return dict(rho=rho, stable=rho < 1.0,
-                fc_hz=crossings[0] if crossings else float("nan"),
+    return dict(fc_hz=crossings[0] if crossings else float("nan"),
                 crossovers_hz=crossings,
                 bw_hz=float(f[below[0]]) if below.size else float("nan"),
                 pm_deg=min(pms) if pms else float("inf"),
