@@ -16,6 +16,7 @@ CONSOLE_SCRIPTS = [
     "rrr-identify = rrr_bringup.identify:main",
     "rrr-frf = rrr_bringup.frf:main",
     "rrr-ilc-design = rrr_bringup.ilc_design:main",
+    "rrr-learn = rrr_bringup.learn:main",
 ]
 
 setup(

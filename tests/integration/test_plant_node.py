@@ -283,11 +283,20 @@ def test_lockstep_plant_waits_for_a_lagging_recorder(nodes):
         assert s["timeouts"] == 0, s   # a held sample is no missing command
 
         # a recorder that never catches up: the plant gives up after recorder_timeout
+        # the first plant's reader is gone before the second one starts; the second one has
+        # matched the recorder before it runs (a latched sample reaches a late reader only
+        # once discovery matched them: published first, it raced the first command)
+        end = time.monotonic() + 30
+        while pub.get_subscription_count() > 0 and time.monotonic() < end:
+            time.sleep(0.02)
         with Recorder([T.JOINT_STATES], namespace=nodes.ns) as rec:
-            _recorded(pub, 2, 100, 1)
             p = nodes.start("plant_node", {"max_samples": 1000, "recorder_lag": lag,
                                            "recorder_timeout": 1.0, "command_timeout": 5.0},
                             name="plant_node")
+            end = time.monotonic() + 30
+            while pub.get_subscription_count() == 0 and time.monotonic() < end:
+                time.sleep(0.02)
+            _recorded(pub, 2, 100, 1)
             assert rec.wait_for_publishers(timeout=30)
             c = nodes.start("pd_test_node", {})
             assert p.wait(timeout=60) == 0, p.log()[-3000:]

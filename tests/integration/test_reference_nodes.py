@@ -28,6 +28,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from rrr_trajectory.plan import PLAN_TYPES
 from rclpy.context import Context
 from rclpy.node import Node
 
@@ -355,7 +356,8 @@ def test_invalid_trial_is_refused_naming_the_sample(nodes, driver, cfg):
 @pytest.mark.parametrize("exe, params, message", [
     ("trajectory_node", {"circle.r": -0.1}, "parameter 'circle.r' must be > 0, got -0.1"),
     ("trajectory_node", {"type": "spiral"},
-     "parameter 'type' must be one of 'circle', 'writing', 'exciting', got 'spiral'"),
+     "parameter 'type' must be one of "
+     + ", ".join(f"'{t}'" for t in PLAN_TYPES) + ", got 'spiral'"),
     ("trajectory_node", {"lead": 0}, "parameter 'lead' must be >= 1, got 0"),
     ("trajectory_node", {"circle.rr": 1.0}, "parameter 'circle.rr' is unknown to this node"),
     ("trajectory_node", {"circle.n_circles": 1.5},
