@@ -32,7 +32,6 @@ configuration; 130/143 interrupted (the folder keeps every complete trial).
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
 import time

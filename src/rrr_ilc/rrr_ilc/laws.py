@@ -145,7 +145,7 @@ def lowered_cutoffs(cutoffs: dict[int, float], grown: list[tuple], min_cutoff_hz
     if not grown:
         return {}
     lo = min(g[1][0] for g in grown)
-    target = max(min_cutoff_hz, np.floor(0.7 * lo * 2) / 2)       # on the 0.5 Hz grid
+    target = max(min_cutoff_hz, np.floor(0.7 * lo * 2 + 1e-9) / 2)   # on the 0.5 Hz grid
     return {j: float(target) for j, fc in cutoffs.items() if fc > target}
 
 
