@@ -178,6 +178,29 @@ def test_zpetc_inverts_a_near_circle_anti_resonance_instead_of_cancelling_its_ph
     assert abs(L.response([14.0])[0] * g.response([14.0])[0]) < 0.3
 
 
+@pytest.mark.parametrize("z0", [0.999, 1.0, 1.004])
+def test_zpetc_of_the_integral_actions_zero_is_a_leaky_integrator(z0):
+    """PS of a loop with integral action vanishes at DC: a fitted real zero at z0 near 1
+    (inside, on or outside the circle) becomes 1 / (1 - 0.999 z^-1) in L, so L G is the
+    high-pass (1 - z0 z^-1) / (1 - 0.999 z^-1): |L G - 1| = |z0 - 0.999| / |1 - 0.999
+    e^-jw| (the fit's zero, not L, sets how far from 1), for z0 = 1 within 4 % from 5 Hz
+    on and 0 at DC; L is stable (phase-cancelling would divide by B_u(1)² ~ 1e-5)."""
+    a = np.array([1.0, -1.6, 0.65])
+    b = 0.01 * np.convolve([1, -z0], [1, 0.4])
+    g = DiscreteModel(b, a, delay=3)
+    L = zpetc(g)
+    f = np.linspace(0.01, 499, 5000)
+    lg = L.response(f) * g.response(f)
+    zi = np.exp(-2j * np.pi * f / FS)
+    np.testing.assert_allclose(lg, (1 - z0 * zi) / (1 - 0.999 * zi), rtol=1e-9)
+    bound = np.abs(z0 - 0.999) / np.abs(1 - 0.999 * zi[f >= 5])
+    assert np.all(np.abs(lg[f >= 5] - 1) <= bound * (1 + 1e-9) + 1e-9)
+    if z0 == 1.0:
+        assert abs(L.response([0.0])[0] * g.response([0.0])[0]) < 1e-9
+        assert np.max(np.abs(lg[f >= 5] - 1)) < 0.04
+    assert np.all(np.abs(np.roots(L.den)) < 1)
+
+
 def _ps_family(scales, f, delay_s=2.5e-3, resonance=True):
     """A family of closed loops: plant 1 / s² with a resonance near 28 Hz (moved by the
     posture's scale), the delay, PD feedback."""

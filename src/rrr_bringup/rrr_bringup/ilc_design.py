@@ -32,6 +32,7 @@ Exit codes: 0 designed (and checked); 1 the FRF session is incomplete or a desig
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -46,6 +47,8 @@ from rrr_ilc.filters import packaged_path
 from rrr_ilc.zpetc import Zpetc, zpetc
 
 EXIT_FAIL, EXIT_BAD, EXIT_DIFF = 1, 2, 3
+#: scalings of the ZPETC inverse tried, largest first (L = alpha ZPETC, docs/frf.md §5)
+ALPHAS = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5)
 STEP_HZ = 0.5
 #: the source's hand-tuned cut-offs [Hz] (docs/method.md §6.4), for the comparison
 SOURCE_Q = {"pd": {"first": [25.0, 70.0, 60.0], "final": [18.0, 25.0, 27.0],
@@ -63,17 +66,31 @@ def design_session(frf_dir: Path, margin: float = MARGIN) -> dict:
         if "model_PS" not in m:
             raise ValueError(f"joint {j}: the FRF session has no fitted P⁰S model")
         mod = DiscreteModel.from_dict(m["model_PS"], f"joint {j} model_PS")
-        L = zpetc(mod)
+        L0 = zpetc(mod)
         with np.load(frf_dir / f"frf_J{j}.npz") as z:
             f, PS, q = z["f_hz"], z["PS"], z["q"]
-        Lf = L.response(f)
         # the cut-off is never above the band the nominal model was fitted and checked in
         # (the source's rule, docs/method.md §6.4): models.yaml's fit_hz
         f_max = float(m.get("fit_hz", 150.0))
-        d = design(f, PS, Lf, margin=margin, step_hz=STEP_HZ, f_max_hz=f_max,
-                   L_func=lambda fa, L=L: L.response(fa))
+        # L = alpha ZPETC: alpha = 1 unless no cut-off meets the criterion at the lowest
+        # lines (where Q = 1 cannot help); then the largest alpha in steps of 0.1 that does
+        d, first_err = None, None
+        for alpha in ALPHAS:
+            L = dataclasses.replace(L0, num=L0.num * alpha)
+            Lf = L.response(f)
+            try:
+                d = design(f, PS, Lf, margin=margin, step_hz=STEP_HZ, f_max_hz=f_max,
+                           L_func=lambda fa, L=L: L.response(fa))
+                break
+            except QDesignError as ex:
+                first_err = first_err or ex
+        if d is None:
+            p = getattr(first_err, "posture", None)
+            where = "" if p is None else f" ({np.round(np.degrees(q[p]), 1).tolist()} deg)"
+            raise QDesignError(f"joint {j}: {first_err}{where}, also with L scaled down to "
+                               f"{ALPHAS[-1]:g}") from None
         out["joints"][j] = {
-            "L": L.to_dict(), "Q": d.q.to_dict(), "P0S": mod.to_dict(),
+            "L": L.to_dict(), "Q": d.q.to_dict(), "P0S": mod.to_dict(), "alpha": alpha,
             "worst": d.crit.worst, "worst_at_hz": d.crit.at_hz,
             "worst_posture_deg": None if d.crit.posture is None else
             np.round(np.degrees(q[d.crit.posture]), 1).tolist(),

@@ -19,7 +19,7 @@ import numpy as np
 
 from rrr_ilc.learning_analysis import spectra
 
-TS = 1e-3
+from rrr_common.protocol import Ts as TS
 
 
 def _ok(manifest: dict) -> list[dict]:

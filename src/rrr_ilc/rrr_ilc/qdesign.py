@@ -176,9 +176,11 @@ def design(f_hz, PS, L_resp, margin: float = MARGIN, order: int = 4, f_min_hz: f
         fail0 = (float(fc), c)
     if best0 is None:
         c = fail0[1]
-        raise QDesignError(f"no cut-off from {f_min_hz} Hz meets |Q(1 - L PS)| <= {margin}: at "
+        err = QDesignError(f"no cut-off from {f_min_hz} Hz meets |Q(1 - L PS)| <= {margin}: at "
                            f"{grid[0]} Hz the worst is {c.worst:.3f} at {c.at_hz:g} Hz, posture "
                            f"{c.posture}")
+        err.posture, err.at_hz, err.worst = c.posture, c.at_hz, c.worst
+        raise err
     chosen, fail = best0, fail0
     f_top = float(grid[-1])
     w0 = pass_band_hz(best0[0], f_top)

@@ -2,8 +2,7 @@
 
 For G(z) = z^-d B(z^-1) / A(z^-1) (rrr_ilc.fit.DiscreteModel with rigid = 0, e.g. the
 nominal process sensitivity P⁰S), split B = B_s · B_u into the factors of its stable zeros
-(|z| < ``radius``) and the others (on or outside the circle, or too close to it to invert
-without a ringing pole). Zero Phase Error Tracking Control (Tomizuka, 1987):
+(inside the unit circle) and the others (on or outside it). Zero Phase Error Tracking Control (Tomizuka, 1987):
 
     L(z) = z^d · A(z^-1) · B_u(z) / (B_s(z^-1) · B_u(1)²)
 
@@ -11,8 +10,8 @@ inverts the poles and the stable zeros, and cancels the phase of the unstable ze
 
     L G = B_u(z) B_u(z^-1) / B_u(1)² = |B_u(e^jw)|² / B_u(1)²       (real, >= 0, 1 at DC)
 
-A complex pair of zeros in the ring ``radius`` <= |z| < 1/``radius`` (a lightly damped
-anti-resonance that the fit put just outside or just inside the circle) is not
+A complex pair of zeros in the ring ``ring_radius`` <= |z| < 1/``radius`` (a lightly
+damped anti-resonance that the fit put just outside or just inside the circle) is not
 phase-cancelled: |B_u|² / B_u(1)² of such a pair is ~|1 - z|⁻⁴ times larger at high
 frequency than at DC (10⁴-10⁵ for an anti-resonance at 10-20 Hz), which no Q could
 tame. Such a pair is moved to radius ``ring_radius`` (0.995, the same angle) and inverted
@@ -21,6 +20,14 @@ L G then has |.| ≈ 1 away from the anti-resonance (within 1 % and 10° of phas
 it, the phase error falling with the distance), and a dip of a few Hz around it where the
 model's zero is not cancelled: the Q design sees both through the measured postures
 (docs/frf.md §4).
+
+A real zero in that ring (0.995 <= z < 1/0.98) is the zero at z = 1 of a loop with
+integral action (its PS vanishes at DC), which a fit places a hair inside or outside the
+circle. Phase cancellation would divide by B_u(1)² ≈ 0, and inverting a zero outside the
+circle is unstable; L inverts it as the leaky integrator 1 / (1 - leak_radius z^-1)
+(0.999) instead, so L G is close to the first-order high-pass (1 - z^-1) / (1 - 0.999 z^-1),
+corner (1 - 0.999) fs / 2 pi = 0.16 Hz: zero at DC (where the feedback's integral action
+already removes a constant error), within 4 % of 1 from 5 Hz on.
 
 L is non-causal (z^d and B_u(z) use later samples), so it is applied offline to a whole
 recorded signal (:meth:`Zpetc.apply`): the causal part A / B_s by scipy.signal.lfilter from
@@ -40,6 +47,8 @@ from rrr_ilc.fit import DiscreteModel, FitError
 STABLE_RADIUS = 0.98
 #: radius a near-circle zero pair is moved to before it is inverted (module doc)
 RING_RADIUS = 0.995
+#: pole of the leaky integrator that inverts the integral action's zero near z = 1 (module doc)
+LEAK_RADIUS = 0.999
 
 
 @dataclass
@@ -93,10 +102,11 @@ class Zpetc:
 
 
 def zpetc(model: DiscreteModel, radius: float = STABLE_RADIUS,
-          ring_radius: float = RING_RADIUS) -> Zpetc:
-    """ZPETC of ``model`` (rigid = 0; poles inside the unit circle). Zeros with |z| <
-    ``radius`` are inverted, complex pairs with ``radius`` <= |z| < 1/``radius`` are moved
-    to ``ring_radius`` and inverted, the rest are phase-cancelled (module doc)."""
+          ring_radius: float = RING_RADIUS, leak_radius: float = LEAK_RADIUS) -> Zpetc:
+    """ZPETC of ``model`` (rigid = 0; poles inside the unit circle). Zeros inside the unit
+    circle are inverted, except those in the ring ``ring_radius`` <= |z| < 1/``radius``:
+    complex pairs there are moved to ``ring_radius`` and inverted, real positive ones are
+    inverted as a leaky integrator; the rest are phase-cancelled (module doc)."""
     if model.rigid:
         raise FitError("ZPETC needs a model without rigid-body poles at z = 1 (invert P S, not P)")
     if model.poles.size and np.max(np.abs(model.poles)) >= 1:
@@ -110,13 +120,17 @@ def zpetc(model: DiscreteModel, radius: float = STABLE_RADIUS,
     gain = b[0]
     roots = np.roots(b) if len(b) > 1 else np.zeros(0)
     mag = np.abs(roots)
-    stable = roots[mag < radius]
-    ring = roots[(mag >= radius) & (mag < 1 / radius) & (np.abs(roots.imag) > 1e-9)]
-    unstable = roots[(mag >= radius) & ~np.isin(roots, ring)]
+    cplx = np.abs(roots.imag) > 1e-9
+    in_ring = (mag >= ring_radius) & (mag < 1 / radius)
+    ring = roots[cplx & in_ring]
+    near_one = roots[~cplx & in_ring & (roots.real > 0)]       # integral action's zero at 1
+    stable = roots[(mag < 1) & ~(cplx & in_ring) & ~(~cplx & in_ring & (roots.real > 0))]
+    unstable = roots[~np.isin(roots, ring) & ~np.isin(roots, stable) & ~np.isin(roots, near_one)]
     moved = ring_radius * np.exp(1j * np.angle(ring))
     # keep the DC gain: prod(1 - z_i) over the ring over prod(1 - moved_i) (real for pairs)
     dc = float(np.real(np.prod(1 - ring) / np.prod(1 - moved))) if ring.size else 1.0
-    bs = gain * dc * np.atleast_1d(np.real(np.poly(np.r_[stable, moved])))  # B_s(z^-1) = gain · prod(1 - z_i z^-1)
+    leaky = np.full(near_one.size, leak_radius)   # 1 / (1 - r z^-1): a leaky integrator
+    bs = gain * dc * np.atleast_1d(np.real(np.poly(np.r_[stable, moved, leaky])))  # B_s(z^-1)
     bu = np.atleast_1d(np.real(np.poly(unstable)))               # B_u(z^-1) = prod(1 - z_i z^-1)
     bu1 = float(np.sum(bu))
     if abs(bu1) < 1e-12:
