@@ -444,10 +444,17 @@ def test_without_homing_offset_the_controller_refuses_to_drive(nodes):
     assert ps["samples"] == n and ps["timeouts"] == n, ps  # nobody drove the arm
     assert r["tau"] == [] and r["e"] == {}, "the controller published without an offset"
     s = final_status(r["controller"])
-    assert s["samples"] == 0 and s["refused"] >= n and not s["offset_valid"]
+    # every sample it received was refused; the plant starts after start_timeout without a
+    # command, so under load its first /joint_states may go out before the controller's
+    # reader matched (VOLATILE: lost; seen with two CPU hogs): the first refusal names the
+    # first sample the controller had
+    assert s["samples"] == 0 and not s["offset_valid"]
     log = r["controller"].log()
-    assert ("refusing to drive sample 0: no valid encoder offset from /homing/state "
-            "(phase search_z since sample 0") in log
+    m = re.search(r"refusing to drive sample (\d+): no valid encoder offset from /homing/state "
+                  r"\(phase search_z since sample 0", log)
+    assert m, log[-2000:]
+    first = int(m.group(1))
+    assert first < n and s["refused"] >= n - first, (first, s["refused"])
     assert "Traceback" not in log
 
 
