@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rrr_ilc.session import SessionError, _differences, _plain
+from rrr_ilc.session import SessionError, _differences, _plain, write_json_atomic
 
 FORMAT = "ilc-1"
 MANIFEST = "manifest.json"
@@ -75,21 +75,12 @@ class LearnSession:
     def e_path(self, k: int) -> Path:
         return self.folder / f"e_{k:03d}.npy"
 
-    def trial_dir(self, k: int) -> Path:
-        return self.folder / f"trial_{k:03d}"
-
     @property
     def trials(self) -> list[dict]:
         return self.manifest["trials"]
 
     def _write(self) -> None:
-        tmp = self.path.with_name(f".{MANIFEST}.{os.getpid()}.tmp")
-        with open(tmp, "w") as f:
-            json.dump(self.manifest, f, indent=1)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
+        write_json_atomic(self.path, self.manifest)
 
     def load_u(self, k: int) -> np.ndarray:
         try:

@@ -27,6 +27,18 @@ MANIFEST = "manifest.json"
 STATUSES = ("pending", "ok", "failed")
 
 
+def write_json_atomic(path: Path, doc) -> None:
+    """``doc`` as JSON to ``path``: a temporary file in the same folder, flushed to disk,
+    then os.replace, so a crash leaves the old or the new file, never a torn one."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as f:
+        json.dump(doc, f, indent=1)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
 class SessionError(ValueError):
     """A session folder that cannot be used as asked; the message names file and key."""
 
@@ -116,13 +128,7 @@ class Session:
 
     # ---- manifest ------------------------------------------------------------------------
     def _write(self) -> None:
-        tmp = self.path.with_name(f".{MANIFEST}.{os.getpid()}.tmp")
-        with open(tmp, "w") as f:
-            json.dump(self.manifest, f, indent=1)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
+        write_json_atomic(self.path, self.manifest)
 
     def _entry(self, n: int, create: bool = True) -> dict | None:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
