@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from rrr_bringup import offline
-from rrr_common.protocol import FEEDBACK_HINF, FEEDBACK_NAMES, FEEDBACK_PD, LOAD_CASES
+from rrr_common.protocol import FEEDBACK_HINF, FEEDBACK_NAMES, FEEDBACK_PD
 
 
 def _stage1(out: Path, text: str | None, load: str) -> list[str]:
@@ -64,11 +64,14 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
     from rrr_bringup.trial_plan import plan_n, trajectory_params
     from rrr_bringup.trial_summary import summarise
 
-    overrides = ["trajectory_node.type=writing", *args.overrides]
+    from rrr_bringup.bringup import graph_overrides
+
+    # --load / --model first, then the writing task, then the user's --set (which wins)
+    overrides = [*graph_overrides(argparse.Namespace(**{**vars(args), "overrides": []})),
+                 "trajectory_node.type=writing"]
     if args.text is not None:
         overrides.append(f"trajectory_node.writing.text={args.text}")
-    if args.load_set:
-        overrides += [f"plant_node.load={args.load}", f"controller_node.load={args.load}"]
+    overrides += args.overrides
     trials_dir = out / "trials"
     # the computed-torque laws (torque_pd is the identification trials' law: rrr-identify)
     feedbacks = [FEEDBACK_NAMES[FEEDBACK_PD], FEEDBACK_NAMES[FEEDBACK_HINF]]
@@ -147,14 +150,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="./run", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out", help="output folder (default: out/)")
     ap.add_argument("--text", help="text of the writing task (default: config)")
-    ap.add_argument("--load", choices=LOAD_CASES, default=None,
-                    help="load case of link 3 (default: rod, robot.yaml's)")
     ap.add_argument("--references-only", action="store_true",
                     help="stage 1 only (no node graph)")
     add_graph_arguments(ap)
     args = ap.parse_args(argv)
-    args.load_set = args.load is not None
-    args.load = args.load or "rod"
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
@@ -163,7 +162,7 @@ def main(argv=None) -> int:
 
     install_signal_handlers()  # SIGTERM like Ctrl-C: the bag closed, the summary written
     try:
-        files += _stage1(out, args.text, args.load)
+        files += _stage1(out, args.text, args.load or "rod")
         if not args.references_only:
             summaries, data = _stage2(out, args)
             for s in summaries.values():
