@@ -141,9 +141,12 @@ def test_stored_controller_stabilises_discrete_loop(stored, joint):
     assert np.max(np.abs(np.linalg.eigvals(stored[joint - 1][0]))) < 1.0
 
 
-# nominal lower bounds per joint: GM [dB], PM [deg], modulus margin, crossover band [Hz]
-BOUNDS = {1: (15.0, 35.0, 0.55, (3.0, 5.0)), 2: (15.0, 40.0, 0.6, (7.0, 10.0)),
-          3: (15.0, 40.0, 0.6, (7.0, 10.0))}
+# the design's requirements (docs/hinf.md, "Tuning for the task"): nominal lower bounds per
+# joint: GM [dB], PM [deg], modulus margin (|S| peak <= 6.9 dB), crossover band [Hz]. The
+# crossover band is where the tracking error of the writing task is at most the PD's
+# (joint 1 at 3.8 Hz gave 4.5x the PD's RMS)
+BOUNDS = {1: (9.0, 28.0, 0.5, (5.5, 8.0)), 2: (15.0, 30.0, 0.5, (7.5, 11.0)),
+          3: (15.0, 30.0, 0.5, (7.5, 11.0))}
 
 
 @pytest.mark.parametrize("joint", hinf.JOINTS)
@@ -159,10 +162,11 @@ def test_stored_controller_margins(stored, joint):
     assert m["bw_hz"] > m["fc_hz"]
     if joint == 1:
         # worst case over the posture family of the torsion mode
-        assert robust["stable"] and robust["n"] == 15
-        assert robust["pm_deg"] >= 33.0
-        assert robust["gm_db"] >= 15.0
-        assert robust["modulus_margin"] >= 0.5
+        # worst case over the model's ratio family and the measured modes (docs/hinf.md)
+        assert robust["stable"] and robust["n"] == 3 * (5 + len(hinf.model.MEASURED_MODES_J1))
+        assert robust["pm_deg"] >= 25.0
+        assert robust["gm_db"] >= 6.0
+        assert robust["modulus_margin"] >= 0.45
     else:
         assert robust is None
 
@@ -420,7 +424,7 @@ def test_cli_writes_a_loadable_config(tmp_path, designs, capsys):
     out = tmp_path / "hinf_out.yaml"
     assert hinf_design.main(["--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "gamma" in text and "PM[deg]" in text and "worst of 15 postures" in text
+    assert "gamma" in text and "PM[deg]" in text and f"worst of {3 * (5 + len(hinf.model.MEASURED_MODES_J1))} postures" in text
     fresh, fresh_results = hinf.config.load_controllers(out), hinf.config.load_results(out)
     for j in hinf.JOINTS:  # the written design is the synthesised one (and so the stored one)
         items = hinf.compare.compare_design(designs[j], fresh[j - 1], fresh_results[j])

@@ -72,3 +72,59 @@ def test_interpolation_reproduces_the_model_between_lines_and_meets_it_outside()
     assert abs(Pi2[0] / ref[0] - 1) < 1e-9 and abs(Pi2[-1] / ref[-1] - 1) < 1e-9
     inside = (g >= F[0]) & (g <= F[-1])
     assert np.allclose(np.abs(Pi2[inside] / ref[inside]), 0.8, rtol=1e-3)
+
+
+def _friction_like(P):
+    """A static posture's low band: friction lowers |P| below ~5 Hz (measured g_low 0.5-0.8)."""
+    return P * np.where(F < 6.0, 0.6, 1.0)
+
+
+@pytest.mark.parametrize("fp, ratio", [(23.0, 6.5), (28.0, 4.5), (40.0, 3.0)])
+def test_family_members_are_the_modes_of_sampled_two_mass_frfs(fp, ratio):
+    """family_modes_from_frf on two-mass FRFs of known resonance and inertia ratio, sampled
+    every 1 Hz and with a friction-like low band: f_res to the line, the ratio from the
+    level above the mode to within the ZOH's and the neighbouring lines' blur (10 %); the
+    friction does not change it (it is not a ratio to the low band)."""
+    from rrr_control.hinf.measured import family_modes_from_frf
+    from rrr_control.hinf.model import Model
+
+    m = Model(flex_hz=fp, flex_ratio=ratio, flex_zeta=0.03)
+    P = dfreq(discrete_plant(1, m), F)
+    (got,) = family_modes_from_frf(F, [P])
+    assert abs(got[0] - fp) <= 1.0
+    assert abs(got[1] / ratio - 1.0) < 0.10, got
+    assert family_modes_from_frf(F, [_friction_like(P)]) == [got]
+    # two postures with the same mode give one member
+    assert family_modes_from_frf(F, [P, P.copy()]) == [got]
+
+
+def test_family_modes_join_the_robustness_check():
+    """A member of family_modes is a two-mass plant of its own (resonance, ratio) at every
+    damper scale; a mode the controller cannot hold shows as an unstable worst case."""
+    import dataclasses
+
+    from rrr_control.hinf.metrics import analyse
+    from rrr_control.hinf.model import family
+
+    model = load_settings()[1][0]
+    base = dataclasses.replace(model, family_modes=[])
+    n0 = len(family(1, base))
+    extra = dataclasses.replace(base, family_modes=[[23.0, 6.5], [60.0, 3.0]])
+    assert len(family(1, extra)) == n0 + 2 * len(model.family_damping)
+    P = discrete_plant(1, extra, mode=(23.0, 6.5))
+    m = flex_from_frf(F, dfreq(P, F))
+    assert abs(m["f_p_hz"] - 23.0) <= 1.0
+    K = _hinf(1)
+    assert analyse(1, K, extra)[1]["stable"]
+    # the PD's derivative gain cannot hold a 23 Hz mode of ratio 8.5
+    worse = dataclasses.replace(base, family_modes=[[23.0, 8.5]])
+    assert not analyse(1, pd_controller(), worse)[1]["stable"]
+
+
+def test_bad_family_modes_are_refused_naming_the_key():
+    from rrr_control.hinf import HinfError
+    from rrr_control.hinf.model import Model, _parse_dataclass
+
+    for bad in ([[23.0]], [[23.0, 0.5]], [["a", 2.0]], "23,6"):
+        with pytest.raises(HinfError, match="joint1.model.family_modes"):
+            _parse_dataclass(Model, {"family_modes": bad}, "joint1.model")

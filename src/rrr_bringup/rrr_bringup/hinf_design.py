@@ -147,6 +147,27 @@ def _check(prog: str, config, designs) -> int:
     return 0
 
 
+def _family_from_frf(session: Path, settings):
+    """settings with joint 1's model.family_modes taken from the session's measured FRFs."""
+    import dataclasses
+
+    import numpy as np
+    from rrr_control.hinf.measured import family_modes_from_frf
+
+    path = session / "frf_J1.npz"
+    if not path.exists():
+        raise ValueError(f"no joint-1 FRFs ({path.name}): measure joint 1 (rrr-frf --joints 1)")
+    with np.load(path) as z:
+        modes = family_modes_from_frf(z["f_hz"], z["P"])
+        n = len(z["P"])
+    if not modes:
+        raise ValueError("no torsion mode found in the joint-1 FRFs")
+    model, weights = settings[1]
+    print(f"joint 1 posture family: {len(modes)} measured modes from {n} postures of {session} "
+          "[f_res Hz, ratio]: " + ", ".join(f"[{f:g}, {r:g}]" for f, r in modes))
+    return {**settings, 1: (dataclasses.replace(model, family_modes=modes), weights)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="rrr-hinf-design", description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", type=Path, default=None,
@@ -161,9 +182,13 @@ def main(argv=None) -> int:
                     help="write nothing; compare the re-derived controllers with the stored ones")
     ap.add_argument("--frf", type=Path, default=None,
                     help="an rrr-frf session: check the controllers on its measured plant FRFs")
+    ap.add_argument("--family-from-frf", type=Path, default=None, metavar="SESSION",
+                    help="an rrr-frf session: joint 1's posture family gets the torsion modes "
+                         "measured at its postures (model.family_modes), then the synthesis")
     args = ap.parse_args(argv)
-    if args.frf is not None and not (args.frf / "models.yaml").exists():
-        ap.error(f"--frf {args.frf}: not an analysed rrr-frf session (no models.yaml)")
+    for opt, path in (("--frf", args.frf), ("--family-from-frf", args.family_from_frf)):
+        if path is not None and not (path / "models.yaml").exists():
+            ap.error(f"{opt} {path}: not an analysed rrr-frf session (no models.yaml)")
 
     prog = "rrr-hinf-design"
     try:
@@ -171,6 +196,12 @@ def main(argv=None) -> int:
     except HinfError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
+    if args.family_from_frf is not None:
+        try:
+            settings = _family_from_frf(args.family_from_frf, settings)
+        except (OSError, KeyError, ValueError) as exc:
+            print(f"{prog}: --family-from-frf {args.family_from_frf}: {exc}", file=sys.stderr)
+            return 2
 
     designs = []
     t0 = time.perf_counter()

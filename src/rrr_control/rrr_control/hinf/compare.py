@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from rrr_common.protocol import Ts
 from rrr_control.hinf import _ct
-from rrr_control.hinf.model import Model, _is_num, _settings_for, family
+from rrr_control.hinf.model import Model, _is_num, _settings_for, family, flex_key
 from rrr_control.hinf.metrics import _N_GRID, _plant_frf, analyse, dfreq, freq_grid
 from rrr_control.hinf.synthesis import HinfDesign
 
@@ -88,11 +88,7 @@ def _plant_frfs(joint: int, model: Model, n_grid: int = _N_GRID) -> list[np.ndar
     """Discrete plant FRFs on ``freq_grid(n_grid)``: nominal, then the posture family."""
     out = []
     for kw in [{}] + family(joint, model):
-        flex = None
-        if model.flex_hz is not None:
-            flex = (model.flex_hz, model.flex_ratio, model.flex_zeta, kw.get("ratio"),
-                    kw.get("damping_scale", 1.0))
-        out.append(_plant_frf(flex, model.delay_samples, n_grid))
+        out.append(_plant_frf(flex_key(model, **kw), model.delay_samples, n_grid))
     return out
 
 

@@ -34,7 +34,9 @@ def flex_from_frf(f_hz, P, band_a_hz=(6.0, 30.0), band_p_hz=(10.0, 80.0)) -> dic
     """Torsion mode of one measured plant FRF P (v -> q) on f_hz (module doc): f_a_hz,
     f_p_hz, ratio = (f_p / f_a)², and g_low / g_high, the level of |P| (2 pi f)² below the
     anti-resonance (2 .. f_a / 2) and above the resonance (1.5 f_p .. 2.5 f_p): their ratio
-    is the two-mass model's high-frequency gain ratio, a second estimate of ``ratio``."""
+    is the two-mass model's high-frequency gain ratio, a second estimate of ``ratio``;
+    ratio_high: the inertia ratio solved from the level above the resonance alone (the
+    estimate :func:`family_modes_from_frf` uses)."""
     f = np.asarray(f_hz, float)
     g = np.abs(np.asarray(P)) * (2 * np.pi * f) ** 2
     ia = np.flatnonzero((f >= band_a_hz[0]) & (f <= band_a_hz[1]))
@@ -48,9 +50,35 @@ def flex_from_frf(f_hz, P, band_a_hz=(6.0, 30.0), band_p_hz=(10.0, 80.0)) -> dic
     fa, fp = float(f[i_a]), float(f[i_p])
     lo = (f >= 2.0) & (f <= max(fa / 2, 2.5))
     hi = (f >= 1.5 * fp) & (f <= 2.5 * fp)
+    # above the mode the two-mass level is g = (r x - 1) / (x - 1), x = (f / f_p)² (damping
+    # negligible there): it approaches r only slowly (1.26 r at 2 f_p for r = 4.5), so r is
+    # solved from each line instead of read off the level
+    x = (f[hi] / fp) ** 2
+    r_hi = (g[hi] * (x - 1.0) + 1.0) / x
     return {"f_a_hz": fa, "f_p_hz": fp, "ratio": (fp / fa) ** 2,
             "g_low": float(np.median(g[lo])) if lo.any() else float("nan"),
-            "g_high": float(np.median(g[hi])) if hi.any() else float("nan")}
+            "g_high": float(np.median(g[hi])) if hi.any() else float("nan"),
+            "ratio_high": float(np.median(r_hi)) if hi.any() else float("nan")}
+
+
+def family_modes_from_frf(f_hz, P_list) -> list[list[float]]:
+    """Joint 1's posture-family members [f_res_hz, ratio] from its measured plant FRFs, one
+    per distinct measured mode (:class:`rrr_control.hinf.model.Model` ``family_modes``).
+
+    f_res is the resonance f_p of :func:`flex_from_frf`; the inertia ratio r is its
+    ``ratio_high``, from the level of |P| (2 pi f)² above the mode (1.5 .. 2.5 f_p): with
+    the computed torque's inertia estimate the rigid loop is 1/s², and above the mode only
+    the motor side moves, at r times the rigid gain once f >> f_p. Not (f_p / f_a)², which
+    the 1 Hz lines and a second peak above the mode make unreliable (measured 3.1-24), nor a
+    ratio to the level below the anti-resonance: below ~5 Hz friction lowers |P| of a
+    static posture (g_low 0.5-0.8), which would overstate r. Rounded to 1 Hz and 0.1 (the
+    data's resolution), duplicates dropped, sorted."""
+    out = set()
+    for P in P_list:
+        m = flex_from_frf(f_hz, P)
+        if np.isfinite(m["ratio_high"]) and m["ratio_high"] > 1.0:
+            out.add((float(round(m["f_p_hz"])), float(round(m["ratio_high"], 1))))
+    return [list(m) for m in sorted(out)]
 
 
 def _winding(L) -> tuple[float, float]:

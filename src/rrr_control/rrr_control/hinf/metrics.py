@@ -10,14 +10,15 @@ from typing import Any
 import numpy as np
 from rrr_common.protocol import Ts
 from rrr_control.hinf import _ct
-from rrr_control.hinf.model import Model, _discrete_plant, _settings_for, discrete_plant, family
+from rrr_control.hinf.model import (Model, _discrete_plant, _settings_for, discrete_plant, family,
+                                    flex_key)
 
 
 #: default frequency grid of the discrete loop analysis [Hz]: 0.01 Hz .. just below Nyquist
 _F_MIN, _N_GRID = 0.01, 4000
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=256)
 def _plant_frf(flex, delay_samples, n_grid):
     return dfreq(_discrete_plant(flex, delay_samples), freq_grid(n_grid))
 
@@ -135,11 +136,7 @@ def analyse(joint: int, Kd, model: Model | None = None) -> tuple[dict, dict | No
 
     def one(**kw):
         Pd = discrete_plant(joint, model, **kw)
-        flex = None
-        if model.flex_hz is not None:
-            flex = (model.flex_hz, model.flex_ratio, model.flex_zeta, kw.get("ratio"),
-                    kw.get("damping_scale", 1.0))
-        Pf = _plant_frf(flex, model.delay_samples, f.size)
+        Pf = _plant_frf(flex_key(model, **kw), model.delay_samples, f.size)
         return loop_metrics(Pd * Kd, f, L_frf=Pf * Kf)
 
     nominal = one()

@@ -26,7 +26,10 @@ class Model:
     ratio of the resonance); synth_flex: include the mode in the synthesis model (else it
     is treated as uncertainty covered by W3); family_ratio/family_damping: posture
     family for the robustness check (inertia ratio at the same spring and damper, and a
-    scale of the damper).
+    scale of the damper); family_modes: further members [resonance f_res_hz, inertia
+    ratio], each its own two-mass mode (at flex_zeta), e.g. the modes measured over the
+    graph (``rrr-hinf-design --family-from-frf``, docs/hinf.md); every member is also
+    taken at each family_damping scale.
     """
 
     delay_s: float = 2.5e-3
@@ -39,6 +42,7 @@ class Model:
     synth_flex: bool = False
     family_ratio: list[float] = field(default_factory=list)
     family_damping: list[float] = field(default_factory=list)
+    family_modes: list[list[float]] = field(default_factory=list)
 
 
 @dataclass
@@ -92,7 +96,14 @@ def _parse_dataclass(cls, d, where: str):
         if key not in known:
             raise HinfError(f"{where}.{key} is not a known key (known: {sorted(known)})")
         default = getattr(cls(), key)
-        if key in ("family_ratio", "family_damping"):
+        if key == "family_modes":
+            if not isinstance(val, list) or not all(
+                    isinstance(m, list) and len(m) == 2 and all(_is_num(v) for v in m)
+                    and m[0] > 0 and m[1] > 1 for m in val):
+                raise HinfError(f"{where}.{key} must be a list of [f_res_hz > 0, ratio > 1] "
+                                f"pairs, got {val!r}")
+            out[key] = [[float(m[0]), float(m[1])] for m in val]
+        elif key in ("family_ratio", "family_damping"):
             if not isinstance(val, list) or not all(_is_num(v) and v > 0 for v in val):
                 raise HinfError(f"{where}.{key} must be a list of positive numbers, got {val!r}")
             out[key] = [float(v) for v in val]
@@ -131,15 +142,31 @@ def _is_num(v) -> bool:
     return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
 
 
+#: joint 1's torsion modes [f_res_hz, ratio] measured over the graph at the source's 16
+#: postures (``rrr-frf --feedback pd``, then ``rrr-hinf-design --family-from-frf``;
+#: docs/hinf.md): part of the shipped posture family, so that the design is robust over
+#: the measured modes as well as over the model's ratio family
+MEASURED_MODES_J1 = ((23.0, 4.9), (23.0, 5.1), (25.0, 4.8), (25.0, 4.9), (26.0, 6.5),
+                     (37.0, 3.6), (41.0, 3.4), (62.0, 2.4), (64.0, 2.3), (74.0, 2.1))
+
+
 def default_settings() -> dict[int, tuple[Model, Weights]]:
     """The design settings used when no hinf.yaml gives them (the shipped design)."""
     m1 = Model(flex_hz=28.0, flex_ratio=4.5, flex_zeta=0.03, synth_flex=False,
-               family_ratio=[2.5, 3.5, 4.5, 5.5, 6.5], family_damping=[0.67, 1.0, 1.67])
-    w1 = Weights(fb_hz=3.0, m_s=1.4, fi_hz=0.75, ft_hz=6.0, bump_hz=27.0, bump_zn=2.0,
-                 bump_zd=0.5, wd=10.0)
+               family_ratio=[2.5, 3.5, 4.5, 5.5, 6.5], family_damping=[0.67, 1.0, 1.67],
+               family_modes=[list(m) for m in MEASURED_MODES_J1])
+    # tuned for the tracking error of the writing task (docs/hinf.md, "Tuning for the task"):
+    # |S| small where the task's error lives (0.2-3 Hz, integral action up to fi), the
+    # torsion mode gain-stabilised by W3's roll-off from ft and its bump at 27 Hz
+    # reduce_tol: the chosen order far from the tolerance's edge (reduction errors: joint 1
+    # order 7 1.4e-2, 9 1.6e-2, 10 ~0; joints 2, 3 order 8 6.4e-2, 9 5.6e-3), so that
+    # another machine's round-off cannot flip the order (tests/unit/test_hinf.py)
+    w1 = Weights(fb_hz=6.0, m_s=1.4, fi_hz=6.0, ft_hz=12.0, bump_hz=27.0, bump_zn=2.0,
+                 bump_zd=0.5, wd=10.0, reduce_tol=0.005)
     # joints 2, 3: the torsion mode couples into them with the upper arm vertical (30-50 Hz
-    # in rrr_sim's linearisation, see plant_check): W3's bump at 40 Hz covers it
-    w23 = Weights(fb_hz=4.0, fi_hz=1.0, ft_hz=25.0, bump_hz=40.0, bump_zn=1.5, bump_zd=0.3)
+    # in rrr_sim's linearisation, see plant_check): W3's bump at 40 Hz (peak 10) covers it
+    w23 = Weights(fb_hz=6.0, fi_hz=3.0, ft_hz=25.0, bump_hz=40.0, bump_zn=3.0, bump_zd=0.3,
+                  reduce_tol=0.02)
     return {1: (m1, w1), 2: (Model(), w23), 3: (Model(), dataclasses.replace(w23))}
 
 
@@ -196,22 +223,34 @@ def design_model(joint: int, model: Model | None = None, *, flexible: bool = Tru
     return ct.ss(P)
 
 
+def flex_key(model: Model, ratio: float | None = None, damping_scale: float = 1.0,
+             mode: tuple | list | None = None):
+    """The hashable torsion-mode key of one plant (None: rigid): the nominal mode, a member of
+    the ratio family (``ratio``, at the nominal spring) or a mode of its own (``mode`` =
+    (f_res_hz, ratio)), with the damper scaled by ``damping_scale``."""
+    if model.flex_hz is None:
+        return None
+    if mode is not None:
+        return (float(mode[0]), float(mode[1]), model.flex_zeta, None, damping_scale)
+    return (model.flex_hz, model.flex_ratio, model.flex_zeta, ratio, damping_scale)
+
+
 def discrete_plant(joint: int, model: Model | None = None, *, flexible: bool = True,
-                   ratio: float | None = None, damping_scale: float = 1.0):
+                   ratio: float | None = None, damping_scale: float = 1.0,
+                   mode: tuple | list | None = None):
     """Discrete analysis plant P_d(z) = ZOH(1/s² · flex) · z^-delay_samples (no shift).
 
     The command w_k acts over [k, k+1)·Ts after ``delay_samples`` samples, so it first
     shows in the measured angle of sample k + delay_samples + 1 (docs/method.md §2, §7).
-    ``ratio``/``damping_scale`` pick a member of the joint-1 posture family.
+    ``ratio``/``damping_scale``/``mode`` pick a member of the joint-1 posture family
+    (:func:`flex_key`).
     """
     model, _ = _settings_for(joint, model)
-    flex = None
-    if flexible and model.flex_hz is not None:
-        flex = (model.flex_hz, model.flex_ratio, model.flex_zeta, ratio, damping_scale)
+    flex = flex_key(model, ratio, damping_scale, mode) if flexible else None
     return _discrete_plant(flex, model.delay_samples)
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=256)
 def _discrete_plant(flex, delay_samples):
     ct = _ct()
     s = ct.tf("s")
@@ -229,8 +268,9 @@ def family(joint: int, model: Model | None = None) -> list[dict]:
     model, _ = _settings_for(joint, model)
     if model.flex_hz is None:
         return []
-    return [dict(ratio=r, damping_scale=c) for r in model.family_ratio
-            for c in (model.family_damping or [1.0])]
+    scales = model.family_damping or [1.0]
+    return ([dict(ratio=r, damping_scale=c) for r in model.family_ratio for c in scales]
+            + [dict(mode=tuple(m), damping_scale=c) for m in model.family_modes for c in scales])
 
 
 def make_weights(w: Weights):
