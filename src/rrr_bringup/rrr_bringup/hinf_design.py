@@ -38,8 +38,10 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from rrr_bringup.hinf_plant_check import plant_check
-from rrr_control.hinf import JOINTS, HinfError
+from rrr_control.hinf import JOINTS, HinfError, _ct
 from rrr_control.hinf.compare import compare_design
 from rrr_control.hinf.config import (default_config_path, load_controllers, load_results,
                                      load_settings, write_config)
@@ -147,11 +149,52 @@ def _check(prog: str, config, designs) -> int:
     return 0
 
 
+def predict_report(trial: Path, designs, settings, config=None) -> str:
+    """The joint-error RMS of a recorded trial and, predicted from it
+    (rrr_control.hinf.predict), under the designed controllers: a table."""
+    import json
+
+    from rrr_bringup import analysis
+    from rrr_control.hinf.predict import predict_error, rms
+    from rrr_control.hinf.model import discrete_plant
+
+    s = json.loads((trial / "summary.json").read_text())
+    fb = s.get("feedback")
+    if fb == "pd":
+        k_from = [pd_controller()] * 3
+    elif fb == "hinf":
+        k_from = [_ss(c) for c in load_controllers(config)]
+    else:
+        raise ValueError(f"its feedback is {fb!r}; a prediction needs a pd or hinf trial")
+    if s.get("status") != "finished":
+        raise ValueError(f"the trial is {s.get('status')!r}, not finished: its error is not a "
+                         "whole trial's")
+    data = analysis.load_bag(Path(s["bag"]) if Path(s["bag"]).is_absolute() else trial / "bag",
+                             s["k0"], s["n"], topics=("/e",))
+    lines = [f"Predicted from {trial} ({s['n']} samples, {fb} feedback; SISO, "
+             "rrr_control.hinf.predict):",
+             f"{'joint':>5} {'recorded ' + fb + ' [mrad]':>20} {'H-inf designed [mrad]':>22} {'ratio':>6}"]
+    for j, d in zip(JOINTS, designs):
+        e = data.e[:, j - 1]
+        if not np.all(np.isfinite(e)):
+            raise ValueError(f"joint {j}: the bag lacks samples of /e")
+        got = predict_error(e, discrete_plant(j, settings[j][0]), k_from[j - 1], d.discrete())
+        lines.append(f"{j:>5} {rms(e) * 1e3:20.3f} {rms(got) * 1e3:22.3f} "
+                     f"{rms(got) / rms(e):6.2f}")
+    return "\n".join(lines)
+
+
+def _ss(ctl):
+    A, B, C, D = ctl[:4]
+    ct = _ct()
+    return ct.ss(np.asarray(A, float), np.asarray(B, float).reshape(-1, 1),
+                 np.asarray(C, float).reshape(1, -1), [[float(D)]], 0.001)
+
+
 def _family_from_frf(session: Path, settings):
     """settings with joint 1's model.family_modes taken from the session's measured FRFs."""
     import dataclasses
 
-    import numpy as np
     from rrr_control.hinf.measured import family_modes_from_frf
 
     path = session / "frf_J1.npz"
@@ -185,7 +228,12 @@ def main(argv=None) -> int:
     ap.add_argument("--family-from-frf", type=Path, default=None, metavar="SESSION",
                     help="an rrr-frf session: joint 1's posture family gets the torsion modes "
                          "measured at its postures (model.family_modes), then the synthesis")
+    ap.add_argument("--predict", type=Path, default=None, metavar="TRIAL",
+                    help="a recorded trial folder (rrr-trial, ./run): predict its joint-error RMS "
+                         "under the designed controllers from its error under its own feedback")
     args = ap.parse_args(argv)
+    if args.predict is not None and not (args.predict / "summary.json").exists():
+        ap.error(f"--predict {args.predict}: not a trial folder (no summary.json)")
     for opt, path in (("--frf", args.frf), ("--family-from-frf", args.family_from_frf)):
         if path is not None and not (path / "models.yaml").exists():
             ap.error(f"{opt} {path}: not an analysed rrr-frf session (no models.yaml)")
@@ -251,6 +299,13 @@ def main(argv=None) -> int:
                   f"its model at {len(seen)} postures where the PD count holds (e.g. joint "
                   f"{seen[0][0]} at {seen[0][1]} deg): see docs/hinf.md on the measured "
                   "frequency responses", file=sys.stderr)
+
+    if args.predict is not None:
+        try:
+            print(predict_report(args.predict, designs, settings, args.config))
+        except (OSError, KeyError, ValueError, HinfError) as exc:
+            print(f"{prog}: --predict {args.predict}: {exc}", file=sys.stderr)
+            return 2
 
     if args.check:
         return _check(prog, args.config, designs)
