@@ -64,7 +64,8 @@ def analyse_session(frf_dir: Path, controllers, settings) -> dict:
                     modes.append({"posture_deg": lab, "error": str(ex)})
             dj["torsion_modes"] = modes
             dj["design_model"] = {"flex_hz": model.flex_hz, "flex_ratio": model.flex_ratio,
-                                  "family_ratio": list(model.family_ratio)}
+                                  "family_ratio": list(model.family_ratio),
+                                  "family_modes": [list(m) for m in model.family_modes]}
         dj["_f"] = f
         out["joints"][j] = dj
     return out
@@ -107,20 +108,26 @@ def report(res: dict) -> tuple[str, str]:
         dj = res["joints"][1]
         ok = [m for m in dj["torsion_modes"] if "ratio" in m]
         if ok:
-            r = [m["ratio"] for m in ok]
+            r = [m["ratio_high"] for m in ok]
             fa = [m["f_a_hz"] for m in ok]
             fp = [m["f_p_hz"] for m in ok]
             dm = dj["design_model"]
+            fm = dm.get("family_modes") or []
+            covered = ("; its family_modes: " + (f"{len(fm)} members, {min(m[0] for m in fm):g}-"
+                                                 f"{max(m[0] for m in fm):g} Hz, ratio "
+                                                 f"{min(m[1] for m in fm):g}-{max(m[1] for m in fm):g}"
+                                                 if fm else "none (rrr-hinf-design --family-from-frf)"))
             txt = (f"joint 1 torsion mode, measured over {len(ok)} postures: anti-resonance "
                    f"{min(fa):g}-{max(fa):g} Hz, resonance {min(fp):g}-{max(fp):g} Hz, inertia "
-                   f"ratio {min(r):.1f}-{max(r):.1f} (median {np.median(r):.1f}); design model: "
-                   f"{dm['flex_hz']:g} Hz, ratio {dm['flex_ratio']:g}, family "
-                   f"{min(dm['family_ratio'] or [0]):g}-{max(dm['family_ratio'] or [0]):g}")
+                   f"ratio (from the level above the mode) {min(r):.1f}-{max(r):.1f} (median "
+                   f"{np.median(r):.1f}); design model: {dm['flex_hz']:g} Hz, ratio "
+                   f"{dm['flex_ratio']:g}, ratio family "
+                   f"{min(dm['family_ratio'] or [0]):g}-{max(dm['family_ratio'] or [0]):g}" + covered)
             lines.append("  " + txt)
-            md += ["", txt, "", "| posture [deg] | anti-resonance [Hz] | resonance [Hz] | ratio |",
-                   "|---|---|---|---|"]
-            md += [f"| {m['posture_deg']} | {m['f_a_hz']:g} | {m['f_p_hz']:g} | {m['ratio']:.2f} |"
-                   for m in ok]
+            md += ["", txt, "", "| posture [deg] | anti-resonance [Hz] | resonance [Hz] | "
+                   "ratio (level above the mode) | (f_p / f_a)² |", "|---|---|---|---|---|"]
+            md += [f"| {m['posture_deg']} | {m['f_a_hz']:g} | {m['f_p_hz']:g} | "
+                   f"{m['ratio_high']:.2f} | {m['ratio']:.2f} |" for m in ok]
     md += ["", *(f"![joint {j}](loops_J{j}.png)" for j in res["joints"]), ""]
     return "\n".join(lines), "\n".join(md) + "\n"
 
