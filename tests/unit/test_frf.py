@@ -264,3 +264,4 @@ def test_excitation_settings_are_checked_by_name():
         bad = s.copy()
         bad[7] = np.nan
         line_spectrum(bad, ex, "q1")
+

@@ -32,7 +32,6 @@ Exit codes: 0 designed (and checked); 1 the FRF session is incomplete or a desig
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
@@ -44,7 +43,7 @@ import yaml
 from rrr_ilc.fit import DiscreteModel, FitError
 from rrr_ilc.qdesign import MARGIN, QDesignError, design
 from rrr_ilc.filters import packaged_path
-from rrr_ilc.zpetc import Zpetc, zpetc
+from rrr_ilc.zpetc import PlusController, l_from_dict, zpetc
 
 EXIT_FAIL, EXIT_BAD, EXIT_DIFF = 1, 2, 3
 #: scalings of the ZPETC inverse tried, largest first (L = alpha ZPETC, docs/frf.md §5)
@@ -56,6 +55,57 @@ SOURCE_Q = {"pd": {"first": [25.0, 70.0, 60.0], "final": [18.0, 25.0, 27.0],
             "hinf": {"final": [None, 20.0, 20.0], "final_notches": "15 Hz in all three"}}
 
 
+def _design_plant(joint: int) -> DiscreteModel:
+    """The H∞ design's discrete plant of ``joint`` (rrr_control.hinf.model.discrete_plant: ZOH
+    of the double integrator, joint 1 with the nominal torsion mode, the loop delay) as a
+    DiscreteModel with its two rigid-body poles at z = 1 (rigid = 2) divided out of A."""
+    from rrr_control.hinf import _ct
+    from rrr_control.hinf.model import discrete_plant
+
+    tf = _ct().tf(discrete_plant(joint))
+    num = np.asarray(tf.num[0][0], float)
+    den = np.asarray(tf.den[0][0], float)
+    # coefficients of z^n ... z^0 over the same power: as polynomials in z^-1 with den's
+    # degree; leading (near-)zeros of num are the delay
+    num = np.r_[np.zeros(den.size - num.size), num] / den[0]
+    den = den / den[0]
+    a, rem = np.polydiv(den, [1.0, -2.0, 1.0])     # (1 - z^-1)²: the double integrator
+    if np.max(np.abs(rem)) > 1e-9:
+        raise ValueError(f"joint {joint}: the H-inf design plant has no double pole at z = 1")
+    tol = 1e-12 * np.max(np.abs(num))
+    lead = int(np.argmax(np.abs(num) > tol))
+    return DiscreteModel(num[lead:], a / a[0], delay=lead, rigid=2)
+
+
+def _nominal(feedback: str, j: int, m: dict):
+    """(L before scaling, the nominal P⁰S model for the report, where it comes from). With
+    the PD: ZPETC of the fit of the measured P S (models.yaml model_PS). With H∞:
+    L = P⁰⁻¹ + K (rrr_ilc.zpetc.PlusController), P⁰ the H∞ design's plant model, K the
+    packaged controller. Why not a fit of the measured P S: the controller's integral action
+    and slow poles (0.006-0.06 Hz) shape P S below the measured band, where an order-5 fit
+    cannot follow (designed from model_PS, |1 − L PS| was 0.86-0.88 at 1 Hz, although the
+    measured P S K there is 0.91-0.99 at ±7° over all 16 postures); not the fitted P: joint
+    1's, averaged over torsion modes from 23 to 74 Hz, gives an unstable loop with the
+    controller. The measured P S of every posture then checks this nominal model through the
+    Q criterion, as with the PD."""
+    if feedback == "hinf":
+        from rrr_control.hinf.config import load_controllers
+
+        plant = _design_plant(j)
+        A, B, C, D = load_controllers()[j - 1][:4]
+        try:
+            inv = zpetc(plant, allow_rigid=True)
+        except FitError as ex:
+            raise ValueError(f"joint {j}: {ex}") from None
+        L0 = PlusController(inv, np.asarray(A, float), np.asarray(B, float).ravel(),
+                            np.asarray(C, float).ravel(), float(D))
+        return L0, plant, "H-inf design plant inverse + the packaged H-inf controller"
+    if "model_PS" not in m:
+        raise ValueError(f"joint {j}: the FRF session has no fitted P⁰S model")
+    mod = DiscreteModel.from_dict(m["model_PS"], f"joint {j} model_PS")
+    return zpetc(mod), mod, "model_PS"
+
+
 def design_session(frf_dir: Path, margin: float = MARGIN) -> dict:
     """The design of every joint of an FRF session (raises ValueError naming the problem)."""
     models = yaml.safe_load((frf_dir / "models.yaml").read_text())
@@ -63,10 +113,7 @@ def design_session(frf_dir: Path, margin: float = MARGIN) -> dict:
            "margin": margin, "joints": {}}
     for j, m in sorted(models["joints"].items(), key=lambda kv: int(kv[0])):
         j = int(j)
-        if "model_PS" not in m:
-            raise ValueError(f"joint {j}: the FRF session has no fitted P⁰S model")
-        mod = DiscreteModel.from_dict(m["model_PS"], f"joint {j} model_PS")
-        L0 = zpetc(mod)
+        L0, mod, source = _nominal(models["feedback"], j, m)
         with np.load(frf_dir / f"frf_J{j}.npz") as z:
             f, PS, q = z["f_hz"], z["PS"], z["q"]
         # the cut-off is never above the band the nominal model was fitted and checked in
@@ -76,7 +123,7 @@ def design_session(frf_dir: Path, margin: float = MARGIN) -> dict:
         # lines (where Q = 1 cannot help); then the largest alpha in steps of 0.1 that does
         d, first_err = None, None
         for alpha in ALPHAS:
-            L = dataclasses.replace(L0, num=L0.num * alpha)
+            L = L0.scaled(alpha)
             Lf = L.response(f)
             try:
                 d = design(f, PS, Lf, margin=margin, step_hz=STEP_HZ, f_max_hz=f_max,
@@ -90,7 +137,8 @@ def design_session(frf_dir: Path, margin: float = MARGIN) -> dict:
             raise QDesignError(f"joint {j}: {first_err}{where}, also with L scaled down to "
                                f"{ALPHAS[-1]:g}") from None
         out["joints"][j] = {
-            "L": L.to_dict(), "Q": d.q.to_dict(), "P0S": mod.to_dict(), "alpha": alpha,
+            "L": L.to_dict(), "Q": d.q.to_dict(), "P0S": mod.to_dict(), "P0S_from": source,
+            "alpha": alpha,
             "worst": d.crit.worst, "worst_at_hz": d.crit.at_hz,
             "worst_posture_deg": None if d.crit.posture is None else
             np.round(np.degrees(q[d.crit.posture]), 1).tolist(),
@@ -206,7 +254,7 @@ def check(des: dict, path: Path) -> list[str]:
                 abs(a[0] - b[0]) > STEP_HZ + 1e-9 for a, b in zip(s["Q"]["notches"], d["Q"]["notches"])):
             diffs.append(f"joint {j}: notches {d['Q']['notches']}, stored {s['Q']['notches']}")
         f = np.linspace(0.5, 200, 400)
-        a, b = Zpetc.from_dict(d["L"]).response(f), Zpetc.from_dict(s["L"]).response(f)
+        a, b = l_from_dict(d["L"]).response(f), l_from_dict(s["L"]).response(f)
         rel = float(np.max(np.abs(a - b) / np.abs(b)))
         if rel > 1e-3:
             diffs.append(f"joint {j}: L differs by {rel:.2e} (relative) from the stored one")

@@ -8,14 +8,14 @@ import yaml
 
 from rrr_common.paths import config_path
 from rrr_ilc.qdesign import QFilter
-from rrr_ilc.zpetc import Zpetc
+from rrr_ilc.zpetc import Zpetc, l_from_dict
 
 
 def packaged_path() -> Path:
     return config_path("rrr_ilc", "ilc_filters.yaml", must_exist=False)
 
 
-def load_filters(feedback: str, path: Path | None = None) -> dict[int, tuple[Zpetc, QFilter]]:
+def load_filters(feedback: str, path: Path | None = None) -> dict[int, tuple["Zpetc", QFilter]]:
     """The packaged (or ``path``'s) L and Q per joint (1-based) of ``feedback``; ValueError
     naming the file and the key if absent or malformed."""
     path = Path(path) if path else packaged_path()
@@ -25,5 +25,5 @@ def load_filters(feedback: str, path: Path | None = None) -> dict[int, tuple[Zpe
     except (OSError, KeyError, TypeError, yaml.YAMLError) as ex:
         raise ValueError(f"{path}: no learning filters for feedback {feedback!r} ({ex}); run "
                          f"rrr-ilc-design --measure --feedback {feedback} --write-config") from None
-    return {int(j): (Zpetc.from_dict(v["L"], f"{path}: joint {j} L"),
+    return {int(j): (l_from_dict(v["L"], f"{path}: joint {j} L"),
                      QFilter.from_dict(v["Q"], f"{path}: joint {j} Q")) for j, v in d.items()}

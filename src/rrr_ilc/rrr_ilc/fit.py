@@ -210,3 +210,4 @@ def band_errors(res: FitResult, bands_hz) -> list[dict]:
                     "median_rel_error": float(np.median(res.rel_error[m])) if m.any() else None,
                     "max_rel_error": float(np.max(res.rel_error[m])) if m.any() else None})
     return out
+

@@ -49,6 +49,9 @@ STABLE_RADIUS = 0.98
 RING_RADIUS = 0.995
 #: pole of the leaky integrator that inverts the integral action's zero near z = 1 (module doc)
 LEAK_RADIUS = 0.999
+#: zeros near z = 1 at an angle below this [rad] (0.16 Hz at 1 kHz, the leaky integrator's
+#: corner) are taken as real: a double real zero comes out of np.roots as such a pair
+NEAR_REAL_RAD = 1e-3
 
 
 @dataclass
@@ -82,6 +85,10 @@ class Zpetc:
                 out[:n - s] += c * y[s:]
         return out
 
+    def scaled(self, alpha: float) -> "Zpetc":
+        """alpha · L."""
+        return Zpetc(self.num * alpha, self.den, self.fir, self.advance, self.fs)
+
     def to_dict(self) -> dict:
         return {"num": [float(v) for v in self.num], "den": [float(v) for v in self.den],
                 "fir": [float(v) for v in self.fir], "advance": int(self.advance),
@@ -102,12 +109,15 @@ class Zpetc:
 
 
 def zpetc(model: DiscreteModel, radius: float = STABLE_RADIUS,
-          ring_radius: float = RING_RADIUS, leak_radius: float = LEAK_RADIUS) -> Zpetc:
-    """ZPETC of ``model`` (rigid = 0; poles inside the unit circle). Zeros inside the unit
-    circle are inverted, except those in the ring ``ring_radius`` <= |z| < 1/``radius``:
-    complex pairs there are moved to ``ring_radius`` and inverted, real positive ones are
-    inverted as a leaky integrator; the rest are phase-cancelled (module doc)."""
-    if model.rigid:
+          ring_radius: float = RING_RADIUS, leak_radius: float = LEAK_RADIUS,
+          allow_rigid: bool = False) -> Zpetc:
+    """ZPETC of ``model`` (rigid = 0 unless ``allow_rigid``; poles inside the unit circle).
+    Zeros inside the unit circle are inverted, except those in the ring ``ring_radius`` <=
+    |z| < 1/``radius``: complex pairs there are moved to ``ring_radius`` and inverted, real
+    positive ones are inverted as a leaky integrator; the rest are phase-cancelled (module
+    doc). With ``allow_rigid`` the rigid-body poles at z = 1 become the finite differences
+    (1 - z^-1)^rigid of the inverse: the plant's own inverse, for :class:`PlusController`."""
+    if model.rigid and not allow_rigid:
         raise FitError("ZPETC needs a model without rigid-body poles at z = 1 (invert P S, not P)")
     if model.poles.size and np.max(np.abs(model.poles)) >= 1:
         raise FitError(f"ZPETC needs stable poles; the model has |p| = {np.max(np.abs(model.poles)):.4f}")
@@ -120,7 +130,9 @@ def zpetc(model: DiscreteModel, radius: float = STABLE_RADIUS,
     gain = b[0]
     roots = np.roots(b) if len(b) > 1 else np.zeros(0)
     mag = np.abs(roots)
-    cplx = np.abs(roots.imag) > 1e-9
+    # a pair within NEAR_REAL_RAD of the real axis next to z = 1 is a double real zero split
+    # by round-off (a controller's double pole at 0.06 Hz, as a zero of P S): real, not a pair
+    cplx = (np.abs(roots.imag) > 1e-9) & ~((roots.real > 0) & (np.abs(np.angle(roots)) < NEAR_REAL_RAD))
     in_ring = (mag >= ring_radius) & (mag < 1 / radius)
     ring = roots[cplx & in_ring]
     near_one = roots[~cplx & in_ring & (roots.real > 0)]       # integral action's zero at 1
@@ -135,6 +147,89 @@ def zpetc(model: DiscreteModel, radius: float = STABLE_RADIUS,
     bu1 = float(np.sum(bu))
     if abs(bu1) < 1e-12:
         raise FitError("the model has a zero at z = 1: no inverse at DC")
-    num = np.asarray(model.a, float) / bu1**2
+    num = np.asarray(model.a, float)
+    for _ in range(model.rigid):
+        num = np.convolve(num, [1.0, -1.0])
+    num = num / bu1**2
     # B_u(z) = sum bu_k z^k: the FIR read forward
     return Zpetc(num, bs, bu.copy(), model.delay + lead, model.fs)
+
+
+@dataclass
+class PlusController:
+    """L = alpha · (P⁰⁻¹ + K): the learning filter of a loop whose controller K is known
+    exactly (docs/frf.md §5, the H∞ laws). (P⁰S⁰)⁻¹ = (1 + P⁰K)/P⁰ = P⁰⁻¹ + K, so the
+    inverse of the process sensitivity is the plant's own ZPETC inverse (``inverse``, of a
+    model with its rigid-body poles: :func:`zpetc` with allow_rigid) plus the controller
+    itself, run as its state space from rest (x⁺ = A x + B e, y = C x + D e). Nothing of
+    high order is rooted or turned into a polynomial: the controller's slow poles, which
+    cluster within 4e-4 of z = 1, would lose their places in a transfer function's
+    coefficients (np.roots of one put them 3e-3 off)."""
+
+    inverse: Zpetc
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: float
+    alpha: float = 1.0
+
+    @property
+    def fs(self) -> float:
+        return self.inverse.fs
+
+    def _k_response(self, f_hz) -> np.ndarray:
+        z = np.exp(2j * np.pi * np.atleast_1d(np.asarray(f_hz, dtype=float)) / self.fs)
+        n = self.A.shape[0]
+        M = z[:, None, None] * np.eye(n)[None] - self.A[None]
+        x = np.linalg.solve(M, np.broadcast_to(self.B.reshape(1, n, 1).astype(complex), (z.size, n, 1)))
+        return (self.C.reshape(1, 1, n) @ x)[:, 0, 0] + self.D
+
+    def response(self, f_hz) -> np.ndarray:
+        return self.alpha * (self.inverse.response(f_hz) + self._k_response(f_hz))
+
+    def apply(self, x) -> np.ndarray:
+        """L applied to x (n,) or (n, m) along axis 0."""
+        x = np.asarray(x, dtype=float)
+        y = self.inverse.apply(x)
+        X = x.reshape(x.shape[0], -1)
+        Y = np.empty_like(X)
+        for c in range(X.shape[1]):
+            _, out, _ = scipy.signal.dlsim((self.A, self.B.reshape(-1, 1), self.C.reshape(1, -1),
+                                            np.array([[self.D]]), 1.0 / self.fs), X[:, c])
+            Y[:, c] = out.ravel()
+        return self.alpha * (y + Y.reshape(x.shape))
+
+    def scaled(self, alpha: float) -> "PlusController":
+        return PlusController(self.inverse, self.A, self.B, self.C, self.D, self.alpha * alpha)
+
+    def to_dict(self) -> dict:
+        return {"kind": "inverse_plus_controller", "alpha": float(self.alpha),
+                "inverse": self.inverse.to_dict(),
+                "controller": {"A": self.A.tolist(), "B": self.B.ravel().tolist(),
+                               "C": self.C.ravel().tolist(), "D": float(self.D)}}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "L") -> "PlusController":
+        try:
+            inv = Zpetc.from_dict(d["inverse"], f"{where}.inverse")
+            c = d["controller"]
+            A = np.asarray(c["A"], float)
+            B, C = np.asarray(c["B"], float).ravel(), np.asarray(c["C"], float).ravel()
+            D, alpha = float(c["D"]), float(d.get("alpha", 1.0))
+        except (KeyError, TypeError, ValueError) as ex:
+            raise FitError(f"{where}: needs inverse and controller (A, B, C, D): {ex}") from None
+        n = A.shape[0] if A.ndim == 2 else -1
+        if A.ndim != 2 or A.shape != (n, n) or B.size != n or C.size != n:
+            raise FitError(f"{where}.controller: A must be n x n and B, C of length n")
+        if not np.all(np.isfinite(np.r_[A.ravel(), B, C, D, alpha])):
+            raise FitError(f"{where}.controller: every entry must be finite")
+        if n and np.max(np.abs(np.linalg.eigvals(A))) >= 1:
+            raise FitError(f"{where}.controller: A has eigenvalues on or outside the unit circle")
+        return cls(inv, A, B, C, D, alpha)
+
+
+def l_from_dict(d: dict, where: str = "L"):
+    """A stored L: :class:`PlusController` if its ``kind`` says so, else :class:`Zpetc`."""
+    if isinstance(d, dict) and d.get("kind") == "inverse_plus_controller":
+        return PlusController.from_dict(d, where)
+    return Zpetc.from_dict(d, where)
