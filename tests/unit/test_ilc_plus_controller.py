@@ -118,3 +118,21 @@ def test_packaged_hinf_filters_load_and_invert_the_design_loop():
         Pf = dfreq(discrete_plant(j), f)
         LPS = L.response(f) / L.alpha * Pf / (1 + Pf * dfreq(K, f))
         assert np.max(np.abs(LPS - 1)) < 0.05, j
+
+
+def test_controller_part_is_the_state_space_run_from_rest():
+    """The FFT convolution of apply() against scipy.signal.dlsim of the controller (the
+    state-space recursion itself), with the packaged joint-1 H∞ controller (slow poles up to
+    25 s): within 1e-9 of the peak over a 12 s record."""
+    import scipy.signal
+    from rrr_control.hinf.config import load_controllers
+
+    A, B, C, D = (np.asarray(v, float) for v in load_controllers()[0][:4])
+    inv = zpetc(_double_integrator(), allow_rigid=True)
+    L = PlusController(inv, A, B.ravel(), C.ravel(), float(D))
+    rng = np.random.default_rng(5)
+    x = np.cumsum(rng.normal(size=12000)) * 1e-5
+    ref_k = scipy.signal.dlsim((A, B.reshape(-1, 1), C.reshape(1, -1), np.array([[float(D)]]), Ts),
+                               x)[1].ravel()
+    got_k = L.apply(x) - inv.apply(x)
+    assert np.max(np.abs(got_k - ref_k)) < 1e-9 * np.max(np.abs(ref_k))

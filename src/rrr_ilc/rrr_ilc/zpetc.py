@@ -187,16 +187,28 @@ class PlusController:
     def response(self, f_hz) -> np.ndarray:
         return self.alpha * (self.inverse.response(f_hz) + self._k_response(f_hz))
 
+    def impulse(self, n: int) -> np.ndarray:
+        """The controller's first n impulse-response samples: D, C B, C A B, ..."""
+        h = np.empty(n)
+        v = self.B.astype(float).copy()
+        if n:
+            h[0] = self.D
+        for k in range(1, n):
+            h[k] = self.C @ v
+            v = self.A @ v
+        return h
+
     def apply(self, x) -> np.ndarray:
-        """L applied to x (n,) or (n, m) along axis 0."""
+        """L applied to x (n,) or (n, m) along axis 0. The controller part is the
+        convolution with its impulse response over the whole record (from rest; exact up to
+        round-off: its slowest pole, 25 s, does not decay within a trial, so nothing is
+        truncated), by FFT: one state-space recursion of n steps for any number of columns."""
         x = np.asarray(x, dtype=float)
         y = self.inverse.apply(x)
-        X = x.reshape(x.shape[0], -1)
-        Y = np.empty_like(X)
-        for c in range(X.shape[1]):
-            _, out, _ = scipy.signal.dlsim((self.A, self.B.reshape(-1, 1), self.C.reshape(1, -1),
-                                            np.array([[self.D]]), 1.0 / self.fs), X[:, c])
-            Y[:, c] = out.ravel()
+        n = x.shape[0]
+        h = self.impulse(n)
+        X = x.reshape(n, -1)
+        Y = scipy.signal.fftconvolve(X, h[:, None], axes=0)[:n]
         return self.alpha * (y + Y.reshape(x.shape))
 
     def scaled(self, alpha: float) -> "PlusController":
