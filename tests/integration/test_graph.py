@@ -196,7 +196,10 @@ def test_killed_controller_aborts_the_trial_with_a_readable_bag(request, ns, tmp
 
     # the plant is at zero torque after its command_timeout: no one owns /tau
     assert not alive  # the controller is gone, the others run on
-    assert len(js) >= 6, "the plant stopped stepping"
+    # if the plant did not step, say why: its last status (recorder_waits / timeouts: held
+    # for a lagging recorder, or stepping at zero torque) and the nodes' last warnings
+    assert len(js) >= 6, ("the plant stopped stepping; last /plant/status: "
+                          f"{status[-1].data if status else None}\n{_warnings(request, 'kill')}")
     assert all(list(m.effort) == [0.0, 0.0, 0.0] for m in js[-3:]), \
         [list(m.effort) for m in js[-3:]]
     import json
