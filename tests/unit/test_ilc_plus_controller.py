@@ -4,10 +4,10 @@ FFT filtering, and the packaged H∞ filters through their own load path."""
 import numpy as np
 import pytest
 
+from rrr_common.protocol import Ts
 from rrr_ilc.fit import DiscreteModel, FitError
 from rrr_ilc.zpetc import PlusController, l_from_dict, zpetc
 
-Ts = 1e-3
 F = np.linspace(0.5, 499.0, 500)
 
 
