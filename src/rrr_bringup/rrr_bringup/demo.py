@@ -64,11 +64,10 @@ def _stage2(out: Path, args) -> tuple[dict, dict]:
     from rrr_bringup.trial_plan import plan_n, trajectory_params
     from rrr_bringup.trial_summary import summarise
 
-    from rrr_bringup.bringup import graph_overrides
+    from rrr_bringup.graph_config import load_overrides
 
     # --load / --model first, then the writing task, then the user's --set (which wins)
-    overrides = [*graph_overrides(argparse.Namespace(**{**vars(args), "overrides": []})),
-                 "trajectory_node.type=writing"]
+    overrides = [*load_overrides(args.load, args.model), "trajectory_node.type=writing"]
     if args.text is not None:
         overrides.append(f"trajectory_node.writing.text={args.text}")
     overrides += args.overrides

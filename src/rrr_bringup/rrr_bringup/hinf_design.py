@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from rrr_bringup.hinf_plant_check import plant_check
-from rrr_control.hinf import JOINTS, HinfError, _ct
+from rrr_control.hinf import JOINTS, HinfError
 from rrr_control.hinf.compare import compare_design
 from rrr_control.hinf.config import (default_config_path, load_controllers, load_results,
                                      load_settings, write_config)
@@ -155,6 +155,7 @@ def predict_report(trial: Path, designs, settings, config=None) -> str:
     import json
 
     from rrr_bringup import analysis
+    from rrr_bringup.hinf_measured import _ss
     from rrr_control.hinf.predict import predict_error, rms
     from rrr_control.hinf.model import discrete_plant
 
@@ -182,13 +183,6 @@ def predict_report(trial: Path, designs, settings, config=None) -> str:
         lines.append(f"{j:>5} {rms(e) * 1e3:20.3f} {rms(got) * 1e3:22.3f} "
                      f"{rms(got) / rms(e):6.2f}")
     return "\n".join(lines)
-
-
-def _ss(ctl):
-    A, B, C, D = ctl[:4]
-    ct = _ct()
-    return ct.ss(np.asarray(A, float), np.asarray(B, float).reshape(-1, 1),
-                 np.asarray(C, float).reshape(1, -1), [[float(D)]], 0.001)
 
 
 def _family_from_frf(session: Path, settings):
