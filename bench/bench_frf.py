@@ -31,7 +31,8 @@ OUT = ROOT / "out" / "bench" / "frf"
 
 
 def rows() -> list[Row]:
-    from rrr_bringup import frf, hinf_design, ilc_design
+    from rrr_bringup import hinf_design
+    from rrr_ilc.cli import frf, ilc_design
 
     shutil.rmtree(OUT, ignore_errors=True)
     t0 = time.perf_counter()

@@ -34,8 +34,8 @@ OUT = ROOT / "out" / "bench" / "identify"
 
 
 def rows() -> list[Row]:
-    from rrr_bringup import identify
-    from rrr_bringup.identify_report import relative_error
+    from rrr_ilc.cli import identify
+    from rrr_ilc.identify_report import relative_error
 
     shutil.rmtree(OUT, ignore_errors=True)
     t0 = time.perf_counter()

@@ -19,7 +19,6 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rrr_common</exec_depend>
   <exec_depend>rrr_control</exec_depend>
-  <exec_depend>rrr_ilc</exec_depend>
   <exec_depend>rrr_kinematics</exec_depend>
   <exec_depend>rrr_sim</exec_depend>
   <exec_depend>rrr_trajectory</exec_depend>

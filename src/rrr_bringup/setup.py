@@ -13,10 +13,6 @@ CONSOLE_SCRIPTS = [
     "rrr-trial = rrr_bringup.trial_cli:main",
     "rrr-replay = rrr_bringup.replay:main",
     "rrr-hinf-design = rrr_bringup.hinf_design:main",
-    "rrr-identify = rrr_bringup.identify:main",
-    "rrr-frf = rrr_bringup.frf:main",
-    "rrr-ilc-design = rrr_bringup.ilc_design:main",
-    "rrr-learn = rrr_bringup.learn:main",
 ]
 
 setup(

@@ -7,6 +7,12 @@ PACKAGE = "rrr_ilc"
 
 # Console scripts: each is a node/tool, found by `ros2 run rrr_ilc <name>` on a ROS install.
 CONSOLE_SCRIPTS = [
+    "ilc_node = rrr_ilc.ilc_node:main",
+    "rrr-main = rrr_ilc.cli.main_job:main",
+    "rrr-learn = rrr_ilc.cli.learn:main",
+    "rrr-identify = rrr_ilc.cli.identify:main",
+    "rrr-frf = rrr_ilc.cli.frf:main",
+    "rrr-ilc-design = rrr_ilc.cli.ilc_design:main",
 ]
 
 setup(

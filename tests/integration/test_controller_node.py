@@ -192,16 +192,20 @@ RECORDED = [T.E, T.TAU, T.CONTROLLER_STATE, CONTROLLER_STATUS]
 
 def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DONE, 0, 0, 0),
               plant=None, timeout=120.0, plant_first=True, trial_n=N_TRAJ, stop_at=None,
-              tau_ff=None):
+              tau_ff=None, u_ilc_msgs=(), u_ilc_wait=""):
     """``plant_first``: the plant starts first (it republishes sample 0 until a command
     comes, so the feeder can match its /joint_states before the loop runs: it paces /q_r
     on them); else the controller and the feeder's setup first (a plant that starts on
     its start_timeout without any command). ``tau_ff``: (k0, (N, 3) array) published on
-    /tau_ff (latched) before the trial; the controller has logged it before a sample runs."""
+    /tau_ff (latched) before the trial; the controller has logged it before a sample runs.
+    ``u_ilc_msgs``: (label, N, data) /u_ilc messages published in this order before the
+    trial; the trial starts once the controller's log holds ``u_ilc_wait``."""
     refs = trajectory()
     feeder = Feeder(nodes.ns, refs, nan_at=nan_at, stop_at=stop_at)
     if tau_ff is not None:
         pub_ff = feeder.node.create_publisher(T.TAU_FF.type, T.TAU_FF.ros_name, T.TAU_FF.qos)
+    if u_ilc_msgs:
+        pub_u = feeder.node.create_publisher(T.U_ILC.type, T.U_ILC.ros_name, T.U_ILC.qos)
     plant_params = {"max_samples": n, "seed": 0, "plant_config": str(plant_config(nodes.dir)),
                     **(plant or {})}
     try:
@@ -222,6 +226,20 @@ def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DON
                                   MultiArrayDimension(label="joint", size=3, stride=3)]
                 msg.data = FF.ravel().tolist()
                 pub_ff.publish(msg)
+            from std_msgs.msg import MultiArrayDimension
+            for label, n_u, data in u_ilc_msgs:
+                msg = T.U_ILC.type()
+                msg.layout.dim = [MultiArrayDimension(label=label, size=n_u, stride=3 * n_u),
+                                  MultiArrayDimension(label="joint", size=3, stride=3)]
+                msg.data = [float(v) for v in data]
+                pub_u.publish(msg)
+                # in this order (one publisher, reliable); 1.2 s apart: the node's error
+                # lines are throttled to one per second per topic and reason
+                time.sleep(1.2)
+            end = time.monotonic() + 60
+            while u_ilc_wait and u_ilc_wait not in c.log():
+                assert time.monotonic() < end, f"controller_node never logged {u_ilc_wait!r}"
+                time.sleep(0.05)
             feeder.setup(homing=homing, trial=(1, 0, trial_n, feedback),
                          accepted_n=N_TRAJ if trial_n == 0 else None)
             feeder.wait_delivered(c)
@@ -363,6 +381,29 @@ def test_torque_pd_trial_applies_tau_ff_per_sample(nodes):
     # the feedforward carries the arm (PD alone: gravity sags it): a property, not a figure
     assert np.all(rms[True] < rms[False] / 3), rms
     print(f"\ntorque_pd RMS e: with tau_ff {rms[True]}, without {rms[False]}")
+
+
+def test_bad_u_ilc_is_rejected_counted_and_never_reaches_tau(nodes):
+    """A valid /u_ilc for the trial, then one with a NaN and one of the wrong size: both
+    are rejected and counted (the log names the field), the valid one stays: the u_ilc
+    the controller applies (in /controller/state) is the valid one at every trial sample,
+    so neither bad message reached /tau (which is the computed-torque law of that state)."""
+    rng = np.random.default_rng(3)
+    U = 0.05 * rng.standard_normal((N_TRAJ, 3))
+    nan = U.ravel().copy()
+    nan[3 * 7 + 1] = np.nan           # sample k0+7, joint 2
+    msgs = [("k0=0", N_TRAJ, U.ravel()), ("k0=0", N_TRAJ, nan),
+            ("k0=0", N_TRAJ, U.ravel()[:-3])]
+    r = run_trial(nodes, feedback=0, u_ilc_msgs=msgs, u_ilc_wait="data has")
+    s = final_status(r["controller"])
+    assert s["rejected"]["u_ilc"] == {"malformed": 2}, s["rejected"]
+    assert s["samples"] == N + 1 and s["faults"] == 0, s
+    log = r["controller"].log()
+    assert "data[22] (sample k0+7, joint 2) is" in log and "u_ilc unchanged" in log, log[-3000:]
+    assert f"data has {3 * N_TRAJ - 3} values, expected 3·N = {3 * N_TRAJ}" in log
+    applied = np.array([r["state"][k][9:12] for k in range(N_TRAJ)])
+    np.testing.assert_array_equal(applied, U)
+    assert sorted(r["tau_k"]) == list(range(N + 1))
 
 
 def _fault_checks(r, k_fault, timeout, n):

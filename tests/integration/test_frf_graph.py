@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import yaml
 
-from rrr_bringup import frf, ilc_design
+from rrr_ilc.cli import frf, ilc_design
 from rrr_bringup.analysis import load_bag
 from rrr_bringup.graph import Graph
 from rrr_bringup.trial import EXIT_REFUSED, TrialError, TrialRunner, TrialSpec

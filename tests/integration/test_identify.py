@@ -19,11 +19,11 @@ import json
 import numpy as np
 import yaml
 
-from rrr_bringup import identify
+from rrr_ilc.cli import identify
 from rrr_bringup.analysis import load_bag
 from rrr_bringup.graph import Graph
-from rrr_bringup.identify_config import IdentifyConfig
-from rrr_bringup.identify_data import read_trial
+from rrr_ilc.identify_config import IdentifyConfig
+from rrr_ilc.identify_data import read_trial
 from rrr_bringup.trial_plan import trajectory_params
 from rrr_control.computed_torque import load_model_params
 from rrr_kinematics.regressor import BaseRegressor

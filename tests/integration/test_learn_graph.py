@@ -12,7 +12,7 @@ import json
 
 import numpy as np
 
-from rrr_bringup import learn
+from rrr_ilc.cli import learn
 
 SHORT = ["--trajectory", "circle", "--set", "trajectory_node.circle.n_circles=1"]
 

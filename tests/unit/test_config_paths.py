@@ -25,7 +25,8 @@ OWNED = {
     "rrr_trajectory": ["trajectory.yaml", "trajectory_node.yaml", "exciting.yaml"],
     "rrr_control": ["hinf.yaml", "controller_node.yaml", "homing_node.yaml",
                     *(f"model_identified_{load}.yaml" for load in LOAD_CASES)],
-    "rrr_bringup": ["bringup.yaml", "fastdds.xml", "identify.yaml"],
+    "rrr_bringup": ["bringup.yaml", "fastdds.xml"],
+    "rrr_ilc": ["identify.yaml", "ilc_filters.yaml", "ilc_node.yaml"],
 }
 
 

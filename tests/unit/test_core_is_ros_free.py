@@ -16,6 +16,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 ROS_PACKAGES = {"rrr_common", "rrr_bringup"}
+ROS_SUBPACKAGES = {("rrr_ilc", "cli")}   # (package, sub-package) of commands
 # Wall-clock limit of the import checker [s]: only there to end a hung run with a message;
 # ~30x the slowest run measured under load (see modules_importing_rclpy).
 CHECKER_TIMEOUT = 300
@@ -49,7 +50,7 @@ def core_modules(src: Path = ROOT / "src") -> list[str]:
         parts = list(rel.parts)
         if not all(p.isidentifier() for p in parts):
             continue
-        if parts[-1].endswith("_node"):
+        if parts[-1].endswith("_node") or tuple(parts[:2]) in ROS_SUBPACKAGES:
             continue
         if parts[-1] == "__init__":
             parts = parts[:-1]

@@ -150,6 +150,49 @@ def test_every_package_declares_what_it_uses_and_nothing_else():
     assert not problems, "\n".join(problems)
 
 
+def dependency_cycle(src: Path = SRC) -> list[str]:
+    """A cycle of runtime dependencies among the workspace's packages (colcon cannot order
+    them: "Unable to order packages topologically"), as [a, b, ..., a], or []."""
+    deps = {}
+    names = {p.name for p in packages(src)}
+    for pkg in packages(src):
+        dec = declared(pkg)
+        deps[pkg.name] = sorted(set().union(*(dec[t] for t in RUNTIME_TAGS)) & names)
+    state: dict[str, int] = {}
+
+    def visit(n, path):
+        state[n] = 1
+        for d in deps[n]:
+            if state.get(d) == 1:
+                return path[path.index(d):] + [d] if d in path else path + [d]
+            if d not in state:
+                c = visit(d, path + [d])
+                if c:
+                    return c
+        state[n] = 2
+        return []
+
+    for n in sorted(deps):
+        if n not in state:
+            c = visit(n, [n])
+            if c:
+                return c
+    return []
+
+
+def test_no_dependency_cycle_between_the_packages():
+    cycle = dependency_cycle()
+    assert not cycle, "runtime dependency cycle: " + " -> ".join(cycle)
+
+
+def test_the_cycle_check_can_fail(tmp_path):
+    src = tmp_path / "src"
+    _fake_package(src, "rrr_a", ["rrr_b"], {"__init__.py": ""})
+    _fake_package(src, "rrr_b", ["rrr_c"], {"__init__.py": ""})
+    _fake_package(src, "rrr_c", ["rrr_a"], {"__init__.py": ""})
+    assert dependency_cycle(src) == ["rrr_a", "rrr_b", "rrr_c", "rrr_a"]
+
+
 def test_pending_entries_are_still_needed():
     """A PENDING entry goes once its import is gone (or it hides nothing)."""
     _, pending = dependency_problems()

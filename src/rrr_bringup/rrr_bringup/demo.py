@@ -29,10 +29,12 @@ from rrr_bringup import offline
 from rrr_common.protocol import FEEDBACK_HINF, FEEDBACK_NAMES, FEEDBACK_PD
 
 
-def _stage1(out: Path, text: str | None, load: str) -> list[str]:
+def references(out: Path, text: str | None, load: str, tag: str = "[demo] 1/3") -> list[str]:
+    """Stage 1: the writing task and the circle, offline (rrr_bringup.offline), to
+    out/references/; the files written."""
     from rrr_trajectory import TrajectoryError
 
-    print(f"[demo] 1/3 writing task and circle references -> {out}/references/", flush=True)
+    print(f"{tag} writing task and circle references -> {out}/references/", flush=True)
     files = []
     for kind in ("writing", "circle"):
         cfg = {"type": kind}
@@ -42,7 +44,7 @@ def _stage1(out: Path, text: str | None, load: str) -> list[str]:
             s = offline.run(cfg, out / "references" / kind, kind, load)
         except (TrajectoryError, ValueError) as exc:
             raise DemoError(f"{kind} references: {exc}", 2) from None
-        print(f"[demo] {kind:8s} {s['duration']:6.3f} s  peak tip speed {s['peak_tip_speed']:.3f} "
+        print(f"{tag.split()[0]} {kind:8s} {s['duration']:6.3f} s  peak tip speed {s['peak_tip_speed']:.3f} "
               f"m/s  peak |tau| {np.array2string(s['peak_tau'], precision=2)} N·m (limits "
               f"{s['tau_max']})")
         files += [str(f) for f in s["files"]]
@@ -161,7 +163,7 @@ def main(argv=None) -> int:
 
     install_signal_handlers()  # SIGTERM like Ctrl-C: the bag closed, the summary written
     try:
-        files += _stage1(out, args.text, args.load or "rod")
+        files += references(out, args.text, args.load or "rod")
         if not args.references_only:
             summaries, data = _stage2(out, args)
             for s in summaries.values():

@@ -133,14 +133,17 @@ class TrialRunner:
     """The runner node (its own rclpy context, spun in a thread) and the trial protocol.
 
     ``graph``: the Graph whose processes are watched for faults (None: attach mode,
-    faults by /e progress only). ``echo``: print progress lines.
+    faults by /e progress only). ``echo``: print progress lines. ``ros_args`` (the
+    command line's ``--ros-args ...``) and ``parameter_services``: for a process that is a
+    ROS node of its own (rrr_ilc's ilc_node), its parameters on :attr:`node`.
     """
 
     def __init__(self, graph: Graph | None = None, namespace: str | None = None,
                  start_delay: int = 500, margin: int = 500, fault_timeout: float = 5.0,
                  homing_timeout: float = 180.0, accept_timeout: float = 30.0,
                  progress: bool = True, name: str = "trial_runner", streams=None,
-                 plots: bool = True):
+                 plots: bool = True, ros_args: list[str] | None = None,
+                 parameter_services: bool = False):
         ensure_env()
         self.graph = graph
         self.plots = plots   # PNGs of each analysed trial (summary.json/md always)
@@ -157,9 +160,11 @@ class TrialRunner:
         self.accept_timeout = float(accept_timeout)
         self.progress = progress
         self.ctx = Context()
-        rclpy.init(context=self.ctx)
+        # ros_args: a node that is a ROS node of its own (rrr_ilc's ilc_node) passes its
+        # --ros-args (params file, remaps) and declares its parameters on self.node
+        rclpy.init(context=self.ctx, args=ros_args)
         self.node = Node(name, namespace=ns or "/", context=self.ctx,
-                         start_parameter_services=False)
+                         start_parameter_services=parameter_services)
         self.node.exit_code = None
         self.log = self.node.get_logger()
         self._rec: Recording | None = None

@@ -4,7 +4,9 @@
       manifest.json    config, trials (number, status, RMS, gain, guard action), format
       trial_001/       trial 1's bag and summary (written by the trial runner)
       u_001.npy        the feedforward u_ilc trial 1 runs with (zeros), u_002.npy the next, ...
-      e_001.npy        trial 1's recorded error e = q_r − q (n, 3) [rad], from its bag
+      e_001.npy        the error trial 1's update learnt from (n, 3) [rad], from its bag:
+                       e = q_r − q, or the tip sensor's error in joint space (learn_from tip);
+                       for a ``repeat`` trial (no learning): its e = q_r − q
 
 Order of writing after trial k: e_k, then u_{k+1} (each atomically: a temporary file, then
 os.replace), then the manifest marks trial k ``ok`` with its figures and the guard's
@@ -26,7 +28,7 @@ from rrr_ilc.session import SessionError, _differences, _plain, write_json_atomi
 
 FORMAT = "ilc-1"
 MANIFEST = "manifest.json"
-STATUSES = ("pending", "ok", "failed")
+STATUSES = ("pending", "ok", "failed", "repeat")
 
 
 def _atomic_npy(path: Path, a: np.ndarray) -> None:
@@ -128,6 +130,14 @@ class LearnSession:
     def fail(self, k: int, note: str) -> None:
         t = self._entry(k)
         t["status"], t["note"] = "failed", note
+        self._write()
+
+    def repeated(self, k: int, e: np.ndarray, figures: dict) -> None:
+        """Trial k was a repeated trial without learning: its e = q_r − q is written, then
+        the manifest marks it ``repeat``; the next trial runs the same u again."""
+        _atomic_npy(self.e_path(k), e)
+        t = self._entry(k)
+        t.update(status="repeat", **_plain(figures))
         self._write()
 
     def complete(self, k: int, e: np.ndarray, u_next: np.ndarray | None, u_next_from: int,

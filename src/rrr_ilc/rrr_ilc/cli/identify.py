@@ -14,7 +14,7 @@ One session per load case (docs/identification.md, "Running a session"):
    tau_ff = R(q_r, qd_r, qdd_r) p_k on /tau_ff (computed here for the whole plan, p_0 = 0)
    and runs the trial into ``<out>/<load>/trial_NNN/bag``; after it, the batch-adaptive
    update p_{k+1} = p_k + K_r <R_r, ed + beta s(e)> from that bag alone
-   (``rrr_bringup.identify_data``: what the controller measured and estimated) is saved
+   (``rrr_ilc.identify_data``: what the controller measured and estimated) is saved
    as ``p_NNN.yaml`` and in ``manifest.json`` (``rrr_ilc.session``: a session folder can
    be continued with ``--resume``);
 4. a trial that did not finish, or an update that would make p non-finite or exceed its
@@ -50,9 +50,9 @@ import numpy as np
 from rrr_bringup.bringup import add_graph_arguments
 from rrr_bringup.graph import Graph
 from rrr_bringup.graph_config import GraphError
-from rrr_bringup.identify_config import IdentifyConfig, IdentifyConfigError
-from rrr_bringup.identify_data import ls_samples, read_trial
-from rrr_bringup.identify_report import (evaluation_truth, relative_error, significant,
+from rrr_ilc.identify_config import IdentifyConfig, IdentifyConfigError
+from rrr_ilc.identify_data import ls_samples, read_trial
+from rrr_ilc.identify_report import (evaluation_truth, relative_error, significant,
                                          trials_to_tolerance, write_report, write_summary_all)
 from rrr_bringup.signals import exit_code_of, install_signal_handlers
 from rrr_bringup.trial import EXIT_ABORTED, EXIT_OK, EXIT_REFUSED, TrialError, TrialRunner, TrialSpec
@@ -371,7 +371,7 @@ def main(argv=None) -> int:
                     help="copy each final estimate to rrr_control's packaged "
                          "model_identified_<load>.yaml")
     ap.add_argument("--identify-config", default=None,
-                    help="session/law settings YAML (default rrr_bringup's config/identify.yaml)")
+                    help="session/law settings YAML (default rrr_ilc's config/identify.yaml)")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     add_graph_arguments(ap)
     args = ap.parse_args(argv)

@@ -1,4 +1,4 @@
-"""Settings of rrr-identify (rrr_bringup's config/identify.yaml), validated. ROS-free."""
+"""Settings of rrr-identify (rrr_ilc's config/identify.yaml), validated. ROS-free."""
 from __future__ import annotations
 
 import math
@@ -49,7 +49,7 @@ class IdentifyConfig:
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "IdentifyConfig":
-        path = Path(path) if path else config_path("rrr_bringup", "identify.yaml")
+        path = Path(path) if path else config_path("rrr_ilc", "identify.yaml")
         doc = read_yaml(path, "identify config", IdentifyConfigError) or {}
         if not isinstance(doc, dict):
             raise IdentifyConfigError(f"{path}: top level must be a mapping")

@@ -111,7 +111,7 @@ def _say(quiet: bool, text: str) -> None:
 def read_experiment(bag, u_sent: np.ndarray, joint: int, i0: int, ex: Excitation, meta: dict):
     """The closed-loop FRFs of one experiment's bag (FrfError naming the problem)."""
     from rrr_bringup.analysis import load_bag
-    from rrr_bringup.identify_data import NEEDED
+    from rrr_ilc.identify_data import NEEDED
     td = load_bag(bag, topics=NEEDED)
     for base in NEEDED:
         missing = td.missing(base)
@@ -132,7 +132,7 @@ def read_experiment(bag, u_sent: np.ndarray, joint: int, i0: int, ex: Excitation
 
 def run_experiments(args, out: Path, excitations, manifest: dict) -> str:
     """Run the experiments not yet done; returns '' or why the session stopped."""
-    from rrr_bringup.identify import SESSION_WAITS
+    from rrr_ilc.cli.identify import SESSION_WAITS
     graph = Graph(args.config, mode=args.mode, seed=args.seed,
                   overrides=SESSION_WAITS + ["trajectory_node.type=static",
                              f"trajectory_node.static.t_move={T_MOVE_S}"]

@@ -8,7 +8,7 @@ session:
   start_delay: 500          # [samples] k0 = k_done + start_delay (the runner's rule)
   margin: 500               # [samples] hand back to homing at k0 + n + margin
   fault_timeout: 40.0       # [s] wall without /e progress that aborts a trial (above the
-                            # session's plant command_timeout, 30 s: rrr_bringup.identify.SESSION_WAITS)
+                            # session's plant command_timeout, 30 s: rrr_ilc.cli.identify.SESSION_WAITS)
 law:                        # batch-adaptive update (rrr_ilc.identification.BatchAdaptive)
   gain_rule: model          # K_r: model = gamma M_nominal^-1 (the nominal loop's response: about
                             # one Gauss-Newton step per trial), passive = gamma L_r^-1 (the

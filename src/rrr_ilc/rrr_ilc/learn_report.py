@@ -9,6 +9,14 @@ evaluation). ROS-free.
     errors_time.png                 e of trials 1, 2 and the last, per joint (left) and
                                     their auto power spectra (Welch, right)
     u_learnt.png                    the feedforward of the last trial, per joint
+    floor.png                       with repeated trials (rrr-learn --repeat K): the spectra
+                                    of their reproducible part, of the non-reproducible
+                                    floor and of one repeated trial's error, per joint / axis
+
+The decomposition (rrr_ilc.learning_analysis.decompose) uses the K latest ``repeat``
+trials that ran the same u: "final error" is the mean over them of one trial's RMS (the
+error the learnt u leaves), "floor" the non-reproducible RMS of one trial; their ratio says
+how much of the final error learning could still remove (1: none, it does not repeat).
 """
 from __future__ import annotations
 
@@ -17,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rrr_ilc.learning_analysis import spectra
+from rrr_ilc.learning_analysis import decompose, spectra
 
 from rrr_common.protocol import Ts as TS
 
@@ -70,9 +78,78 @@ def write_report(folder) -> dict:
             rep["reduction_tip_true"] = (TT[0] / TT[-1]).tolist()
         rep["update_s_max"] = max(r["update_s"] for r in rep["trials"])
         _plots(folder, man, ok, rep)
+    floor = _floor(folder, man)
+    if floor:
+        rep["floor"] = floor
     (folder / "report.json").write_text(json.dumps(rep, indent=2) + "\n")
     (folder / "report.md").write_text(_markdown(rep))
     return rep
+
+
+def _repeat_errors(folder: Path, t: dict):
+    """(joint e, tip error from the encoders, true tip error) of a trial, (n, 3) each [rad,
+    m], from its bag (rrr_bringup.analysis)."""
+    from rrr_bringup.analysis import load_bag, tip_error
+    td = load_bag(folder / f"trial_{t['k']:03d}" / "bag")
+    q_r = td.q_r
+    enc = tip_error(q_r, q_r - td.e)
+    from rrr_kinematics.kinematics import forward
+    true = forward(q_r) - td.tip_true if td.tip_true is not None else None
+    return td.e, enc, true
+
+
+def _floor(folder: Path, man: dict) -> dict | None:
+    """The decomposition of the latest group of repeated trials (module doc), or None."""
+    reps = [t for t in man["trials"] if t["status"] == "repeat"]
+    if not reps:
+        return None
+    group = [t for t in reps if t["u_from"] == reps[-1]["u_from"]]
+    if len(group) < 2:
+        return None
+    sigs = [_repeat_errors(folder, t) for t in group]
+    out = {"K": len(group), "u_file": group[-1]["u_file"], "trials": [t["k"] for t in group]}
+    psd = {}
+    for name, idx, scale in (("joint", 0, 1e3), ("tip", 1, 1e3), ("tip_true", 2, 1e3)):
+        if any(s[idx] is None for s in sigs):
+            continue
+        d = decompose([s[idx] for s in sigs])
+        final = d["rms_trials"].mean(axis=0)
+        out[name] = {"final": (final * scale).tolist(), "floor": (d["rms_nrep"] * scale).tolist(),
+                     "rep": (d["rms_rep"] * scale).tolist(),
+                     "ratio": (final / d["rms_nrep"]).tolist()}
+        f, p_rep = spectra(d["e_rep"])
+        p_n = np.mean([spectra(x)[1] for x in d["e_nrep"]], axis=0) * d["K"] / (d["K"] - 1)
+        _, p_one = spectra(sigs[-1][idx])
+        psd[name] = (f, p_rep, p_n, p_one)
+    _floor_plot(folder, psd)
+    return out
+
+
+def _floor_plot(folder: Path, psd: dict) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = list(psd)
+    fig, axs = plt.subplots(len(rows), 3, figsize=(13, 3 * len(rows)), squeeze=False)
+    labels = {"joint": ("e", "rad²/Hz"), "tip": ("tip (encoders) ", "m²/Hz"),
+              "tip_true": ("tip (true) ", "m²/Hz")}
+    for r, name in enumerate(rows):
+        f, p_rep, p_n, p_one = psd[name]
+        for j in range(3):
+            ax = axs[r, j]
+            ax.semilogy(f, p_one[:, j], lw=0.6, label="one repeated trial")
+            ax.semilogy(f, p_rep[:, j], lw=0.8, label="reproducible (mean)")
+            ax.semilogy(f, p_n[:, j], lw=0.8, label="non-reproducible (floor)")
+            ax.set_xlim(0, 100)
+            lab = labels[name]
+            ax.set_title(f"{lab[0]}{j + 1 if name == 'joint' else 'xyz'[j]} [{lab[1]}]", fontsize=9)
+            ax.grid(True, which="both", lw=0.3)
+        axs[r, 0].legend(fontsize=7)
+    for ax in axs[-1]:
+        ax.set_xlabel("f [Hz]")
+    fig.tight_layout()
+    fig.savefig(folder / "floor.png", dpi=110)
+    plt.close(fig)
 
 
 def _plots(folder: Path, man: dict, ok: list[dict], rep: dict) -> None:
@@ -161,6 +238,29 @@ def _markdown(rep: dict) -> str:
                   + ("; tip " + " / ".join(str(v) for v in rep["within_1_2_tip"])
                      if rep.get("within_1_2_tip") else ""),
                   "", f"Longest offline update: {rep['update_s_max']:.3f} s."]
+    fl = rep.get("floor")
+    if fl:
+        lines += ["", f"## Reproducible and non-reproducible error ({fl['K']} repeated trials "
+                  f"with {fl['u_file']}, no learning)", "",
+                  "| | final (mean RMS of one trial) | reproducible part | non-reproducible "
+                  "floor | final / floor |", "|---|---|---|---|---|"]
+        units = {"joint": ("e", "mrad", "123"), "tip": ("tip", "mm", "xyz"),
+                 "tip_true": ("true tip", "mm", "xyz")}
+        for name, (lab, unit, axes) in units.items():
+            if name not in fl:
+                continue
+            d = fl[name]
+            for j in range(3):
+                lines.append(f"| {lab} {axes[j]} [{unit}] | {d['final'][j]:.4f} | {d['rep'][j]:.4f} "
+                             f"| {d['floor'][j]:.4f} | {d['ratio'][j]:.2f} |")
+        worst = max(max(fl[n]["ratio"]) for n in units if n in fl)
+        lines += ["", ("Every final error is within 1.2x of the non-reproducible floor: what "
+                       "is left does not repeat from trial to trial, so no learning law can "
+                       "remove it.") if worst <= 1.2 else
+                  (f"The final error is above the floor (worst ratio {worst:.2f}): the "
+                   "reproducible part (column 3) is what learning left; floor.png shows at "
+                   "which frequencies (where it is above the floor's spectrum)."),
+                  "", "![floor](floor.png)"]
     for r in rep["trials"]:
         if r["reason"]:
             lines.append(f"- trial {r['trial']}: guard {r['action']}: {r['reason']}")

@@ -279,7 +279,7 @@ def main(argv=None) -> int:
         ap.error(f"--margin {args.margin}: must be in (0, 1)")
     frf_dir = Path(args.frf) if args.frf else None
     if args.measure:
-        from rrr_bringup import frf as frf_cmd
+        from rrr_ilc.cli import frf as frf_cmd
         frf_dir = frf_dir or Path("out") / "frf" / time.strftime("%Y%m%d-%H%M%S")
         code = frf_cmd.main([*rest, "--out", str(frf_dir)])
         if code != 0:
