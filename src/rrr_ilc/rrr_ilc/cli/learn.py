@@ -79,28 +79,40 @@ LEARN_FROM = ("joint", "tip")
 sensor's error (/sim/tip_true: the measured tip, link deflection included) in joint space
 (:func:`tip_learning_error`)."""
 
-TIP_DAMPING_M = 0.01
-"""[m] Damping λ of the tip error's map to joint space: a direction of the Jacobian with
-singular value σ is taken with weight σ² / (σ² + λ²) (0.99 at σ = 0.1 m/rad; the writing
-task's smallest σ is ~0.1-0.2), 0 at a singularity (the home posture, arm upright)."""
+TIP_SIGMA_M = (0.03, 0.06)
+"""[m/rad] Where the tip sensor's error is taken in joint space: J(q_r)⁻¹ times a smooth step
+of J's smallest singular value σ_min, from 0 at σ_min <= 0.03 (the encoders' error alone)
+to 1 at σ_min >= 0.06 (the tip's error alone). The writing task's smallest σ is
+0.093-0.12 after its first 0.3 s (bench_learn's sessions): there the map is the exact
+inverse; the start-up segment leaves the home posture (arm upright, σ = 0), where a tip
+error says nothing about some joint motions and 1/σ would turn sensor noise and the rod's
+bending into tens of mrad."""
+
+
+def _smoothstep(x, lo, hi):
+    t = np.clip((x - lo) / (hi - lo), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
 
 
 def tip_learning_error(q_r: np.ndarray, e: np.ndarray, tip: np.ndarray,
-                       damping: float = TIP_DAMPING_M) -> np.ndarray:
+                       sigma: tuple[float, float] = TIP_SIGMA_M) -> np.ndarray:
     """The tip sensor's error in joint space, (n, 3) [rad]: the encoders' e corrected by
     what the tip sensor sees beyond it,
 
-        e_tip = e + (JᵀJ + λ²I)⁻¹ Jᵀ (FK(q_r) − p_tip − J e),   J = J(q_r)
+        e_tip = e + w(σ_min) J⁻¹ (FK(q_r) − p_tip − J e),   J = J(q_r)
 
-    (first order p(q_r) − p(q) ≈ J (q_r − q)): where J is well conditioned this is
-    J⁻¹ (FK(q_r) − p_tip), the error of the tip, deflection included; in a direction the
-    tip cannot show (near a singularity) it stays the encoders' error."""
+    with w the smooth step of :data:`TIP_SIGMA_M` (first order: p(q_r) − p(q) ≈ J (q_r −
+    q)). Where J is well conditioned this is J⁻¹ (FK(q_r) − p_tip), the error of the tip,
+    deflection included; near a singularity (the tip cannot show every joint motion, and
+    J⁻¹ would blow the sensor's noise and the rod's bending up) the encoders' error
+    stays."""
     from rrr_kinematics.kinematics import forward, jacobian
     J = jacobian(q_r)
     r = forward(q_r) - tip - np.einsum("nij,nj->ni", J, e)
-    JT = np.transpose(J, (0, 2, 1))
-    A = JT @ J + damping**2 * np.eye(3)
-    return e + np.linalg.solve(A, np.einsum("nij,nj->ni", JT, r)[..., None])[..., 0]
+    U, S, Vt = np.linalg.svd(J)
+    w = _smoothstep(S[:, 2], *sigma)
+    c = np.einsum("nji,nj->ni", U, r) * (w[:, None] / np.maximum(S, sigma[0]))
+    return e + np.einsum("nji,nj->ni", Vt, c)       # V Σ⁻¹ Uᵀ r, weighted
 
 
 def read_trial(bag, u_sent: np.ndarray, learn_from: str = "joint"):
