@@ -1,11 +1,11 @@
-"""The tip sensor's error in joint space (rrr_ilc.cli.learn.tip_learning_error) against
+"""The tip sensor's error in joint space (rrr_ilc.learning_signal.tip_learning_error) against
 independent computations: the forward kinematics of a known joint error, and the
 closed-form singular directions of the home posture."""
 from __future__ import annotations
 
 import numpy as np
 
-from rrr_ilc.cli.learn import TIP_SIGMA_M, tip_learning_error
+from rrr_ilc.learning_signal import TIP_SIGMA_M, tip_learning_error
 from rrr_kinematics.kinematics import forward, jacobian
 
 

@@ -95,6 +95,14 @@ class TrialError(RuntimeError):
         super().__init__(message)
 
 
+def error_exit_code(ex: Exception) -> int:
+    """The exit code of a command stopped by a TrialError (its ``code``) or a GraphError
+    (its ``returncode``): EXIT_REFUSED for a refused trial or a bad configuration,
+    EXIT_ABORTED otherwise."""
+    rc = getattr(ex, "code", None) or getattr(ex, "returncode", None)
+    return EXIT_REFUSED if rc == EXIT_REFUSED else EXIT_ABORTED
+
+
 @dataclass
 class TrialSpec:
     trajectory: str = "writing"

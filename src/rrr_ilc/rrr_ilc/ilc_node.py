@@ -39,7 +39,8 @@ EXIT_OK, EXIT_STOPPED, EXIT_CONFIG = 0, 1, 2
 
 def _params():
     from rrr_common.params import Param, at_least, greater_than, in_range, one_of
-    from rrr_ilc.cli.learn import LEARN_FROM, TRAJECTORIES
+    from rrr_ilc.cli.learn import TRAJECTORIES
+    from rrr_ilc.learning_signal import LEARN_FROM
     return [
         Param("session_dir", "out/learn/ilc_node", "session folder: bags, u_k, e_k, manifest"),
         Param("resume", False, "true: continue the session in session_dir from its last "
@@ -152,9 +153,7 @@ def main(args: list[str] | None = None) -> int:
         t0 = time.monotonic()
         learner = Learner(session, law, runner, vars(opts), d_max, tau_max, g,
                           say=lambda text: log.info(text))
-        stop = learner.run(p.trials, then_more=p.repeat > 0)
-        if not stop and p.repeat:
-            stop = learner.repeat(p.repeat)
+        stop = learner.session(p.trials, p.repeat)
     except TrialError as ex:
         print(f"{NAME}: {ex}", file=sys.stderr)
         return EXIT_CONFIG if ex.code == 2 else EXIT_STOPPED

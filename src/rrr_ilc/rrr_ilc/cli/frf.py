@@ -53,7 +53,8 @@ from rrr_bringup.bringup import add_graph_arguments, graph_overrides
 from rrr_bringup.graph import Graph
 from rrr_bringup.graph_config import GraphError
 from rrr_bringup.signals import exit_code_of, install_signal_handlers
-from rrr_bringup.trial import EXIT_ABORTED, EXIT_OK, EXIT_REFUSED, TrialError, TrialRunner, TrialSpec
+from rrr_bringup.trial import (EXIT_ABORTED, EXIT_OK, TrialError, TrialRunner, TrialSpec,
+                               error_exit_code)
 from rrr_bringup.trial_plan import plan_n, trajectory_params
 from rrr_bringup.trial_summary import summarise
 from rrr_common.protocol import Ts
@@ -436,8 +437,7 @@ def main(argv=None) -> int:
             _write_manifest(out, manifest)
     except (TrialError, GraphError) as ex:
         print(f"rrr-frf: {ex}", file=sys.stderr)
-        rc = getattr(ex, "code", None) or getattr(ex, "returncode", None)
-        return EXIT_REFUSED if rc == 2 else EXIT_ABORTED
+        return error_exit_code(ex)
     except KeyboardInterrupt as ex:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         print(f"rrr-frf: interrupted ({ex or 'SIGINT'}); {out} keeps every finished "

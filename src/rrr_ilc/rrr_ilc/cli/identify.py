@@ -55,7 +55,8 @@ from rrr_ilc.identify_data import ls_samples, read_trial
 from rrr_ilc.identify_report import (evaluation_truth, relative_error, significant,
                                          trials_to_tolerance, write_report, write_summary_all)
 from rrr_bringup.signals import exit_code_of, install_signal_handlers
-from rrr_bringup.trial import EXIT_ABORTED, EXIT_OK, EXIT_REFUSED, TrialError, TrialRunner, TrialSpec
+from rrr_bringup.trial import (EXIT_ABORTED, EXIT_OK, EXIT_REFUSED, TrialError, TrialRunner, TrialSpec,
+                               error_exit_code)
 from rrr_bringup.trial_plan import PLAN_KEYS, trajectory_params
 from rrr_bringup.trial_summary import summarise
 from rrr_common.paths import config_path
@@ -411,8 +412,7 @@ def main(argv=None) -> int:
                 _say(args.quiet, f"[identify] {load}: wrote {dst}")
     except (TrialError, GraphError) as ex:
         print(f"rrr-identify: {ex}", file=sys.stderr)
-        rc = getattr(ex, "code", None) or getattr(ex, "returncode", None)
-        return EXIT_REFUSED if rc == 2 else EXIT_ABORTED
+        return error_exit_code(ex)
     except SessionStop as ex:
         print(f"rrr-identify: {ex}", file=sys.stderr)
         return EXIT_ABORTED

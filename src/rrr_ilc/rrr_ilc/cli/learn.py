@@ -54,11 +54,12 @@ from rrr_bringup.bringup import add_graph_arguments, graph_overrides
 from rrr_bringup.graph import Graph
 from rrr_bringup.graph_config import GraphError
 from rrr_bringup.signals import exit_code_of, install_signal_handlers
-from rrr_bringup.trial import EXIT_ABORTED, EXIT_REFUSED, TrialError, TrialRunner, TrialSpec
+from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec, error_exit_code
 from rrr_bringup.trial_plan import plan_n, trajectory_params
 from rrr_bringup.trial_summary import summarise
 from rrr_ilc.laws import (Guard, IlcLaw, LearningError, check_signal, error_rms, growth, guard,
                           lowered_cutoffs)
+from rrr_ilc.learning_signal import LEARN_FROM, tip_learning_error
 from rrr_ilc.session import SessionError
 
 EXIT_OK, EXIT_STOPPED, EXIT_CONFIG = 0, 1, 2
@@ -72,47 +73,6 @@ class SessionStop(RuntimeError):
 def _say(quiet: bool, text: str) -> None:
     if not quiet:
         print(text, flush=True)
-
-
-LEARN_FROM = ("joint", "tip")
-"""What the law learns from: ``joint`` the encoders' error e = q_r − q (/e); ``tip`` the tip
-sensor's error (/sim/tip_true: the measured tip, link deflection included) in joint space
-(:func:`tip_learning_error`)."""
-
-TIP_SIGMA_M = (0.03, 0.06)
-"""[m/rad] Where the tip sensor's error is taken in joint space: J(q_r)⁻¹ times a smooth step
-of J's smallest singular value σ_min, from 0 at σ_min <= 0.03 (the encoders' error alone)
-to 1 at σ_min >= 0.06 (the tip's error alone). The writing task's smallest σ is
-0.093-0.12 after its first 0.3 s (bench_learn's sessions): there the map is the exact
-inverse; the start-up segment leaves the home posture (arm upright, σ = 0), where a tip
-error says nothing about some joint motions and 1/σ would turn sensor noise and the rod's
-bending into tens of mrad."""
-
-
-def _smoothstep(x, lo, hi):
-    t = np.clip((x - lo) / (hi - lo), 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
-
-
-def tip_learning_error(q_r: np.ndarray, e: np.ndarray, tip: np.ndarray,
-                       sigma: tuple[float, float] = TIP_SIGMA_M) -> np.ndarray:
-    """The tip sensor's error in joint space, (n, 3) [rad]: the encoders' e corrected by
-    what the tip sensor sees beyond it,
-
-        e_tip = e + w(σ_min) J⁻¹ (FK(q_r) − p_tip − J e),   J = J(q_r)
-
-    with w the smooth step of :data:`TIP_SIGMA_M` (first order: p(q_r) − p(q) ≈ J (q_r −
-    q)). Where J is well conditioned this is J⁻¹ (FK(q_r) − p_tip), the error of the tip,
-    deflection included; near a singularity (the tip cannot show every joint motion, and
-    J⁻¹ would blow the sensor's noise and the rod's bending up) the encoders' error
-    stays."""
-    from rrr_kinematics.kinematics import forward, jacobian
-    J = jacobian(q_r)
-    r = forward(q_r) - tip - np.einsum("nij,nj->ni", J, e)
-    U, S, Vt = np.linalg.svd(J)
-    w = _smoothstep(S[:, 2], *sigma)
-    c = np.einsum("nji,nj->ni", U, r) * (w[:, None] / np.maximum(S, sigma[0]))
-    return e + np.einsum("nji,nj->ni", Vt, c)       # V Σ⁻¹ Uᵀ r, weighted
 
 
 def read_trial(bag, u_sent: np.ndarray, learn_from: str = "joint"):
@@ -320,6 +280,14 @@ class Learner:
             k += 1
         return ""
 
+    def session(self, trials: int, repeat: int = 0, then_more: bool = False) -> str:
+        """:meth:`run` up to ``trials``, then :meth:`repeat` ``repeat`` times; '' or why the
+        session stopped. ``then_more``: the caller runs another trial after these."""
+        stop = self.run(trials, then_more=repeat > 0 or then_more)
+        if not stop and repeat:
+            stop = self.repeat(repeat, then_more=then_more)
+        return stop
+
     def repeat(self, count: int, then_more: bool = False) -> str:
         """``count`` trials with the session's current u and no update (the repeated trials
         of the reproducible / non-reproducible decomposition, rrr_ilc.learning_analysis):
@@ -470,13 +438,10 @@ def main(argv=None) -> int:
         with graph, TrialRunner(graph, progress=False, plots=False, fault_timeout=40.0) as runner:
             graph.start(wait=False)
             learner = Learner(session, law, runner, vars(opts), d_max, tau_max, g, args.quiet)
-            stop = learner.run(args.trials, then_more=args.repeat > 0)
-            if not stop and args.repeat:
-                stop = learner.repeat(args.repeat)
+            stop = learner.session(args.trials, args.repeat)
     except (TrialError, GraphError) as ex:
         print(f"rrr-learn: {ex}", file=sys.stderr)
-        rc = getattr(ex, "code", None) or getattr(ex, "returncode", None)
-        return EXIT_REFUSED if rc == 2 else EXIT_ABORTED
+        return error_exit_code(ex)
     except KeyboardInterrupt as ex:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         print(f"rrr-learn: interrupted ({ex or 'SIGINT'}); {out} keeps every complete trial "

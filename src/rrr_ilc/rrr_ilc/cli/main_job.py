@@ -37,7 +37,7 @@ from rrr_bringup.bringup import add_graph_arguments
 from rrr_bringup.demo import DemoError, references
 from rrr_bringup.graph_config import GraphError
 from rrr_bringup.signals import exit_code_of, install_signal_handlers
-from rrr_bringup.trial import TrialError, TrialRunner
+from rrr_bringup.trial import TrialError, TrialRunner, error_exit_code
 from rrr_bringup.trial_plan import trajectory_params
 from rrr_ilc.cli.learn import ConfigProblem, Learner, SessionOptions, graph_for, open_session
 from rrr_ilc.learn_report import write_report
@@ -57,8 +57,9 @@ def _say(text: str) -> None:
     print(text, flush=True)
 
 
-def compare(out: Path, reps: dict[str, dict]) -> list[str]:
-    """out/report.md, out/report.json and out/learning.png from the sessions' reports."""
+def compare(out: Path, reps: dict[str, dict]) -> tuple[list[str], str]:
+    """out/report.md, out/report.json and out/learning.png from the sessions' reports:
+    (the files, the comparison table)."""
     (out / "report.json").write_text(json.dumps(reps, indent=2) + "\n")
     lines = ["# The writing task learnt with PD and with H∞ feedback", "",
              "Simulated plant with every effect on, lock-step, seeded; each session's own "
@@ -69,6 +70,7 @@ def compare(out: Path, reps: dict[str, dict]) -> list[str]:
              "| | trials | first RMS e1 / e2 / e3 [mrad] | last | reduction | within 1.2x "
              "from trial | first tip x / y / z [mm] | last | reduction | last true tip [mm] |",
              "|---|---|---|---|---|---|---|---|---|---|"]
+    head = len(lines) - 2
     f = lambda v, d=3: " / ".join(f"{x:.{d}f}" for x in v) if v else "-"  # noqa: E731
     for fb, r in reps.items():
         tr = r["trials"]
@@ -80,6 +82,7 @@ def compare(out: Path, reps: dict[str, dict]) -> list[str]:
             f"| {f(r.get('reduction_joint'), 1)} | {' / '.join(map(str, r['within_1_2_joint']))} "
             f"| {f(tr[0]['tip_rms_mm'])} | {f(tr[-1]['tip_rms_mm'])} "
             f"| {f(r.get('reduction_tip'), 1)} | {f(tr[-1]['tip_rms_true_mm'])} |")
+    table = "\n".join(lines[head:])
     lines += ["", "Goals and the source:", ""]
     for fb, r in reps.items():
         lines.append(f"- {LABELS[fb]}-ILC: goal {GOALS[fb]}; source: {SOURCE[fb]}. Longest "
@@ -95,7 +98,7 @@ def compare(out: Path, reps: dict[str, dict]) -> list[str]:
     lines += ["", "![learning](learning.png)", ""]
     (out / "report.md").write_text("\n".join(lines) + "\n")
     _plot(out / "learning.png", reps)
-    return [str(out / "report.md"), str(out / "report.json"), str(out / "learning.png")]
+    return [str(out / "report.md"), str(out / "report.json"), str(out / "learning.png")], table
 
 
 def _plot(path: Path, reps: dict) -> None:
@@ -176,10 +179,7 @@ def main(argv=None) -> int:
                 opts, (session, law, g, d_max, tau_max) = sessions[fb]
                 learner = Learner(session, law, runner, vars(opts), d_max, tau_max, g,
                                   say=lambda text: _say(text.replace("[learn]", "[main]")))
-                more = i + 1 < len(fbs)
-                stop = learner.run(args.trials, then_more=more or args.repeat > 0)
-                if not stop and args.repeat:
-                    stop = learner.repeat(args.repeat, then_more=more)
+                stop = learner.session(args.trials, args.repeat, then_more=i + 1 < len(fbs))
                 if stop:
                     stop = f"{LABELS[fb]} session: {stop}"
                     break
@@ -189,8 +189,7 @@ def main(argv=None) -> int:
         return 2
     except (TrialError, GraphError) as ex:
         print(f"[main] FAILED: {ex}", file=sys.stderr)
-        rc = getattr(ex, "code", None) or getattr(ex, "returncode", None)
-        return 2 if rc == 2 else 1
+        return error_exit_code(ex)
     except KeyboardInterrupt as ex:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         print(f"[main] interrupted ({ex or 'SIGINT'}); every complete trial is in "
@@ -203,8 +202,9 @@ def main(argv=None) -> int:
         if (folder / "manifest.json").exists():
             reps[fb] = write_report(folder)
             files.append(str(folder / "report.md"))
-    files += compare(out, reps)
-    print((out / "report.md").read_text().split("\n\n", 2)[2].split("\n\n")[0])
+    written, table = compare(out, reps)
+    files += written
+    print(table)
     if stop:
         print(f"[main] FAILED: {stop}", file=sys.stderr)
         return 1
