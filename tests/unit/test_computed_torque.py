@@ -18,11 +18,12 @@ def reg():
     return BaseRegressor()
 
 
-def _closed_loop(reg, p_model, n=1500, res=1e-5, delay=0):
+def _closed_loop(reg, p_model, n=1500, res=1e-5, delay=0, friction_speed="estimate"):
     """Constant-acceleration steps of the true (pinocchio) dynamics; smooth joint reference."""
     desc = load_description()
     dyn = Dynamics(desc)
-    ct = ComputedTorque(reg, p_model, PD(), JointKalman(Ts, res, 10.0, delay=delay), desc.tau_max)
+    ct = ComputedTorque(reg, p_model, PD(), JointKalman(Ts, res, 10.0, delay=delay), desc.tau_max,
+                        friction_speed=friction_speed)
     t = np.arange(n) * Ts
     w = 2 * np.pi * 0.5
     amp = np.array([0.4, 0.3, 0.5])
@@ -68,6 +69,36 @@ def test_exact_model_tracks_closely(reg):
     # 3.2, 6.5-7.0 or 18.4 counts (one flipped count moves it between these). Bound 60
     # counts, 3.3x the worst seen; the whole model 3 % off gives > 120 counts, 10 % > 370.
     assert e[settled].max() < 60 * COUNT, e[settled].max() / COUNT
+
+
+@pytest.mark.parametrize("scale", [1.0, 1 + 1e-6, 1 + 1e-5])
+def test_reference_friction_has_no_reversal_kicks(reg, scale):
+    # friction_speed = reference: the model's Coulomb term takes sign(qd_r), which changes
+    # where the true speed does (to within the tracking error), so the reversals' torque
+    # kicks of the test above are gone and the whole settled trial stays within the
+    # quantisation bound (measured 1.37 counts for each scale; estimate: 6.9-18.4 counts).
+    e = np.abs(_closed_loop(reg, scale * reg.base_params(), friction_speed="reference"))
+    assert e[200:].max() < 5 * COUNT, e[200:].max() / COUNT
+
+
+def test_reference_friction_is_the_model_coulomb_term_of_qd_r(reg):
+    desc = load_description()
+    p = reg.base_params()
+    f_c = np.array([p[reg.names.index(f"fc{j}")] for j in (1, 2, 3)])
+    q, y_prev = np.array([0.3, -0.8, 1.0]), np.array([0.3, -0.8, 1.0])
+    ref = np.concatenate([q, [0.5, -0.2, 0.0], [1.0, -2.0, 3.0]])
+    taus = {}
+    for mode in ("estimate", "reference"):
+        ct = ComputedTorque(reg, p, PD(), JointKalman(Ts, 1e-5, delay=0), desc.tau_max,
+                            friction_speed=mode)
+        ct.reset(y_prev, np.array([-0.1, 0.3, 0.2]))     # estimate's signs differ from q̇_r's
+        taus[mode] = ct.step(q, ref)
+        qd_hat = ct.qd_hat
+    np.testing.assert_allclose(taus["reference"] - taus["estimate"],
+                               f_c * (np.sign(ref[3:6]) - np.sign(qd_hat)), atol=1e-12)
+    with pytest.raises(ModelError, match="friction_speed"):
+        ComputedTorque(reg, p, PD(), JointKalman(Ts, 1e-5, delay=0), desc.tau_max,
+                       friction_speed="measured")
 
 
 def test_wrong_model_tracks_worse(reg):

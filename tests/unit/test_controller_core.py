@@ -94,13 +94,13 @@ def test_parse_u_ilc():
 OFFSET = np.array([0.25, -1.0, 0.5])   # q = encoder + offset
 
 
-def _core(reg, kp=1000.0, kd=2 * 1000.0**0.5, timeout=0.3):
+def _core(reg, kp=1000.0, kd=2 * 1000.0**0.5, timeout=0.3, friction_speeds=None):
     est = JointKalman(Ts, 1e-5, 10.0, delay=2)
     pd = PD((kp,) * 3, (kd,) * 3)
     # a stand-in "H-inf": a static gain 500 on e (DiscreteSISO with one dummy state)
     static = DiscreteSISO([([[0.0]], [0.0], [0.0], 500.0)] * 3)
     ct = ComputedTorque(reg, reg.base_params(), pd, est, DESC.tau_max)
-    return ControllerCore(ct, {0: pd, 1: static}, 0, timeout)
+    return ControllerCore(ct, {0: pd, 1: static}, 0, timeout, friction_speeds=friction_speeds)
 
 
 def _ref(q, qd=(0, 0, 0), qdd=(0, 0, 0)):
@@ -348,6 +348,23 @@ def test_feedback_per_trial_and_restart_at_the_next_trial(reg):
     core.put_reference(103, _ref(HOME))
     assert core.measurement(103, y) == ANSWER
     assert core.seg_feedback == 0 and core.seg_trial.trial_id == 2 and core.n["segments"] == 2
+
+
+def test_friction_speed_follows_the_law_of_each_trial(reg):
+    core = _owned(reg, k0=100, n=2, fb=1,
+                  friction_speeds={0: "reference", 1: "estimate"})
+    y = HOME - OFFSET
+    for k in (100, 101):
+        core.put_reference(k, _ref(HOME))
+        assert core.measurement(k, y) == ANSWER
+    assert core.seg_feedback == 1 and core.ct.friction_speed == "estimate"
+    core.set_trial(Trial(2, 103, 2, 0))
+    assert core.measurement(102, y) == ANSWER
+    core.put_reference(103, _ref(HOME))
+    assert core.measurement(103, y) == ANSWER
+    assert core.seg_feedback == 0 and core.ct.friction_speed == "reference"
+    with pytest.raises(ControllerError, match="friction speeds"):
+        _core(reg, friction_speeds={0: "measured"})
 
 
 def test_homing_state_change_while_owning_keeps_the_latched_offset(reg):

@@ -177,6 +177,19 @@ def save_model_params(path: str | Path, regressor, p, note: str = "", load: str 
     Path(path).write_text(yaml.safe_dump(doc, sort_keys=False, allow_unicode=True))
 
 
+FRICTION_SPEEDS = ("estimate", "reference")
+"""Whose speed's sign the computed torque's Coulomb term f̄_c sign(·) takes
+(controller_node.pd_friction_speed, hinf_friction_speed): ``estimate`` the Kalman estimate q̂̇ (docs/method.md §5.1's
+τ̄_f(q̂̇)), ``reference`` the reference q̇_r (a friction feedforward: it does not flip with the
+estimate's noise while a joint sticks or crawls, and is zero where the reference rests)."""
+
+
+REST_BAND = 1e-4
+"""[rad] friction_speed = reference, where a joint's reference rests (q̇_r = 0): the Coulomb
+term is f̄_c sat(ê / REST_BAND), pushing the joint towards the reference (full f̄_c beyond
+10 encoder counts of error), so that static friction does not hold it where it stopped."""
+
+
 class ComputedTorque:
     """Per-sample computed-torque controller.
 
@@ -186,8 +199,13 @@ class ComputedTorque:
     ``saturated`` describe the sample.
     """
 
-    def __init__(self, regressor, p, feedback, estimator: JointKalman, tau_max):
+    def __init__(self, regressor, p, feedback, estimator: JointKalman, tau_max,
+                 friction_speed: str = "estimate"):
+        if friction_speed not in FRICTION_SPEEDS:
+            raise ModelError(f"friction_speed {friction_speed!r} is not one of "
+                             f"{list(FRICTION_SPEEDS)}")
         self.reg = regressor
+        self.friction_speed = friction_speed
         self.p = np.asarray(p, dtype=float)
         if self.p.shape != (regressor.m,):
             raise ModelError(f"model parameters must have {regressor.m} values, got {self.p.shape}")
@@ -197,6 +215,8 @@ class ComputedTorque:
         if not np.all(self.tau_max > 0):
             raise ModelError(f"tau_max must be > 0 per joint, got {self.tau_max}")
         self._tmax = self.tau_max.tolist()
+        # the model's Coulomb levels f̄_c (for friction_speed = reference)
+        self._f_c = np.array([self.p[regressor.names.index(f"fc{j}")] for j in (1, 2, 3)])
         self.e = np.zeros(3)
         self.v = np.zeros(3)
         self.q_hat = np.zeros(3)
@@ -219,6 +239,14 @@ class ComputedTorque:
             v += u_ilc
         self.est.push(v)
         tau = self.reg.R(q, qd, v) @ self.p
+        if self.friction_speed == "reference":
+            # the model's Coulomb torque from the reference speed's sign, not the estimate's;
+            # where the reference rests, towards it: sat(ê / REST_BAND)
+            s = np.sign(qd_r)
+            rest = s == 0
+            if rest.any():
+                s = np.where(rest, np.clip(e_hat / REST_BAND, -1.0, 1.0), s)
+            tau = tau + self._f_c * (s - np.sign(qd))
         t0, t1, t2 = tau.tolist()
         m0, m1, m2 = self._tmax
         if -m0 <= t0 <= m0 and -m1 <= t1 <= m1 and -m2 <= t2 <= m2:

@@ -81,7 +81,7 @@ import numpy as np
 from rrr_common.protocol import (FEEDBACK_NAMES, FEEDBACK_TORQUE_PD, OWNER_CONTROLLER,
                                  OWNER_NAMES, ProtocolError, Schedule)
 
-from .computed_torque import ComputedTorque
+from .computed_torque import FRICTION_SPEEDS, ComputedTorque
 from .homing import PHASES, PHASE_INDEX
 from .torque_pd import TorquePD
 
@@ -264,7 +264,8 @@ class ControllerCore:
     ComputedTorque ``ct``. ``feedbacks`` maps 0 (PD) and 1 (H-inf) to feedback objects
     of ``ct``; ``torque_pd`` (a TorquePD, optional) makes feedback 2 available (a law of
     its own, not an outer loop of ct). ``default_feedback`` is used when no trial says
-    otherwise.
+    otherwise. ``friction_speeds`` maps 0 / 1 to ct's friction_speed while that law is in
+    use (computed_torque.FRICTION_SPEEDS; a law not named keeps ct's).
 
     After ANSWER: ``tau`` (3,), ``e`` (3,), ``q_hat``, ``qd_hat``, ``v``, ``u`` (3,) describe
     the sample ``k_last``. ``events`` collects (level, key, text) for the node to log
@@ -273,8 +274,12 @@ class ControllerCore:
 
     def __init__(self, ct: ComputedTorque, feedbacks: dict, default_feedback: int = 0,
                  reference_timeout: float = REFERENCE_TIMEOUT, capacity: int = 1 << 15,
-                 torque_pd: TorquePD | None = None):
+                 torque_pd: TorquePD | None = None, friction_speeds: dict | None = None):
         self.torque_pd = torque_pd
+        self.friction_speeds = dict(friction_speeds or {})
+        bad = {fb: v for fb, v in self.friction_speeds.items() if v not in FRICTION_SPEEDS}
+        if bad:
+            raise ControllerError(f"friction speeds {bad}: each one of {list(FRICTION_SPEEDS)}")
         self.available = set(feedbacks) | ({FEEDBACK_TORQUE_PD} if torque_pd else set())
         if default_feedback not in self.available:
             raise ControllerError(f"default feedback {default_feedback} has no controller")
@@ -656,6 +661,7 @@ class ControllerCore:
         else:
             self.law = self.ct
             self.ct.feedback = self.feedbacks[fb]
+            self.ct.friction_speed = self.friction_speeds.get(fb, self.ct.friction_speed)
         self.law.reset()  # Kalman restarts at the first (this) measurement; feedback state 0
         np.add(y, self.offset, out=self._q)
         self._hold(self._q)

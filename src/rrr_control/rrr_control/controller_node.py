@@ -81,7 +81,8 @@ from rrr_common.raw import RawArray, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
 from rrr_common.samples import REJECT, RESYNCED, SampleGate, reason_of
 
-from rrr_control.computed_torque import MODEL_WORDS, ComputedTorque, resolve_model
+from rrr_control.computed_torque import (FRICTION_SPEEDS, MODEL_WORDS, ComputedTorque,
+                                        resolve_model)
 from rrr_control.controller_core import (ANSWER, REFERENCE_TIMEOUT, REPEAT, ControllerCore,
                                          ControllerError, make_trial, parse_feedforward)
 from rrr_control.estimator import JointKalman
@@ -150,6 +151,12 @@ PARAMS = (
           "`load` must be the controller's)",
           ("must be identified, nominal, plant_truth or a file path",
            lambda v: v in MODEL_WORDS or (v != "" and v.strip() == v))),
+    Param("pd_friction_speed", "reference", "with PD feedback the computed torque's Coulomb "
+          "term f_c sign(.) takes the sign of: reference (the reference speed: a friction "
+          "feedforward) or estimate (the Kalman speed estimate); docs/method.md §5.1",
+          one_of(*FRICTION_SPEEDS)),
+    Param("hinf_friction_speed", "estimate", "the same with H-inf feedback",
+          one_of(*FRICTION_SPEEDS)),
     Param("load", "", "load case of the arm (model and its file; '' = robot.yaml's); must be "
           "the plant's (rrr-bringup checks)", one_of("", *LOAD_CASES)),
     Param("accel_std", [10.0] * 3, "Kalman filter: std of the unknown joint acceleration "
@@ -209,7 +216,9 @@ class ControllerNode(Node):
         self.ct = ComputedTorque(reg, params, feedbacks[law if law in feedbacks else FEEDBACK_PD],
                                  est, tau_max)
         self.core = ControllerCore(self.ct, feedbacks, law, p.reference_timeout,
-                                   torque_pd=self.torque_pd)
+                                   torque_pd=self.torque_pd,
+                                   friction_speeds={FEEDBACK_PD: p.pd_friction_speed,
+                                                    FEEDBACK_HINF: p.hinf_friction_speed})
         self._last_log: dict[str, float] = {}
         self._suppressed: dict[str, int] = {}
         self.exit_code = None

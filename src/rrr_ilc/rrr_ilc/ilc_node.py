@@ -58,6 +58,9 @@ def _params():
         Param("gain", 1.0, "learning gain", in_range(1e-3, 1.0)),
         Param("guard_factor", 1.5, "a trial whose error RMS exceeds this times the best "
               "reverts to the best u and halves the gain", greater_than(1.0)),
+        Param("settle", 0.8, "a trial whose error RMS is above this times the previous "
+              "one's halves the gain, down to 0.25 (0: off)",
+              ("must be in [0, 1)", lambda v: 0 <= v < 1)),
         Param("filters", "", "ilc_filters.yaml ('': rrr_ilc's packaged filters)"),
         Param("load", "", "load case of the arm ('': plant_node's parameter)",
               one_of("", *LOAD_CASES)),
@@ -134,7 +137,7 @@ def main(args: list[str] | None = None) -> int:
             runner.set_remote_params({"type": p.trajectory})
             params = runner.remote_params("trajectory_node")
         opts = SessionOptions(feedback=p.feedback, trajectory=p.trajectory, load=load,
-                              gain=p.gain, guard_factor=p.guard_factor,
+                              gain=p.gain, guard_factor=p.guard_factor, settle=p.settle,
                               learn_from=p.learn_from, filters=p.filters or None)
         try:
             session, law, g, d_max, tau_max = open_session(Path(p.session_dir), opts, params,

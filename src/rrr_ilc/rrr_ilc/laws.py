@@ -27,6 +27,14 @@ The divergence guard (:func:`guard`) decides what the next trial runs with:
 - an update whose feedforward would need more than ``torque_share`` of a motor's limit on
   its own (|u_j| · max D_jj along the reference): the update is not taken, the best u is
   kept and the gain halved, for the same reason.
+
+The settle rule (:func:`settled_gain`) lowers the gain once learning has stopped paying: a
+trial whose error RMS is above ``settle`` times the previous trial's (it removed less than
+1 − settle of it) halves the gain of the next update, never below ``settle_min_gain``. Once
+the reproducible error is gone, the update only feeds the non-reproducible part e_n of the
+last trial back: with L = (PS)⁻¹ and gain γ the next error is e_n,k+1 − γ e_n,k plus what
+the earlier updates left, and the stationary RMS is sqrt(2 / (2 − γ)) times the
+non-reproducible floor (1.41 at γ = 1, 1.15 at 0.5, 1.07 at 0.25; docs/learning.md §4).
 """
 from __future__ import annotations
 
@@ -158,6 +166,22 @@ class Guard:
     torque_share: float = 0.5
     growth: float = 1.5
     min_cutoff_hz: float = 5.0
+    settle: float = 0.8
+    settle_min_gain: float = 0.25
+
+
+def settled_gain(rms_total: list[float], gain: float, g: Guard) -> tuple[float, str]:
+    """The gain of the next update by the settle rule (module doc), from the total error RMS
+    of every complete trial so far (the last one just run): (gain, '' or why it fell).
+    ``g.settle`` 0 switches the rule off."""
+    if g.settle <= 0 or len(rms_total) < 2 or gain <= g.settle_min_gain:
+        return gain, ""
+    last, prev = rms_total[-1], rms_total[-2]
+    if last <= g.settle * prev:
+        return gain, ""
+    new = max(g.settle_min_gain, gain / 2)
+    return new, (f"settled: trial error RMS {last:.4g} is above {g.settle:g} x the previous "
+                 f"trial's ({prev:.4g}): gain {gain:g} -> {new:g}")
 
 
 def guard(rms_total: list[float], gain: float, u_next, d_max, tau_max, g: Guard) -> dict:

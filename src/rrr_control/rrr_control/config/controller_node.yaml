@@ -26,6 +26,9 @@
     model_params: identified      # model of the computed torque: identified (packaged
                                   # rrr_control/config/model_identified_<load>.yaml) | nominal (robot.yaml's
                                   # values) | plant_truth (the simulated plant's truth: evaluation only) | a file
+    pd_friction_speed: reference  # PD: the Coulomb term's sign(.) of reference (q̇_r: a friction feedforward) |
+                                  # estimate (the Kalman speed); docs/method.md §5.1
+    hinf_friction_speed: estimate # the same with H-inf feedback
     load: ""                      # load case of the arm: "" (robot.yaml's) | no_rod | rod | rod_payload; must be
                                   # plant_node's (rrr-bringup refuses a graph whose loads differ)
     accel_std: [10.0, 10.0, 10.0]           # Kalman: unknown joint acceleration std [rad/s^2]

@@ -58,7 +58,7 @@ from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec, error_exit_cod
 from rrr_bringup.trial_plan import plan_n, trajectory_params
 from rrr_bringup.trial_summary import summarise
 from rrr_ilc.laws import (Guard, IlcLaw, LearningError, check_signal, error_rms, growth, guard,
-                          lowered_cutoffs)
+                          lowered_cutoffs, settled_gain)
 from rrr_ilc.learning_signal import LEARN_FROM, tip_learning_error
 from rrr_ilc.session import SessionError
 
@@ -238,8 +238,12 @@ class Learner:
                    "q_cutoffs_next": {str(j): v for j, v in self.law.cutoffs().items()},
                    "update_s": t_update, "wall_s": time.monotonic() - t0}
         if dec["action"] == "learn":
-            self.s.complete(k, e, u_next, k + 1, gain, figures)
-            self.u_from = k + 1
+            gain_next, why = settled_gain(self.rms_hist, gain, self.g)
+            if why:
+                figures["reason"] = "; ".join(r for r in (figures["reason"], why) if r)
+                self.say(f"[learn] {why}")
+            self.s.complete(k, e, u_next, k + 1, gain_next, figures)
+            self.u_from, self.gain = k + 1, gain_next
         else:
             best_trial = (ok_trials + [self.s._entry(k)])[dec["best"]]
             self.s.complete(k, e, None, best_trial["u_from"], dec["gain"], figures)
@@ -331,6 +335,7 @@ class SessionOptions:
     seed: int | None = None
     gain: float = 1.0
     guard_factor: float = 1.5
+    settle: float = 0.8
     learn_from: str = "joint"
     filters: str | None = None    # ilc_filters.yaml (None: rrr_ilc's)
 
@@ -346,6 +351,8 @@ class SessionOptions:
             raise ConfigProblem(f"gain {self.gain}: must be in (0, 1]")
         if not self.guard_factor > 1:
             raise ConfigProblem(f"guard_factor {self.guard_factor}: must be > 1")
+        if not 0 <= self.settle < 1:
+            raise ConfigProblem(f"settle {self.settle}: must be in [0, 1) (0: off)")
 
 
 def open_session(folder, opts: SessionOptions, params: dict, resume: bool, overrides=()):
@@ -369,7 +376,8 @@ def open_session(folder, opts: SessionOptions, params: dict, resume: bool, overr
     except ValueError as ex:
         raise ConfigProblem(str(ex)) from None
     config = {"feedback": opts.feedback, "trajectory": opts.trajectory, "load": opts.load,
-              "seed": opts.seed, "gain": opts.gain, "learn_from": opts.learn_from,
+              "seed": opts.seed, "gain": opts.gain, "settle": opts.settle,
+              "learn_from": opts.learn_from,
               "overrides": list(overrides),
               "filters": {str(j): {"L": L.to_dict(), "Q": Q.to_dict()}
                           for j, (L, Q) in sorted(filters.items())}}
@@ -378,7 +386,8 @@ def open_session(folder, opts: SessionOptions, params: dict, resume: bool, overr
     except SessionError as ex:
         raise ConfigProblem(str(ex)) from None
     d_max, tau_max = d_max_along(params, opts.load)
-    return (session, IlcLaw(filters, opts.gain), Guard(factor=opts.guard_factor), d_max,
+    return (session, IlcLaw(filters, opts.gain), Guard(factor=opts.guard_factor, settle=opts.settle),
+            d_max,
             tau_max)
 
 
@@ -403,6 +412,9 @@ def main(argv=None) -> int:
     ap.add_argument("--filters", default=None, help="ilc_filters.yaml (default: rrr_ilc's)")
     ap.add_argument("--guard-factor", type=float, default=1.5,
                     help="a trial whose error RMS exceeds this times the best reverts")
+    ap.add_argument("--settle", type=float, default=0.8,
+                    help="a trial whose error RMS is above this times the previous one's "
+                         "halves the gain, down to 0.25 (0: off; docs/learning.md §4)")
     ap.add_argument("--learn-from", choices=LEARN_FROM, default="joint",
                     help="joint: the encoders' error /e (default); tip: the tip sensor's "
                          "error through J(q_r)^-1")
@@ -423,7 +435,7 @@ def main(argv=None) -> int:
     out = Path(args.resume or args.out or Path("out") / "learn" / time.strftime("%Y%m%d-%H%M%S"))
     opts = SessionOptions(feedback=args.feedback, trajectory=args.trajectory, load=load,
                           seed=args.seed, gain=args.gain, guard_factor=args.guard_factor,
-                          learn_from=args.learn_from, filters=args.filters)
+                          settle=args.settle, learn_from=args.learn_from, filters=args.filters)
     try:
         graph, overrides = graph_for(args, out / "logs", args.trajectory)
         session, law, g, d_max, tau_max = open_session(
