@@ -33,6 +33,7 @@ power-up state, one for the disturbances, so the same seed gives bit-identical t
 from __future__ import annotations
 
 import math
+import struct
 from collections import deque
 from dataclasses import dataclass
 
@@ -53,6 +54,7 @@ _FALSE3 = np.zeros(3, dtype=bool)
 _FALSE3.flags.writeable = False
 _NAN3 = np.full(3, np.nan)
 _NAN3.flags.writeable = False
+_NO_Z = (False, False, False)
 
 
 @dataclass(slots=True)
@@ -172,6 +174,9 @@ class Plant:
         self.cogging_harmonics = tuple(harmonics)
         self._cogging = fx("cogging") and any(harmonics)
         self._cog_j = [(self._enc[i], h) for i, h in enumerate(harmonics) if h] if self._cogging else []
+        # the same sums unrolled for joints with three harmonics: (e, n0, A0, ph0, ..., ph2)
+        self._cog3 = [(e,) + h[0] + h[1] + h[2] for e, h in self._cog_j if len(h) == 3]
+        self._cog_n = [(e, h) for e, h in self._cog_j if len(h) != 3]
         # integration buffers. The stacked state X = [q, v, 1] (persistent views q, v, x);
         # the generalised force of a stage is one product Q = G X with G = [-L, Qc], Qc the
         # motor (+ disturbance) torques of the sample in the last column.
@@ -184,13 +189,25 @@ class Plant:
         self._G = np.zeros((nv, n2 + 1))
         self._G[:, :n2] = -lin
         self._K = np.zeros((4, n2 + 1))  # stage derivatives [qd, qdd, 0]
-        self._Kr = [self._K[i] for i in range(4)]
-        self._Kq = [self._K[i, :nv] for i in range(4)]
-        self._Kv = [self._K[i, nv:n2] for i in range(4)]
         self._rk4_w = np.array([1.0, 2.0, 2.0, 1.0]) * (self._h / 6.0)
         self._heun_w = np.array([0.5, 0.5, 0.0, 0.0]) * self._h
         self._tmp = np.zeros(n2 + 1)
         self._Q = np.zeros(nv)
+        # Python-float access to the buffers (exact: the doubles' bits are copied): the stage
+        # arithmetic runs on Python floats in the same IEEE operations and order as the
+        # elementwise numpy ops it replaces; the products G X and w K stay numpy (BLAS) calls
+        self._n2 = n2
+        self._Xb = memoryview(self._X).cast("B")
+        self._Xsb = memoryview(self._Xs).cast("B")
+        self._Kb = memoryview(self._K.reshape(-1)).cast("B")
+        self._pack = struct.Struct(f"{n2}d").pack_into  # X[:n2], Xs[:n2] <- floats
+        self._pack_K = struct.Struct("8x".join([f"{n2}d"] * 4)).pack_into  # K[:, :n2] <- floats
+        self._pack_K2 = struct.Struct(f"{n2}d8x{n2}d").pack_into  # K[:2, :n2] (heun)
+        self._Qm = memoryview(self._Q)
+        self._Gm = memoryview(self._G.reshape(-1))
+        self._G_tau = [e * (n2 + 1) + n2 for e in self._enc]  # flat index of G[e_i, -1]
+        self._enc_v = [nv + e for e in self._enc]  # index of the encoder speeds in x
+        self._axpy = _AXPY.get(n2, _axpy)
         self._rng = None
         self.reset(seed=seed)
 
@@ -260,7 +277,7 @@ class Plant:
         self._zidx = [math.floor((th[i] - self._zphase[i]) / self._pitch) for i in range(3)]
         self._latch = [math.nan, math.nan, math.nan]
         self._latch_arr = _NAN3
-        self._m = self._measure(th, (False, False, False))
+        self._m = self._measure(th, (False, False, False), self._X.tolist())
         return self._m
 
     def measure(self) -> Measurement:
@@ -293,8 +310,8 @@ class Plant:
             fifo.append((t0, t1, t2))
             t0, t1, t2 = fifo.popleft()
         self._applied = (t0, t1, t2)
-        G = self._G
-        e0, e1, e2 = self._enc
+        Gm = self._Gm
+        i0, i1, i2 = self._G_tau  # G[e_i, -1]: the motor (+ disturbance) torques
         if self._dist:
             d = self._d
             a = self._ar_a
@@ -304,27 +321,26 @@ class Plant:
             d1 = a * d[1] + g[1] * w[1]
             d2 = a * d[2] + g[2] * w[2]
             self._d = [d0, d1, d2]
-            G[e0, -1] = t0 + d0
-            G[e1, -1] = t1 + d1
-            G[e2, -1] = t2 + d2
+            Gm[i0] = t0 + d0
+            Gm[i1] = t1 + d1
+            Gm[i2] = t2 + d2
         else:
-            G[e0, -1] = t0
-            G[e1, -1] = t1
-            G[e2, -1] = t2
+            Gm[i0] = t0
+            Gm[i1] = t1
+            Gm[i2] = t2
         h = self._h
         smooth = self._rk4 if self._method == "rk4" else self._heun
+        x = self._x.tolist()  # the state [q, v] as floats (X is kept equal to it)
         for _ in range(self._n_sub):
             if self._friction:
-                q0 = self._q.tolist()
-                v0 = self._v.tolist()
-                smooth(h)
-                self._friction_impulse(h, q0, v0)
+                x = self._friction_impulse(h, x, smooth(h, x))
             else:
-                smooth(h)
+                x = smooth(h, x)
         self._k += 1
-        th = self._theta()
+        e0, e1, e2 = self._enc
+        th = (x[e0], x[e1], x[e2])
         zp = self._z_pulses(th)
-        self._m = self._measure(th, zp)
+        self._m = self._measure(th, zp, x)
         return self._m
 
     def _check_tau(self, tau):
@@ -341,77 +357,84 @@ class Plant:
         return t0, t1, t2
 
     # ------------------------------------------------------------------------ integrators
-    def _rk4(self, h):
-        """Classical RK4 of the smooth dynamics over h (torques constant over the step)."""
-        X, Xs, tmp, G, Q = self._X, self._Xs, self._tmp, self._G, self._Q
-        qs, vs = self._qs, self._vs
-        model, data = self._model, self._data
-        aba, cp, mul, add, mm = pin.aba, np.copyto, np.multiply, np.add, np.matmul
-        Kr, Kq, Kv = self._Kr, self._Kq, self._Kv
-        cog = self._add_cogging if self._cogging else None
+    # The stacked state X = [q, v, 1] (numpy, what pinocchio and the products read) and x,
+    # the same [q, v] as Python floats. A stage: Xs = X + c K[i-1] elementwise (floats,
+    # written into Xs), Q = G Xs (numpy: BLAS), Q[e] += cogging(Xs[e]), K[i] = [vs,
+    # aba(qs, vs, Q), 0]; the step: X = X + w K (w K by numpy: BLAS).
+    def _rk4(self, h, x):
+        """Classical RK4 of the smooth dynamics over h (torques constant over the step) from
+        x = X[:n2] (floats); updates X, returns the new x."""
+        nv = self._nv
+        X, Xs, Xsb, Q = self._X, self._Xs, self._Xsb, self._Q
+        q, v, qs, vs = self._q, self._v, self._qs, self._vs
+        model, data, aba, pack, axpy = self._model, self._data, pin.aba, self._pack, self._axpy
+        Gdot = self._G.dot
+        cog = self._cog if self._cogging else None
         hh = 0.5 * h
-        mm(G, X, out=Q)  # stage 1 at X itself
+        Gdot(X, Q)  # stage 1 at X itself
         if cog:
-            cog(X, Q)
-        cp(Kv[0], aba(model, data, self._q, self._v, Q))
-        cp(Kq[0], self._v)
-        mul(Kr[0], hh, out=tmp)
-        add(X, tmp, out=Xs)
-        mm(G, Xs, out=Q)
+            cog(x)
+        k1 = x[nv:] + aba(model, data, q, v, Q).tolist()  # K[0] = [v, qdd]
+        xs = axpy(x, k1, hh)
+        pack(Xsb, 0, *xs)
+        Gdot(Xs, Q)
         if cog:
-            cog(Xs, Q)
-        cp(Kv[1], aba(model, data, qs, vs, Q))
-        cp(Kq[1], vs)
-        mul(Kr[1], hh, out=tmp)
-        add(X, tmp, out=Xs)
-        mm(G, Xs, out=Q)
+            cog(xs)
+        k2 = xs[nv:] + aba(model, data, qs, vs, Q).tolist()
+        xs = axpy(x, k2, hh)
+        pack(Xsb, 0, *xs)
+        Gdot(Xs, Q)
         if cog:
-            cog(Xs, Q)
-        cp(Kv[2], aba(model, data, qs, vs, Q))
-        cp(Kq[2], vs)
-        mul(Kr[2], h, out=tmp)
-        add(X, tmp, out=Xs)
-        mm(G, Xs, out=Q)
+            cog(xs)
+        k3 = xs[nv:] + aba(model, data, qs, vs, Q).tolist()
+        xs = axpy(x, k3, h)
+        pack(Xsb, 0, *xs)
+        Gdot(Xs, Q)
         if cog:
-            cog(Xs, Q)
-        cp(Kv[3], aba(model, data, qs, vs, Q))
-        cp(Kq[3], vs)
-        np.dot(self._rk4_w, self._K, out=tmp)
-        add(X, tmp, out=X)
+            cog(xs)
+        self._pack_K(self._Kb, 0, *k1, *k2, *k3, *xs[nv:], *aba(model, data, qs, vs, Q).tolist())
+        tmp = self._tmp
+        self._rk4_w.dot(self._K, tmp)
+        x = axpy(x, tmp.tolist(), 1.0)  # X + w K (the multiplication by 1.0 is exact)
+        pack(self._Xb, 0, *x)
+        return x
 
-    def _heun(self, h):
-        """Heun (explicit trapezoid, RK2) of the smooth dynamics over h."""
-        X, Xs, tmp, G, Q = self._X, self._Xs, self._tmp, self._G, self._Q
-        qs, vs = self._qs, self._vs
-        model, data = self._model, self._data
-        aba, cp, mul, add, mm = pin.aba, np.copyto, np.multiply, np.add, np.matmul
-        Kr, Kq, Kv = self._Kr, self._Kq, self._Kv
-        cog = self._add_cogging if self._cogging else None
-        mm(G, X, out=Q)
+    def _heun(self, h, x):
+        """Heun (explicit trapezoid, RK2) of the smooth dynamics over h; as _rk4."""
+        nv = self._nv
+        X, Xs, Q = self._X, self._Xs, self._Q
+        model, data, aba, pack = self._model, self._data, pin.aba, self._pack
+        Gdot = self._G.dot
+        cog = self._cog if self._cogging else None
+        Gdot(X, Q)
         if cog:
-            cog(X, Q)
-        cp(Kv[0], aba(model, data, self._q, self._v, Q))
-        cp(Kq[0], self._v)
-        mul(Kr[0], h, out=tmp)
-        add(X, tmp, out=Xs)
-        mm(G, Xs, out=Q)
+            cog(x)
+        k1 = x[nv:] + aba(model, data, self._q, self._v, Q).tolist()
+        xs = self._axpy(x, k1, h)
+        pack(self._Xsb, 0, *xs)
+        Gdot(Xs, Q)
         if cog:
-            cog(Xs, Q)
-        cp(Kv[1], aba(model, data, qs, vs, Q))
-        cp(Kq[1], vs)
-        np.dot(self._heun_w, self._K, out=tmp)
-        add(X, tmp, out=X)
+            cog(xs)
+        self._pack_K2(self._Kb, 0, *k1, *xs[nv:], *aba(model, data, self._qs, self._vs, Q).tolist())
+        tmp = self._tmp
+        self._heun_w.dot(self._K, tmp)
+        x = self._axpy(x, tmp.tolist(), 1.0)
+        pack(self._Xb, 0, *x)
+        return x
 
-    def _add_cogging(self, X, Q):
-        """Q[e_i] += the ripple at the stage's motor angles X[e_i] (in place)."""
-        sin = math.sin
-        x = X.tolist()
-        for e, harmonics in self._cog_j:
+    def _cog(self, x):
+        """Q[e_i] += the ripple at the stage's motor angles x[e_i] (in place)."""
+        sin, Q = math.sin, self._Qm
+        for e, n0, a0, p0, n1, a1, p1, n2, a2, p2 in self._cog3:
+            th = x[e]
+            Q[e] = Q[e] + (0.0 + a0 * sin(n0 * th + p0) + a1 * sin(n1 * th + p1)
+                           + a2 * sin(n2 * th + p2))
+        for e, harmonics in self._cog_n:
             th = x[e]
             s = 0.0
             for n, a, ph in harmonics:
                 s += a * sin(n * th + ph)
-            Q[e] += s
+            Q[e] = Q[e] + s
 
     def cogging_torque(self, theta_motor) -> np.ndarray:
         """The ripple law (3,) [N·m] at motor (encoder) angles ``theta_motor`` (3,) [rad]:
@@ -425,7 +448,7 @@ class Plant:
                 out[i] = sum(a * math.sin(n * th[i] + ph) for n, a, ph in harmonics)
         return out
 
-    def _friction_impulse(self, h, q0, v0):
+    def _friction_impulse(self, h, x0, x):
         """Coulomb/Stribeck friction over the step h as an impulse at its end.
 
         Solves v+ = v_free - h Minv[:, e] lam with, per joint, either v+_i = 0 and
@@ -433,13 +456,13 @@ class Plant:
         the speed at the start of the step (f_s when the joint starts from rest or reverses).
         Active-set iteration over {stick, slip+, slip-} warm-started from the previous step
         (exact small solves); projected Gauss-Seidel if it does not settle. The position gets
-        half the velocity change times h (constant force over the step)."""
+        half the velocity change times h (constant force over the step). x0, x: [q, v]
+        (floats) at the start and the end of the step (X = x); updates X, returns the new x."""
         nv = self._nv
         e0, e1, e2 = self._enc
         mi = pin.computeMinverse(self._model, self._data, self._q).tolist()
-        vl = self._v.tolist()
         ms = self._fs
-        u = (v0[e0], v0[e1], v0[e2])
+        u = (x0[nv + e0], x0[nv + e1], x0[nv + e2])
         if self._stribeck:
             fc, dfs, iv = self._fc, self._dfs, self._inv_vs2
             mk = (fc[0] + dfs[0] * math.exp(-u[0] * u[0] * iv[0]),
@@ -450,7 +473,7 @@ class Plant:
         r0, r1, r2 = mi[e0], mi[e1], mi[e2]
         w00, w01, w02 = h * r0[e0], h * r0[e1], h * r0[e2]  # W = h Minv[e, e], symmetric
         w11, w12, w22 = h * r1[e1], h * r1[e2], h * r2[e2]
-        f0, f1, f2 = vl[e0], vl[e1], vl[e2]
+        f0, f1, f2 = x[nv + e0], x[nv + e1], x[nv + e2]
         st = self._stuck
         lam = None
         if st[0] and st[1] and st[2]:  # fast path: all stay stuck
@@ -477,26 +500,38 @@ class Plant:
         if lam is None:
             W = ((w00, w01, w02), (w01, w11, w12), (w02, w12, w22))
             f = (f0, f1, f2)
-            lam, stuck = _friction_active_set(W, f, ms, mk, u, st)
+            if st[0] + st[1] + st[2] in (1, 2):  # fast path: the mixed classification holds
+                lam = _friction_keep(W, f, ms, mk, u, st)
+                stuck = st
+            if lam is None:
+                lam, stuck = _friction_active_set(W, f, ms, mk, u, st)
             if lam is None:
                 lam, stuck, _ = _friction_pgs(W, f, ms, mk, u, self._lam)
                 self.friction_fallbacks += 1
         self._lam = lam
         self._stuck = stuck
         g0, g1, g2 = h * lam[0], h * lam[1], h * lam[2]
-        x = self._x
+        x = list(x)
         hh = 0.5 * h
-        for r in range(nv):
-            row = mi[r]
+        for r, row in enumerate(mi):  # the nv rows of Minv
             dv = -(row[e0] * g0 + row[e1] * g1 + row[e2] * g2)
-            x[nv + r] = vl[r] + dv
+            x[nv + r] += dv
             x[r] += hh * dv
         # sticking joints: exactly at rest; a joint that was at rest stays exactly in place
-        for i, e in enumerate(self._enc):
-            if stuck[i]:
-                x[nv + e] = 0.0
-                if u[i] == 0.0:
-                    x[e] = q0[e]
+        if stuck[0]:
+            x[nv + e0] = 0.0
+            if u[0] == 0.0:
+                x[e0] = x0[e0]
+        if stuck[1]:
+            x[nv + e1] = 0.0
+            if u[1] == 0.0:
+                x[e1] = x0[e1]
+        if stuck[2]:
+            x[nv + e2] = 0.0
+            if u[2] == 0.0:
+                x[e2] = x0[e2]
+        self._pack(self._Xb, 0, *x)
+        return x
 
     # ---------------------------------------------------------------------------- sensors
     def _normal3(self):
@@ -515,24 +550,28 @@ class Plant:
         return ql[e0], ql[e1], ql[e2]
 
     def _z_pulses(self, th):
-        zidx = self._zidx
+        zidx, zph, pitch, floor = self._zidx, self._zphase, self._pitch, math.floor
+        n = (floor((th[0] - zph[0]) / pitch), floor((th[1] - zph[1]) / pitch),
+             floor((th[2] - zph[2]) / pitch))
+        if n[0] == zidx[0] and n[1] == zidx[1] and n[2] == zidx[2]:
+            return _NO_Z
         out = [False, False, False]
         for i in range(3):
-            n = math.floor((th[i] - self._zphase[i]) / self._pitch)
-            if n != zidx[i]:
+            if n[i] != zidx[i]:
                 out[i] = True
                 # the last pulse passed: n if moving up, n + 1 if moving down
-                pulse = n if n > zidx[i] else n + 1
-                ang = self._zphase[i] + pulse * self._pitch - self._theta0[i]
+                pulse = n[i] if n[i] > zidx[i] else n[i] + 1
+                ang = zph[i] + pulse * pitch - self._theta0[i]
                 if self._quant:
                     cnt = math.floor(ang * self._inv_res[i] + self._edge[i])
                     self._latch[i] = self._offset[i] + cnt * self._res[i]
                 else:
                     self._latch[i] = self._offset[i] + ang
-                zidx[i] = n
+                zidx[i] = n[i]
         return out
 
-    def _measure(self, th, zp) -> Measurement:
+    def _measure(self, th, zp, x) -> Measurement:
+        """The Measurement at the current k: th the encoder angles, zp the Z-pulses, x = X[:n2]."""
         th0, res, inv, edge, off = self._theta0, self._res, self._inv_res, self._edge, self._offset
         if self._enc_noise:
             w = self._normal3()
@@ -550,9 +589,8 @@ class Plant:
             q = (off[0] + c0 * res[0], off[1] + c1 * res[1], off[2] + c2 * res[2])
         else:
             q = (off[0] + r0, off[1] + r1, off[2] + r2)
-        vl = self._v.tolist()
-        e0, e1, e2 = self._enc
-        l0 = th[0] if self._tw is None else th[0] + self._x[self._tw]
+        v0, v1, v2 = self._enc_v
+        l0 = th[0] if self._tw is None else th[0] + x[self._tw]
         link = (l0, th[1], th[2])
         # homing sensors on the true link angles (mod 2 pi); 2 and 3 only within the link-1 gate
         hc, hw, pi = self._hs_c, self._hs_half, math.pi
@@ -571,11 +609,12 @@ class Plant:
         else:
             zp = _FALSE3
         tip = self._tip_position(link) if self._tip else None
+        arr = np.array
         return Measurement(
             self._k, self._k * self.Ts,
-            np.array(q), np.array((c0, c1, c2), dtype=np.int64), hs, zp,
-            self._latch_arr, np.array(self._applied),
-            np.array(th), np.array((vl[e0], vl[e1], vl[e2])), np.array(link), tip)
+            arr(q), arr((c0, c1, c2), np.int64), hs, zp,
+            self._latch_arr, arr(self._applied),
+            arr(th), arr((x[v0], x[v1], x[v2])), arr(link), tip)
 
     def _tip_position(self, link) -> np.ndarray:
         """FK of the true link angles + quasi-static rod bending -compliance tau_3 t_hat, with
@@ -669,6 +708,26 @@ class Plant:
         return frf_from_ss(A, B, C, D, f_hz, self._delay * self.Ts if delay else 0.0)
 
 
+def _axpy(x, k, c):
+    """[x_j + k_j c] for j < len(x): numpy's X + (K c) elementwise, in Python floats."""
+    return [xj + kj * c for xj, kj in zip(x, k)]
+
+
+def _axpy8(x, k, c):
+    x0, x1, x2, x3, x4, x5, x6, x7 = x
+    return [x0 + k[0] * c, x1 + k[1] * c, x2 + k[2] * c, x3 + k[3] * c,
+            x4 + k[4] * c, x5 + k[5] * c, x6 + k[6] * c, x7 + k[7] * c]
+
+
+def _axpy6(x, k, c):
+    x0, x1, x2, x3, x4, x5 = x
+    return [x0 + k[0] * c, x1 + k[1] * c, x2 + k[2] * c, x3 + k[3] * c,
+            x4 + k[4] * c, x5 + k[5] * c]
+
+
+_AXPY = {8: _axpy8, 6: _axpy6}  # unrolled for nv = 4 (column twist) and 3 (rigid)
+
+
 def _tip_closed_form(dh, link):
     """Tip position (docs/method.md §2.3) and the unit direction d p / d theta_3 / a3."""
     a2, a3, d1, o = dh
@@ -700,6 +759,47 @@ def _solve_sub(W, rhs, idx):
             (A12 * r0 + A22 * r1 + A23 * r2) / det,
             (A13 * r0 + A23 * r1 + A33 * r2) / det)
 
+
+def _friction_keep(W, f, ms, mk, u, st):
+    """_friction_active_set's first iteration when it keeps the classification st (one or two
+    joints sticking, every sliding one with f != 0): the same operations in the same order, so
+    the same lam (a list) bit for bit; None when the classification does not hold."""
+    lam = [0.0, 0.0, 0.0]
+    sig = [0.0, 0.0, 0.0]
+    for i in range(3):
+        if not st[i]:
+            fi = f[i]
+            if fi == 0.0:
+                return None  # the active set would make it stick
+            s = 1.0 if fi > 0.0 else -1.0
+            sig[i] = s
+            lam[i] = s * (mk[i] if s * u[i] > 0.0 else ms[i])
+    l0, l1, l2 = lam
+    if st[0] + st[1] + st[2] == 1:
+        i = 0 if st[0] else (1 if st[1] else 2)
+        Wi = W[i]
+        y = (f[i] - Wi[0] * l0 - Wi[1] * l1 - Wi[2] * l2) / Wi[i]
+        if abs(y) > ms[i]:
+            return None
+        lam[i] = y
+    else:
+        i, j = (1, 2) if not st[0] else ((0, 2) if not st[1] else (0, 1))
+        Wi, Wj = W[i], W[j]
+        ri = f[i] - Wi[0] * l0 - Wi[1] * l1 - Wi[2] * l2
+        rj = f[j] - Wj[0] * l0 - Wj[1] * l1 - Wj[2] * l2
+        a, b, d = Wi[i], Wi[j], Wj[j]
+        det = a * d - b * b
+        yi, yj = (d * ri - b * rj) / det, (a * rj - b * ri) / det
+        if abs(yi) > ms[i] or abs(yj) > ms[j]:
+            return None
+        lam[i], lam[j] = yi, yj
+    l0, l1, l2 = lam
+    for i in range(3):
+        if not st[i]:
+            Wi = W[i]
+            if (f[i] - Wi[0] * l0 - Wi[1] * l1 - Wi[2] * l2) * sig[i] < 0.0:
+                return None
+    return lam
 
 def _friction_active_set(W, f, ms, mk, u, stuck_prev, max_iter=8):
     """Exact friction impulses for three joints (see Plant._friction_impulse): iterate the
