@@ -268,7 +268,7 @@ def run_trial(nodes, n=N, feedback=0, nan_at=-1, controller=None, homing=(cc.DON
 
 def offline_errors(refs: np.ndarray, n: int, feedback: int = 0) -> np.ndarray:
     """The same loop without ROS: Plant (same config, seed 0) + ControllerCore."""
-    from rrr_control.computed_torque import ComputedTorque, resolve_model
+    from rrr_control.computed_torque import DEFAULT_FRICTION_SPEED, ComputedTorque, resolve_model
     from rrr_control.estimator import JointKalman
     from rrr_control.feedback import PD, DiscreteSISO
     from rrr_control.hinf.config import load_controllers
@@ -280,7 +280,8 @@ def offline_errors(refs: np.ndarray, n: int, feedback: int = 0) -> np.ndarray:
     fbs = {0: PD(), 1: DiscreteSISO(load_controllers())}
     ct = ComputedTorque(reg, resolve_model(reg, "identified", desc.load)[0], fbs[feedback],
                         JointKalman(1e-3, 1e-5, 10.0, delay=2), desc.tau_max)
-    core = cc.ControllerCore(ct, fbs, 0)
+    core = cc.ControllerCore(ct, fbs, 0, friction_speeds={   # the node's defaults
+        0: DEFAULT_FRICTION_SPEED["pd"], 1: DEFAULT_FRICTION_SPEED["hinf"]})
     core.set_homing(0, cc.DONE, np.zeros(3))
     core.add_schedule(0, OWNER_CONTROLLER)
     core.set_trial(cc.Trial(1, 0, len(refs), feedback))

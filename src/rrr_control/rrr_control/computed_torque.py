@@ -184,6 +184,10 @@ FRICTION_SPEEDS = ("estimate", "reference")
 estimate's noise while a joint sticks or crawls, and is zero where the reference rests)."""
 
 
+DEFAULT_FRICTION_SPEED = {"pd": "reference", "hinf": "estimate"}
+"""controller_node's pd_friction_speed and hinf_friction_speed defaults, by feedback name
+(docs/method.md §5.1: measured better for each law)."""
+
 REST_BAND = 1e-4
 """[rad] friction_speed = reference, where a joint's reference rests (q̇_r = 0): the Coulomb
 term is f̄_c sat(ê / REST_BAND), pushing the joint towards the reference (full f̄_c beyond

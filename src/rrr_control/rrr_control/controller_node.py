@@ -35,10 +35,12 @@ belong to the plant's sample stream (NaN, wrong size, k off the grid, behind the
 or beyond its window, e.g. a foreign one stamped 1e6 samples ahead) is rejected and
 counted before it can change anything, and gets no answer (no /tau: the plant's own
 ``command_timeout`` deals with a plant that really sends garbage). /q_r is checked as
-well: k within [the current sample, the current sample + ``Q_R_WINDOW``). Wall-clock
-timers (steady clock, so ``use_sim_time`` changes nothing: the node is sample-indexed)
-check the reference timeout and publish the status. ``tau_max`` above the motor limits of
-the robot description is a parameter error (exit 2).
+well: k within [the current sample, the current sample + ``Q_R_WINDOW``); a second /q_r
+for a sample whose reference is held is ignored (the first kept), counted
+``q_r_duplicates``. A /homing/state ``done`` with a non-finite offset is rejected.
+Wall-clock timers (steady clock, so ``use_sim_time`` changes nothing: the node is
+sample-indexed) check the reference timeout and publish the status. ``tau_max`` above the
+motor limits of the robot description is a parameter error (exit 2).
 
 /controller/status (JSON; every ``status_period``, at once when a fault is raised, and at
 exit) — the fields for faults and rejections (the others: counters of
@@ -81,10 +83,11 @@ from rrr_common.raw import RawArray, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
 from rrr_common.samples import REJECT, RESYNCED, SampleGate, reason_of
 
-from rrr_control.computed_torque import (FRICTION_SPEEDS, MODEL_WORDS, ComputedTorque,
-                                        resolve_model)
-from rrr_control.controller_core import (ANSWER, REFERENCE_TIMEOUT, REPEAT, ControllerCore,
-                                         ControllerError, make_trial, parse_feedforward)
+from rrr_control.computed_torque import (DEFAULT_FRICTION_SPEED, FRICTION_SPEEDS, MODEL_WORDS,
+                                        ComputedTorque, resolve_model)
+from rrr_control.controller_core import (ANSWER, DONE, REFERENCE_TIMEOUT, REPEAT,
+                                         ControllerCore, ControllerError, make_trial,
+                                         parse_feedforward)
 from rrr_control.estimator import JointKalman
 from rrr_control.feedback import PD, DiscreteSISO
 from rrr_kinematics.dynamics import Dynamics
@@ -151,11 +154,12 @@ PARAMS = (
           "`load` must be the controller's)",
           ("must be identified, nominal, plant_truth or a file path",
            lambda v: v in MODEL_WORDS or (v != "" and v.strip() == v))),
-    Param("pd_friction_speed", "reference", "with PD feedback the computed torque's Coulomb "
-          "term f_c sign(.) takes the sign of: reference (the reference speed: a friction "
-          "feedforward) or estimate (the Kalman speed estimate); docs/method.md §5.1",
+    Param("pd_friction_speed", DEFAULT_FRICTION_SPEED["pd"], "with PD feedback the "
+          "computed torque's Coulomb term f_c sign(.) takes the sign of: reference (the "
+          "reference speed: a friction feedforward) or estimate (the Kalman speed "
+          "estimate); docs/method.md §5.1",
           one_of(*FRICTION_SPEEDS)),
-    Param("hinf_friction_speed", "estimate", "the same with H-inf feedback",
+    Param("hinf_friction_speed", DEFAULT_FRICTION_SPEED["hinf"], "the same with H-inf feedback",
           one_of(*FRICTION_SPEEDS)),
     Param("load", "", "load case of the arm (model and its file; '' = robot.yaml's); must be "
           "the plant's (rrr-bringup checks)", one_of("", *LOAD_CASES)),
@@ -269,6 +273,7 @@ class ControllerNode(Node):
         # rejections per topic (relative name) and reason (module docstring)
         self.js_gate = SampleGate(self.n_js, JS_MAX_JUMP)
         self.q_r_rejected = dict.fromkeys(Q_R_REASONS, 0)
+        self.q_r_duplicates = 0  # /q_r for a sample whose unused reference is held: ignored
         self.rejected = {T.JOINT_STATES.ros_name: self.js_gate.rejected,
                          T.Q_R.ros_name: self.q_r_rejected}
         for t in (T.HOMING_STATE, T.SCHEDULE, T.TRIAL, T.U_ILC, T.TAU_FF, T.TRIAL_STATUS):
@@ -413,6 +418,10 @@ class ControllerNode(Node):
                 self._q_r_rejected("future", f"{self.n_q_r}: data[0] (k) = {k} is {k - base} "
                                    f"samples ahead of the current sample {core.k_last} (window "
                                    f"{Q_R_WINDOW})")
+            elif core.refs.get(k) is not None:  # an unused reference of k is held: keep it
+                self.q_r_duplicates += 1
+                self._say("warn", "q_r:duplicate", f"ignored {self.n_q_r}: data[0] (k) = {k}: "
+                          "a reference for this sample came again (the first one is kept)")
             else:
                 try:
                     r = core.put_reference(k, row)
@@ -442,6 +451,11 @@ class ControllerNode(Node):
         try:
             k, v = unpack_array(msg, T.HOMING_STATE, nan_ok=("offset1", "offset2", "offset3"),
                                 name=self.n_homing)
+            for i, x in enumerate(v[1:4]):  # NaN before done (no offset yet); never infinite
+                if math.isinf(x) or (x != x and v[0] == DONE):
+                    raise MessageError(self.n_homing, f"data[{i + 2}] (offset{i + 1})",
+                                       "is infinite" if math.isinf(x) else
+                                       "is NaN in a done state", k=k)
             self.core.set_homing(k, v[0], v[1:4])
         except (MessageError, ControllerError) as ex:
             self._reject(self.n_homing, ex)
@@ -536,6 +550,7 @@ class ControllerNode(Node):
             "rejected": {t: dict(c) for t, c in self.rejected.items()},
             "rejected_total": sum(sum(c.values()) for c in self.rejected.values()),
             "joint_states_gate": self.js_gate.summary(),
+            "q_r_duplicates": self.q_r_duplicates,
             "timing_us": timing, "timed_samples": int(self.n_timed),
         }
 

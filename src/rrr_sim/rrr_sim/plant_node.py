@@ -25,6 +25,7 @@ as JSON on /plant/status about every ``status_period`` wall seconds and at the e
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 
@@ -34,7 +35,6 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
-from rrr_common import qos
 from rrr_common import topics as T
 from rrr_common import waits
 from rrr_common.diagnostics import DiagnosticsPublisher, steady_clock
@@ -145,10 +145,12 @@ class PlantNode(Node):
         self.pub_tip = publisher(self, T.TIP_TRUE) if p.publish_true_state else None
         self.pub_status = publisher(self, T.PLANT_STATUS)
         self.diag = DiagnosticsPublisher(self, "rrr_sim")  # /diagnostics with each status
-        # a deep reader queue: in real time under load, commands pile up while the plant is
-        # stalled; each is taken, checked and counted (stale/rejected) instead of dropped
+        # a deep reader queue (the topic's whole history): in real time under load, commands
+        # pile up while the plant is stalled; each is taken, checked and counted
+        # (stale/rejected) instead of dropped. With 100, a flood of foreign /tau (1000 at
+        # 10 kHz) overwrote the owner's command: a 3 s timeout and a zero-torque step
         self.sub_tau = self.create_subscription(T.TAU.type, T.TAU.ros_name, self._on_tau,
-                                                qos.with_depth(T.TAU.qos, 100), raw=True)
+                                                T.TAU.qos, raw=True)
         # the trial runner's recording progress (lock-step backpressure, recorder_lag)
         self.rec_k = None          # last sample the active recorder has taken (None: none)
         self.rec_trial = None      # its trial id
@@ -277,12 +279,18 @@ class PlantNode(Node):
     def _on_recorded(self, raw: bytes) -> None:
         try:
             d = list(deserialize_message(raw, T.RECORDED.type).data)   # 20-50 Hz: no raw path
-            trial, k, active = (float(x) for x in d[:3])
-            if not all(np.isfinite([trial, k, active])) or len(d) != 3:
-                raise ValueError(d)
-        except Exception:  # noqa: BLE001 - a message that does not belong: counted
+            f = T.RECORDED.fields
+            if len(d) != len(f):
+                raise ValueError(f"data has {len(d)} values, expected {len(f)} = "
+                                 f"[{', '.join(f)}]")
+            for i, x in enumerate(d):
+                if not math.isfinite(x):
+                    raise ValueError(f"data[{i}] ({f[i]}) is "
+                                     + ("NaN" if x != x else "infinite"))
+            trial, k, active = (float(x) for x in d)
+        except Exception as ex:  # noqa: BLE001 - a message that does not belong: counted
             self.n["rejected"] += 1
-            self.log.error(f"{T.RECORDED.name}: malformed message ignored",
+            self.log.error(f"{self.sub_rec.topic_name}: {ex}; malformed message ignored",
                            throttle_duration_sec=1.0)
             return
         if active and int(trial) != self.rec_given_up:
