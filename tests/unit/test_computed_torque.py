@@ -94,8 +94,12 @@ def test_reference_friction_is_the_model_coulomb_term_of_qd_r(reg):
         ct.reset(y_prev, np.array([-0.1, 0.3, 0.2]))     # estimate's signs differ from q̇_r's
         taus[mode] = ct.step(q, ref)
         qd_hat = ct.qd_hat
+    # joints 1, 2 move (the reference's sign), joint 3's reference rests (the estimate's)
+    moving = ref[3:6] != 0
+    assert list(moving) == [True, True, False] and np.all(np.sign(qd_hat) != np.sign(ref[3:6]))
     np.testing.assert_allclose(taus["reference"] - taus["estimate"],
-                               f_c * (np.sign(ref[3:6]) - np.sign(qd_hat)), atol=1e-12)
+                               np.where(moving, f_c * (np.sign(ref[3:6]) - np.sign(qd_hat)), 0.0),
+                               atol=1e-12)
     with pytest.raises(ModelError, match="friction_speed"):
         ComputedTorque(reg, p, PD(), JointKalman(Ts, 1e-5, delay=0), desc.tau_max,
                        friction_speed="measured")

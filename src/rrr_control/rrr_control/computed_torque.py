@@ -179,20 +179,15 @@ def save_model_params(path: str | Path, regressor, p, note: str = "", load: str 
 
 FRICTION_SPEEDS = ("estimate", "reference")
 """Whose speed's sign the computed torque's Coulomb term f̄_c sign(·) takes
-(controller_node.pd_friction_speed, hinf_friction_speed): ``estimate`` the Kalman estimate q̂̇ (docs/method.md §5.1's
-τ̄_f(q̂̇)), ``reference`` the reference q̇_r (a friction feedforward: it does not flip with the
-estimate's noise while a joint sticks or crawls, and is zero where the reference rests)."""
+(controller_node.pd_friction_speed, hinf_friction_speed): ``estimate`` the Kalman estimate q̂̇
+(docs/method.md §5.1's τ̄_f(q̂̇)), ``reference`` the reference q̇_r where it moves (a friction
+feedforward: it does not flip with the estimate's noise while a joint crawls or reverses)
+and the estimate where the reference rests (a held posture, e.g. the FRF trials)."""
 
 
 DEFAULT_FRICTION_SPEED = {"pd": "reference", "hinf": "estimate"}
 """controller_node's pd_friction_speed and hinf_friction_speed defaults, by feedback name
 (docs/method.md §5.1: measured better for each law)."""
-
-REST_BAND = 1e-4
-"""[rad] friction_speed = reference, where a joint's reference rests (q̇_r = 0): the Coulomb
-term is f̄_c sat(ê / REST_BAND), pushing the joint towards the reference (full f̄_c beyond
-10 encoder counts of error), so that static friction does not hold it where it stopped."""
-
 
 class ComputedTorque:
     """Per-sample computed-torque controller.
@@ -244,13 +239,12 @@ class ComputedTorque:
         self.est.push(v)
         tau = self.reg.R(q, qd, v) @ self.p
         if self.friction_speed == "reference":
-            # the model's Coulomb torque from the reference speed's sign, not the estimate's;
-            # where the reference rests, towards it: sat(ê / REST_BAND)
+            # the model's Coulomb torque from the reference speed's sign where the reference
+            # moves; where it rests (q̇_r = 0), the estimate's as with ``estimate``
             s = np.sign(qd_r)
-            rest = s == 0
-            if rest.any():
-                s = np.where(rest, np.clip(e_hat / REST_BAND, -1.0, 1.0), s)
-            tau = tau + self._f_c * (s - np.sign(qd))
+            moving = s != 0
+            if moving.any():
+                tau = tau + self._f_c * np.where(moving, s - np.sign(qd), 0.0)
         t0, t1, t2 = tau.tolist()
         m0, m1, m2 = self._tmax
         if -m0 <= t0 <= m0 and -m1 <= t1 <= m1 and -m2 <= t2 <= m2:

@@ -68,6 +68,13 @@ FIT_HZ = (70.0, 90.0, 90.0)
 #: bands of the fit-error and cross-coupling tables [Hz]
 BANDS = ((1.0, 10.0), (10.0, 30.0), (30.0, 70.0), (70.0, 150.0), (150.0, 250.0))
 SETTLE_S = 1.0      # rest at the posture before the excitation starts
+FRICTION_OVERRIDES = ["controller_node.pd_friction_speed=estimate"]
+"""The FRF trials take the model's friction from the speed estimate with PD too: their
+reference rests while the excitation runs (where ``reference`` takes the estimate anyway),
+and the move to the posture then leaves the arm as the measured FRFs of the packaged
+learning filters were taken (docs/method.md §5.1; with the reference's sign in the move the
+joint-3 FRF of tests/integration/test_frf_graph.py came out 1.57x uneven over 3-15 Hz
+against its bound of 1.5). A user's --set comes after and wins."""
 TAIL_S = 0.3        # rest after it (the trial's last samples)
 T_MOVE_S = 3.0      # home -> posture (trajectory.yaml static.t_move)
 
@@ -137,6 +144,7 @@ def run_experiments(args, out: Path, excitations, manifest: dict) -> str:
     graph = Graph(args.config, mode=args.mode, seed=args.seed,
                   overrides=SESSION_WAITS + ["trajectory_node.type=static",
                              f"trajectory_node.static.t_move={T_MOVE_S}"]
+                  + FRICTION_OVERRIDES
                   + [f"trajectory_node.static.t_hold={manifest['t_hold_s']}"]
                   + graph_overrides(args), namespace=args.namespace, log_dir=out / "logs",
                   echo="warn", compose=args.compose)
