@@ -12,6 +12,7 @@ CONSOLE_SCRIPTS = [
     "rrr-bringup = rrr_bringup.bringup:main",
     "rrr-trial = rrr_bringup.trial_cli:main",
     "rrr-replay = rrr_bringup.replay:main",
+    "rrr-bag-recover = rrr_bringup.bag_recover:main",
     "rrr-hinf-design = rrr_bringup.hinf_design:main",
 ]
 

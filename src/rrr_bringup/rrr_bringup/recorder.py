@@ -34,6 +34,12 @@ from rrr_common.protocol import NS_PER_SAMPLE
 
 _TYPESTORE = None
 
+CHECKPOINT_PERIOD = 0.5
+"""[s] wall time between two :meth:`BagWriter.checkpoint` calls of the trial runner: a runner
+killed (SIGKILL) loses at most about this much of its recording, the rest is recovered by
+``rrr-bag-recover`` (rrr_bringup.bag_recover). A checkpoint costs one MCAP chunk record
+(about 100 bytes of index) and a write() system call."""
+
 
 def typestore():
     """The ROS 2 Jazzy typestore of rosbags (built once)."""
@@ -230,6 +236,20 @@ class BagWriter:
         if c.first_k is None:
             c.first_k = int(k)
         c.last_k = int(k)
+
+    def checkpoint(self) -> None:
+        """Finish the MCAP chunk being filled and hand the file's bytes to the OS, so a
+        process killed after this leaves them on disk (recoverable: rrr_bringup.bag_recover).
+        rosbags finishes a chunk only at 1 MiB (about 1.5 s of a trial's streams) and keeps
+        it in its process; its MCAP storage has no public flush, so this reaches into it
+        (``storage.close_chunk``, ``storage.bio``) and does nothing where those are absent."""
+        st = getattr(self.writer, "storage", None)
+        chunk = getattr(st, "chunk", None)
+        if self.closed or st is None or chunk is None or not hasattr(st, "close_chunk"):
+            return
+        if chunk.bio.tell():
+            st.close_chunk()
+        st.bio.flush()
 
     def counts(self) -> dict[str, int]:
         return {t: c.count for t, c in self.conns.items()}

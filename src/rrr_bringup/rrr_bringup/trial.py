@@ -52,9 +52,12 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64MultiArray, String
 
+from rrr_bringup.analysis import write_summary
+from rrr_bringup.bag_recover import RUNNING, RUNNING_REASON
 from rrr_bringup.graph import Graph, ensure_env
 from rrr_bringup.graph_config import EXIT_CONFIG, GraphError, check_waits
-from rrr_bringup.recorder import BagWriter, k_of_float64_array, k_of_joint_state
+from rrr_bringup.recorder import (CHECKPOINT_PERIOD, BagWriter, k_of_float64_array,
+                                  k_of_joint_state)
 from rrr_bringup.signals import Interrupted, signals_held
 from rrr_bringup.trial_plan import PLAN_KEYS
 from rrr_bringup.trial_streams import (EVENTS, MAX_JUMP, OPTIONAL, READER_DEPTH, REQUIRED,
@@ -689,6 +692,11 @@ class TrialRunner:
             handback = k0 + n + self.margin
             self._schedule(handback, OWNER_HOMING)
             self.handback_k = handback
+            # the trial's summary says "running" until one of the ends below rewrites it: a
+            # runner killed (SIGKILL, a crash) leaves it so, visibly not finished, beside a
+            # bag that rrr-bag-recover makes readable (rrr_bringup.bag_recover)
+            write_summary(folder, {**meta, "status": RUNNING, "reason": RUNNING_REASON,
+                                   "bag": str(bag_path)})
             status, reason = self._record(rec, bag, name, k0, n, trial_id)
             if status == "aborted" and not reason.startswith("controller_node fault"):
                 self._cancel_handback(handback, prev_handback)
@@ -814,10 +822,14 @@ class TrialRunner:
         k_prog = self.k_seen[e_name]
         t_end_e = None
         k_print, t_rate = max(k_prog, k0), time.monotonic()
+        t_checkpoint = t_rate
         while True:
             self._recorded(trial_id, max(self._taken(k0), k0 - 1))
             self._drain(rec, bag)
             now = time.monotonic()
+            if now - t_checkpoint >= CHECKPOINT_PERIOD:  # a kill loses at most this much
+                bag.checkpoint()
+                t_checkpoint = now
             try:
                 self._check(f"trial {name} at sample {self.k_now}")
             except TrialError as ex:
