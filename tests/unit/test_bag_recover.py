@@ -7,14 +7,12 @@ from a bag that was closed normally."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from rrr_bringup import bag_recover
