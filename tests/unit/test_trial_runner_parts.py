@@ -77,5 +77,24 @@ def test_signal_inside_held_block_is_raised_after_it():
         signal.signal(signal.SIGTERM, old)
 
 
+def test_a_nested_held_block_holds_until_the_outermost_ends():
+    """The runner's finishing of a trial holds signals around _close, which holds them too:
+    a SIGINT inside the inner block must not cut the outer one short."""
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with signals_held():
+            with signals_held():
+                os.kill(os.getpid(), signal.SIGINT)
+                for _ in range(1000):
+                    np.zeros(1)
+                done.append("inner")
+            done.append("outer")        # the signal was not raised at the inner exit
+    assert done == ["inner", "outer"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with signals_held() as h:           # and the next block holds again
+        pass
+    assert h.saved is not None
+
+
 def test_exit_code_of_sigint():
     assert exit_code_of(KeyboardInterrupt()) == 130

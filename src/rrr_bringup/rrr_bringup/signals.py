@@ -34,14 +34,18 @@ def exit_code_of(ex: KeyboardInterrupt) -> int:
 
 class signals_held:
     """Context manager: SIGINT / SIGTERM that arrive inside are held and raised (as
-    KeyboardInterrupt / Interrupted) when it exits. Main thread only (elsewhere: no-op)."""
+    KeyboardInterrupt / Interrupted) when it exits. Main thread only (elsewhere: no-op);
+    nested ones hold until the outermost exits."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    _held = False  # a signals_held is active: one nested inside it is a no-op (the outer
+    #               holds what arrives until the whole block is done)
 
     def __enter__(self):
         self.got: list[int] = []
         self.saved = None
-        if threading.current_thread() is threading.main_thread():
+        if threading.current_thread() is threading.main_thread() and not signals_held._held:
+            signals_held._held = True
             self.saved = {s: signal.getsignal(s) for s in self.SIGNALS}
             for s in self.SIGNALS:
                 signal.signal(s, lambda signum, _f: self.got.append(signum))
@@ -51,6 +55,7 @@ class signals_held:
         if self.saved is not None:
             for s, h in self.saved.items():
                 signal.signal(s, h)
+            signals_held._held = False
         if self.got and exc[0] is None:
             sig = self.got[0]
             if sig == signal.SIGINT:

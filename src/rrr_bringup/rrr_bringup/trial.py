@@ -140,6 +140,12 @@ class TrialResult:
         return self.status == "finished"
 
 
+def _signal_name(ex: KeyboardInterrupt) -> str:
+    """The signal a KeyboardInterrupt stands for: Ctrl-C's carries no name (SIGINT),
+    :class:`Interrupted` carries its own (SIGTERM)."""
+    return str(ex) if isinstance(ex, Interrupted) else "SIGINT"
+
+
 class TrialRunner:
     """The runner node (its own rclpy context, spun in a thread) and the trial protocol.
 
@@ -564,7 +570,6 @@ class TrialRunner:
         self.next_id = trial_id + 1
         name = spec.name or f"{trial_id:02d}_{spec.trajectory}_{spec.feedback}"
         folder = Path(out) / name
-        folder.mkdir(parents=True, exist_ok=True)
         res = TrialResult(spec, "aborted", trial_id=trial_id, folder=folder)
         self.results.append(res)
         fb = FEEDBACK_IDS[spec.feedback]
@@ -580,11 +585,16 @@ class TrialRunner:
         bag_path = folder / "bag"
         if bag_path.exists():
             raise TrialError(f"{bag_path} exists already: choose another --out", EXIT_REFUSED)
-        bag = BagWriter(bag_path)  # ready before homing ends: /trial goes out at once
-        for t in (*self.streams, *EVENTS):
-            bag.add_topic(self.names[t.name], t.type, t.qos)
         msg = Float64MultiArray()
+        bag = None
         try:
+            # the folder and its bag, ready before homing ends (/trial goes out at once),
+            # are made whole before a Ctrl-C is let through: it ends in the except below
+            with signals_held():
+                folder.mkdir(parents=True, exist_ok=True)
+                bag = BagWriter(bag_path)
+                for t in (*self.streams, *EVENTS):
+                    bag.add_topic(self.names[t.name], t.type, t.qos)
             self.wait_for_graph()
             after = self.handback_k if self.handback_k is not None else -1
             # lock-step homing, once done after `after`, holds the arm TRIAL_WAIT samples
@@ -597,11 +607,13 @@ class TrialRunner:
                                      reason=f"before homing was done: {ex}")
             except Exception:  # noqa: BLE001 - the original error is what matters
                 pass
-            bag.close()
-            res.bag = bag_path
+            if bag is not None:   # None: the bag could not be made (the error says why)
+                bag.close()
+                res.bag = bag_path
+            folder.mkdir(parents=True, exist_ok=True)  # for the summary
             res.status = "interrupted" if isinstance(ex, KeyboardInterrupt) else "aborted"
-            res.reason = (f"{ex} before homing was done" if isinstance(ex, KeyboardInterrupt)
-                          else str(ex))
+            res.reason = (f"{_signal_name(ex)} at sample {self.k_now} before homing was done"
+                          if isinstance(ex, KeyboardInterrupt) else str(ex))
             res.meta = {"name": name, "trial_id": trial_id, "trajectory": spec.trajectory,
                         "feedback": spec.feedback, "status": res.status, "reason": res.reason}
             summarise(res, plots=False)
@@ -723,8 +735,8 @@ class TrialRunner:
             self._close(rec, bag)  # and the summary written all the same, then re-raised
             sig = isinstance(ex, KeyboardInterrupt)
             res.status = "interrupted" if sig else "aborted"
-            res.reason = (f"{'SIGINT' if not isinstance(ex, Interrupted) else ex} at sample "
-                          f"{self.k_now}" if sig else f"{type(ex).__name__}: {ex}")
+            res.reason = (f"{_signal_name(ex)} at sample {self.k_now}" if sig
+                          else f"{type(ex).__name__}: {ex}")
             res.bag = bag_path
             try:
                 self._publish_status(trial_id=trial_id, status="aborted", k0=k0, n=n,
@@ -735,11 +747,16 @@ class TrialRunner:
                                          wait=False)
             summarise(res, plots=False)  # quick: a supervisor's grace period is short
             raise
-        self._close(rec, bag)
-        res.status, res.reason = status, reason
-        self._publish_status(trial_id=trial_id, status=status, k0=k0, n=n, reason=reason)
-        res.meta = self._finish_meta(rec, meta, status, reason, t_wall0, k0, n)
-        res.bag = bag_path
+        # every sample is recorded: a Ctrl-C / SIGTERM now waits until the result is whole
+        # (at most ~1 s: the plant's counters), then ends the run with this trial finished
+        with signals_held():
+            self._close(rec, bag)
+            res.status, res.reason = status, reason
+            self._publish_status(trial_id=trial_id, status=status, k0=k0, n=n, reason=reason)
+            res.meta = self._finish_meta(rec, meta, status, reason, t_wall0, k0, n)
+            res.bag = bag_path
+            if not analyse:  # the "running" summary gives way to what is known so far
+                write_summary(folder, res.meta)
         if analyse:
             summarise(res, plots=self.plots)
         return res
