@@ -40,7 +40,11 @@ ROOT = Path(__file__).resolve().parents[2]
 LOGS = ROOT / "out" / "test-logs" / "test_process_faults"
 BIN = Path(sys.executable).parent
 SETS = ["trajectory_node.circle.n_circles=1", "trajectory_node.circle.tf=1.5"]
-EXE = {"loop": "rrr-container", "trajectory_node": "trajectory_node", "ik_node": "ik_node"}
+EXE = {"loop": "rrr-container", "trajectory_node": "trajectory_node", "ik_node": "ik_node",
+       # with --separate (every node its own process) the loop's members one by one
+       "plant_node": "plant_node", "controller_node": "controller_node",
+       "homing_node": "homing_node"}
+LOOP_MEMBERS = ("plant_node", "controller_node", "homing_node")
 # bounds the docs state (docs/faults.md "Process faults"), in samples after the fault
 STOP_BOUND = 1000    # samples from the fault to a safe torque: measured ≤ 455, quiet and with
 #                      two CPU hogs (docs/faults.md "Process faults"); about twice that
@@ -75,11 +79,12 @@ class Bringup:
     graph's processes have sessions of their own), its stdout read line by line, and an
     observer of /joint_states (sample, applied torque) in this process."""
 
-    def __init__(self, request, ns: str, out: Path, trials: int = 1):
+    def __init__(self, request, ns: str, out: Path, trials: int = 1, separate: bool = False):
         self.ns, self.out = ns, out
         self.log_dir = LOGS / re.sub(r"[^\w.-]", "_", request.node.name)
         cmd = [str(BIN / "rrr-trial"), "--bringup", "--trajectory", "circle", "--namespace", ns,
                "--out", str(out), "--log-dir", str(self.log_dir), "--trials", str(trials)]
+        cmd += ["--separate"] if separate else []
         for s in SETS:
             cmd += ["--set", s]
         self.err_path = out.parent / f"{out.name}.stderr"
@@ -208,8 +213,8 @@ def _outcome(case: str, **fields) -> None:
 def run(request, ns, tmp_path):
     runs = []
 
-    def start(trials=1):
-        b = Bringup(request, ns, tmp_path / "trials", trials)
+    def start(trials=1, separate=False):
+        b = Bringup(request, ns, tmp_path / "trials", trials, separate)
         runs.append(b)
         return b
     yield start
@@ -219,10 +224,13 @@ def run(request, ns, tmp_path):
 
 # --- a node of the graph killed mid-trial ------------------------------------------------------
 @pytest.mark.parametrize("proc, sig", [
-    (p, s) for p in ("trajectory_node", "ik_node", "loop") for s in ("SIGKILL", "SIGTERM")],
-    ids=lambda v: v)
+    (p, s) for p in ("trajectory_node", "ik_node", "loop", *LOOP_MEMBERS)
+    for s in ("SIGKILL", "SIGTERM")], ids=lambda v: v)
 def test_a_node_killed_mid_trial(run, ns, proc, sig):
-    b = run()
+    """The default layout runs plant, controller and homing in one process (``loop``): a
+    fault there takes all three. With --separate each of them is killed alone."""
+    separate = proc in LOOP_MEMBERS
+    b = run(separate=separate)
     b.mid_trial()
     k_f = b.k_now()
     os.kill(_pid_of(ns, proc), getattr(signal, sig))
@@ -236,19 +244,24 @@ def test_a_node_killed_mid_trial(run, ns, proc, sig):
     assert proc in s["reason"], s["reason"]
     n_e = _bag_count(folder, ns + T.E.name)
     assert 0 < n_e < s["n"], (n_e, s["n"])
-    loop_log = b.log_dir / "loop.log"
-    k_hold = _log_sample(loop_log, r"no q_r for sample (\d+) within reference_timeout")
-    if k_hold is not None:   # the controller ran out of references before the graph stopped
-        safe, how = k_hold - k_f, "controller holds the last reference at rest (ref_timeout)"
-    else:                    # it drove on valid references until the graph (plant) stopped
-        safe, how = k_end - k_f, "plant stopped (the runner stopped the graph)"
-    assert 0 <= safe <= STOP_BOUND, (k_f, k_hold, k_end)
-    # the plant never lost its torque owner to a timeout (no zero-torque step)
-    assert _log_sample(loop_log, r"no \S+ command for sample (\d+)") is None
+    ctl_log = b.log_dir / ("controller_node.log" if separate else "loop.log")
+    plant_log = b.log_dir / ("plant_node.log" if separate else "loop.log")
+    ends = {  # the first safe state reached after the fault, in samples after it
+        "controller holds the last reference at rest (its ref_timeout)":
+            _log_sample(ctl_log, r"no q_r for sample (\d+) within reference_timeout"),
+        "plant applies zero torque (its command_timeout)":
+            _log_sample(plant_log, r"no \S+ command for sample (\d+)"),
+        "plant stopped (the runner stopped the graph)": k_end}
+    how, k_safe = min(((h, k) for h, k in ends.items() if k is not None), key=lambda e: e[1])
+    safe = k_safe - k_f
+    assert 0 <= safe <= STOP_BOUND, (k_f, ends)
+    if proc != "controller_node":   # the plant lost its torque owner only if it died
+        assert ends["plant applies zero torque (its command_timeout)"] is None, ends
     _check_torques(b, k_f)
-    _outcome(f"{proc}-{sig}", rc=rc, status=s["status"], reason=f"'{s['reason'][:90]}'",
-             bag_e=f"{n_e}/{s['n']}", safe=f"{safe} samples ({how})",
-             processes_gone=f"{t_gone:.1f} s")
+    layout = "separate processes" if separate else "default layout"
+    _outcome(f"{proc}-{sig} ({layout})", rc=rc, status=s["status"],
+             reason=f"'{s['reason'].splitlines()[0][:90]}'", bag_e=f"{n_e}/{s['n']}",
+             safe=f"{safe} samples ({how})", processes_gone=f"{t_gone:.1f} s")
 
 
 # --- the plant stalled -------------------------------------------------------------------------
