@@ -249,6 +249,10 @@ def test_bag_path_errors_name_the_path(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(rp.ReplayError, match="not a rosbag2 folder"):
         rp.open_bag(tmp_path / "empty")
+    (tmp_path / "killed" / "bag").mkdir(parents=True)   # an unclosed bag: a pointer to the fix
+    (tmp_path / "killed" / "bag" / "bag_0.mcap").write_bytes(b"\x89MCAP0\r\n")
+    with pytest.raises(rp.ReplayError, match=f"rrr-bag-recover {tmp_path / 'killed'}"):
+        rp.open_bag(tmp_path / "killed")
     bag = BagWriter(tmp_path / "other" / "bag")
     bag.add_topic("/chatter", _STR)
     bag.write("/chatter", 1, _string("hi"))

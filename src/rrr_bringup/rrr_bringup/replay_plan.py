@@ -120,6 +120,11 @@ def resolve_bag_path(path) -> Path:
         return p
     if (p / "bag" / "metadata.yaml").exists():
         return p / "bag"
+    for d in (p, p / "bag"):
+        if any(d.glob("*.mcap")):  # a writer that never closed it (killed runner, crash)
+            raise ReplayError(f"{d}: an MCAP file without metadata.yaml: its writer never "
+                              f"closed it (a killed runner?); `rrr-bag-recover {p}` makes it "
+                              "readable")
     raise ReplayError(f"{p}: not a rosbag2 folder (no metadata.yaml in it or in {p / 'bag'})")
 
 
