@@ -1,4 +1,4 @@
-"""Recover the bag of a trial whose runner was killed (SIGKILL, a crash, power loss).
+"""Recover the bag of a trial whose runner was killed (SIGKILL, the OOM killer, a crash).
 
 A rosbag2 folder is readable once its writer closed it: ``metadata.yaml`` and the MCAP
 summary and footer are written at the close. SIGINT and SIGTERM close it (the runner's
@@ -127,14 +127,9 @@ def _records(buf, scan: Scan, top: bool) -> None:
             comp, p = _str(rec, p)
             csize, p = _u64(rec, p)
             data = bytes(rec[p:p + csize])
-            if comp == "zstd":
-                from compression import zstd  # rosbags' own choice (Python >= 3.14 or backport)
-                data = zstd.decompress(data)
-            elif comp == "lz4":
-                from lz4.frame import decompress
-                data = decompress(data)
-            elif comp:
-                raise ValueError(f"chunk compression {comp!r} not supported")
+            if comp:  # the runner's BagWriter writes uncompressed chunks (rosbags' default)
+                raise ValueError(f"chunk at byte {o} is {comp}-compressed: only uncompressed "
+                                 "bags (the trial runner's) are recovered here")
             if len(data) != usize:
                 raise ValueError(f"chunk at byte {o}: {len(data)} bytes, header says {usize}")
             # a chunk is written whole or not at all: its records are complete

@@ -32,8 +32,9 @@ DEFAULT_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "5
 
 
 DDS_PROFILE = config_path("rrr_bringup", "fastdds.xml", must_exist=False)
-"""Fast DDS profile for every process of the graph (larger shared-memory segments and
-port queues, faster heartbeats: no lost samples in the recorder; see the file)."""
+"""Fast DDS profile for every process of the graph (UDP on 127.0.0.1 only, no shared memory:
+a SIGKILLed participant can leave a shared-memory port locked for every later process;
+faster heartbeats: no lost samples in the recorder; see the file)."""
 
 
 TAIL_LINES = 40
