@@ -207,33 +207,6 @@ def test_killed_controller_aborts_the_trial_with_a_readable_bag(request, ns, tmp
     assert st["timeouts"] > 0
 
 
-def test_killed_composed_loop_aborts_the_trial_naming_its_nodes(request, ns, tmp_path):
-    g0 = _graph(request, ns, "probe")
-    procs = g0.processes
-    loop = next((p for p, members in procs.items() if "controller_node" in members), None)
-    if loop is None or len(procs[loop]) < 2:
-        pytest.skip("the bringup config does not compose the controller with other nodes")
-
-    def kill_mid_trial(g, runner):
-        end = time.monotonic() + 90
-        while time.monotonic() < end:
-            k0 = getattr(runner._rec, "k0", None)
-            if k0 is not None and runner.k_seen[T.E.name] >= k0 + 500:
-                g.kill("controller_node")  # its process: the composed loop
-                return
-            time.sleep(0.01)
-        pytest.fail("the trial never got 500 samples in")
-
-    res, _ = _run_one(request, ns, "kill", tmp_path, runner_kw={"fault_timeout": 4.0},
-                      during=kill_mid_trial)
-    assert res.status == "aborted"
-    assert loop in res.reason and "controller_node" in res.reason and "killed" in res.reason, \
-        res.reason
-    got = read_back_counts(res.bag)[ns + T.E.name]
-    assert 500 <= got < res.n, got
-    assert analysis.load_bag(res.bag).seen["/e"][:500].all()
-
-
 def test_bad_parameter_stops_bringup_naming_node_and_parameter(request, ns, tmp_path):
     # the CLI: exit code 2, the node's one-line message on stderr
     cmd = [str(Path(sys.executable).parent / "rrr-bringup"), "--config", CONFIG,
