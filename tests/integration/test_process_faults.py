@@ -90,8 +90,11 @@ class Bringup:
         self.err_path = out.parent / f"{out.name}.stderr"
         self._err = open(self.err_path, "w")
         self.obs = Recorder([T.JOINT_STATES], namespace=ns, depth=T.JOINT_STATES.qos.depth)
+        # a terminal's Ctrl-C reaches a process whose SIGINT is at its default; a test run
+        # from a script's background job (CI) inherits SIGINT ignored: reset it for rrr-trial
         self.p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._err, text=True,
                                   cwd=out.parent, start_new_session=True,
+                                  preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
                                   env={**os.environ, "PYTHONUNBUFFERED": "1"})
         self.lines: list[tuple[float, str]] = []
         self.progress: list[tuple[float, int, int, str]] = []  # (t, done, n, trial name)

@@ -81,6 +81,7 @@ def test_a_nested_held_block_holds_until_the_outermost_ends():
     """The runner's finishing of a trial holds signals around _close, which holds them too:
     a SIGINT inside the inner block must not cut the outer one short."""
     done = []
+    before = signal.getsignal(signal.SIGINT)  # default, or ignored (a background job)
     with pytest.raises(KeyboardInterrupt):
         with signals_held():
             with signals_held():
@@ -90,7 +91,7 @@ def test_a_nested_held_block_holds_until_the_outermost_ends():
                 done.append("inner")
             done.append("outer")        # the signal was not raised at the inner exit
     assert done == ["inner", "outer"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
     with signals_held() as h:           # and the next block holds again
         pass
     assert h.saved is not None

@@ -65,6 +65,15 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
         _libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: no orphans if we are killed
 
 
+def _default_stop_signals() -> None:  # in the child between fork and exec
+    """SIGINT and SIGTERM at their defaults in a graph process: Graph.stop ends it with
+    SIGINT, but a runner started with SIGINT ignored (a background job of a script without
+    job control, nohup) would pass the ignored disposition on through exec, and the node
+    would sit out the grace period until SIGKILL."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 _FIFO_OK: dict[int, bool] = {}
 
 
@@ -108,6 +117,7 @@ class NodeProcess:
             rt = 0
 
         def preexec():
+            _default_stop_signals()
             if _libc is not None:
                 _die_with_parent()
             if rt:  # before exec: every thread the node creates (DDS too) inherits it
