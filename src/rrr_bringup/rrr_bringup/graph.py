@@ -67,9 +67,10 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
 
 def _default_stop_signals() -> None:  # in the child between fork and exec
     """SIGINT and SIGTERM at their defaults in a graph process: Graph.stop ends it with
-    SIGINT, but a runner started with SIGINT ignored (a background job of a script without
-    job control, nohup) would pass the ignored disposition on through exec, and the node
-    would sit out the grace period until SIGKILL."""
+    SIGINT, and a runner started with SIGINT ignored (a background job of a script without
+    job control, nohup) would pass the ignored disposition on through exec. rclpy nodes
+    install a handler of their own at rclpy.init and stop anyway (measured: 0.17 s); a graph
+    process that is not an rclpy node relies on this."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
