@@ -1,13 +1,31 @@
 """Run the plant node and the test PD node in lock-step and collect what happened."""
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from rrr_common import topics as T
 from rrr_common.msgs import stamp_to_k
 from rrr_common.testing.recorder import Recorder
+
+def graph_processes(ns: str) -> dict[int, list[str]]:
+    """PID -> command line (decoded) of the processes started with ``__ns:=<ns>`` (the
+    nodes of a graph in namespace ``ns``), this process excluded."""
+    out = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if f"__ns:={ns}".encode() in cmd:
+            out[int(d.name)] = [c.decode(errors="replace") for c in cmd]
+    return out
+
 
 RECORDED = (T.JOINT_STATES, T.JOINT_STATES_TRUE, T.HOMING_SENSORS, T.PLANT_STATUS)
 

@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 import pytest
+from loop_helpers import graph_processes
 
 from rrr_bringup.recorder import CHECKPOINT_PERIOD, joint_state_fields, k_of_joint_state
 from rrr_common import topics as T
@@ -55,16 +56,9 @@ CHECKPOINTED_AFTER = CHECKPOINT_PERIOD + 1.0  # [s] a progress line this old is 
 def _pids(ns: str) -> dict[int, str]:
     """PID -> executable name of the processes whose command line has ``__ns:=<ns>``."""
     out = {}
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit() or int(d.name) == os.getpid():
-            continue
-        try:
-            cmd = (d / "cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if f"__ns:={ns}".encode() in cmd:
-            names = [Path(c.decode(errors="replace")).name for c in cmd[:2]]
-            out[int(d.name)] = next((n for n in names if n in EXE.values()), names[-1])
+    for pid, cmd in graph_processes(ns).items():
+        names = [Path(c).name for c in cmd[:2]]
+        out[pid] = next((n for n in names if n in EXE.values()), names[-1])
     return out
 
 

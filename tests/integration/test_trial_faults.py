@@ -23,6 +23,8 @@ from pathlib import Path
 
 import pytest
 
+from loop_helpers import graph_processes
+
 from rrr_bringup import analysis
 from rrr_bringup.graph import Graph
 from rrr_bringup.trial import TrialRunner, TrialSpec
@@ -38,17 +40,7 @@ CIRCLE = ["trajectory_node.type=circle", "trajectory_node.circle.n_circles=1",
 
 def _node_pids(ns: str) -> list[int]:
     """PIDs of processes whose command line names the namespace ``ns`` (graph nodes)."""
-    out = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit() or int(d.name) == os.getpid():
-            continue
-        try:
-            cmd = (d / "cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if any(c == f"__ns:={ns}".encode() for c in cmd):
-            out.append(int(d.name))
-    return out
+    return list(graph_processes(ns))
 
 
 def test_sigterm_mid_trial_closes_the_bag_and_writes_the_summary(request, ns, tmp_path):
