@@ -27,6 +27,12 @@ def install_signal_handlers() -> None:
     signal.signal(signal.SIGTERM, _on_sigterm)
 
 
+def signal_name(ex: KeyboardInterrupt) -> str:
+    """The signal a KeyboardInterrupt stands for: Ctrl-C's carries no name (SIGINT),
+    :class:`Interrupted` carries its own (SIGTERM)."""
+    return str(ex) if isinstance(ex, Interrupted) else "SIGINT"
+
+
 def exit_code_of(ex: KeyboardInterrupt) -> int:
     """128 + the signal number, as a shell reports a process that a signal ended."""
     return 128 + (ex.signum if isinstance(ex, Interrupted) else signal.SIGINT)

@@ -58,7 +58,7 @@ from rrr_bringup.graph import Graph, ensure_env
 from rrr_bringup.graph_config import EXIT_CONFIG, GraphError, check_waits
 from rrr_bringup.recorder import (CHECKPOINT_PERIOD, BagWriter, k_of_float64_array,
                                   k_of_joint_state)
-from rrr_bringup.signals import Interrupted, signals_held
+from rrr_bringup.signals import signal_name, signals_held
 from rrr_bringup.trial_plan import PLAN_KEYS
 from rrr_bringup.trial_streams import (EVENTS, MAX_JUMP, OPTIONAL, READER_DEPTH, REQUIRED,
                                        STREAM_NAMES, STREAMS, Recording, event_values,
@@ -138,12 +138,6 @@ class TrialResult:
     @property
     def ok(self) -> bool:
         return self.status == "finished"
-
-
-def _signal_name(ex: KeyboardInterrupt) -> str:
-    """The signal a KeyboardInterrupt stands for: Ctrl-C's carries no name (SIGINT),
-    :class:`Interrupted` carries its own (SIGTERM)."""
-    return str(ex) if isinstance(ex, Interrupted) else "SIGINT"
 
 
 class TrialRunner:
@@ -612,7 +606,7 @@ class TrialRunner:
                 res.bag = bag_path
             folder.mkdir(parents=True, exist_ok=True)  # for the summary
             res.status = "interrupted" if isinstance(ex, KeyboardInterrupt) else "aborted"
-            res.reason = (f"{_signal_name(ex)} at sample {self.k_now} before homing was done"
+            res.reason = (f"{signal_name(ex)} at sample {self.k_now} before homing was done"
                           if isinstance(ex, KeyboardInterrupt) else str(ex))
             res.meta = {"name": name, "trial_id": trial_id, "trajectory": spec.trajectory,
                         "feedback": spec.feedback, "status": res.status, "reason": res.reason}
@@ -735,7 +729,7 @@ class TrialRunner:
             self._close(rec, bag)  # and the summary written all the same, then re-raised
             sig = isinstance(ex, KeyboardInterrupt)
             res.status = "interrupted" if sig else "aborted"
-            res.reason = (f"{_signal_name(ex)} at sample {self.k_now}" if sig
+            res.reason = (f"{signal_name(ex)} at sample {self.k_now}" if sig
                           else f"{type(ex).__name__}: {ex}")
             res.bag = bag_path
             try:

@@ -32,7 +32,7 @@ from rrr_bringup.bringup import add_graph_arguments, graph_overrides
 from rrr_bringup.graph import Graph
 from rrr_bringup.graph_config import GraphError, default_config_path
 from rrr_common.paths import resolve
-from rrr_bringup.signals import exit_code_of, install_signal_handlers
+from rrr_bringup.signals import exit_code_of, install_signal_handlers, signal_name
 from rrr_bringup.trial import (EXIT_ABORTED, EXIT_OK, EXIT_REFUSED, TrialError, TrialResult,
                                TrialRunner, TrialSpec, run_trials)
 from rrr_bringup.trial_plan import plan_n, trajectory_params
@@ -136,7 +136,7 @@ def main(argv=None) -> int:
             summarise_all(started, out) if started else None
         except Exception as sx:  # the summaries of each trial are written already
             print(f"rrr-trial: summary of all trials: {sx}", file=sys.stderr)
-        print(f"rrr-trial: interrupted ({ex or 'SIGINT'}); "
+        print(f"rrr-trial: interrupted ({signal_name(ex)}); "
               + (f"bags and summaries in {out}/" if started else "no trial started"),
               file=sys.stderr)
         return exit_code_of(ex)
