@@ -93,8 +93,28 @@ def test_a_nested_held_block_holds_until_the_outermost_ends():
     assert done == ["inner", "outer"]
     assert signal.getsignal(signal.SIGINT) is before
     with signals_held() as h:           # and the next block holds again
-        pass
-    assert h.saved is not None
+        assert h.saved is not None
+
+
+def test_a_hold_begun_early_is_ended_by_its_with_block():
+    """The runner begins the hold the moment a trial's last sample is in (inside its
+    recording loop) and ends it with a `with` around the trial's closing: a SIGINT in
+    between (the returns, the status checks) is held, not raised there."""
+    done = []
+    before = signal.getsignal(signal.SIGINT)
+    hold = signals_held()
+    hold.__enter__()
+    os.kill(os.getpid(), signal.SIGINT)
+    for _ in range(1000):
+        np.zeros(1)
+    done.append("between")              # not cut here ...
+    with pytest.raises(KeyboardInterrupt):
+        with hold:                      # ... entering again keeps what it holds
+            done.append("closed")
+    assert done == ["between", "closed"]
+    assert signal.getsignal(signal.SIGINT) is before
+    with signals_held() as h:           # released: the next block holds on its own
+        assert h.saved is not None
 
 
 def test_exit_code_of_sigint():

@@ -41,15 +41,21 @@ def exit_code_of(ex: KeyboardInterrupt) -> int:
 class signals_held:
     """Context manager: SIGINT / SIGTERM that arrive inside are held and raised (as
     KeyboardInterrupt / Interrupted) when it exits. Main thread only (elsewhere: no-op);
-    nested ones hold until the outermost exits."""
+    nested ones hold until the outermost exits. Entering the same one again while it is
+    active is a no-op (a hold begun inside a callee, ended by its caller's ``with``)."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
     _held = False  # a signals_held is active: one nested inside it is a no-op (the outer
     #               holds what arrives until the whole block is done)
 
-    def __enter__(self):
+    def __init__(self):
         self.got: list[int] = []
         self.saved = None
+
+    def __enter__(self):
+        if self.saved is not None:   # this one holds already
+            return self
+        self.got = []
         if threading.current_thread() is threading.main_thread() and not signals_held._held:
             signals_held._held = True
             self.saved = {s: signal.getsignal(s) for s in self.SIGNALS}
@@ -62,10 +68,11 @@ class signals_held:
             for s, h in self.saved.items():
                 signal.signal(s, h)
             signals_held._held = False
+        saved, self.saved = self.saved, None
         if self.got and exc[0] is None:
             sig = self.got[0]
             if sig == signal.SIGINT:
                 raise KeyboardInterrupt
-            if self.saved.get(sig) not in (signal.SIG_IGN, None):
+            if saved.get(sig) not in (signal.SIG_IGN, None):
                 raise Interrupted(sig)
         return False

@@ -648,6 +648,9 @@ class TrialRunner:
         status = "aborted"
         n = n_req
         handback = prev_handback = None
+        # begun by _record_loop the moment the last sample is in: a Ctrl-C / SIGTERM from
+        # then on waits until this trial's result is whole (ended by the `with` below)
+        end_hold = signals_held()
         try:
             kind, st = self._wait_accept(trial_id, k0, seq0)
             if kind == "refused":
@@ -703,7 +706,7 @@ class TrialRunner:
             # bag that rrr-bag-recover makes readable (rrr_bringup.bag_recover)
             write_summary(folder, {**meta, "status": RUNNING, "reason": RUNNING_REASON,
                                    "bag": str(bag_path)})
-            status, reason = self._record(rec, bag, name, k0, n, trial_id)
+            status, reason = self._record(rec, bag, name, k0, n, trial_id, end_hold)
             if status == "aborted" and not reason.startswith("controller_node fault"):
                 self._cancel_handback(handback, prev_handback)
         except TrialError as ex:
@@ -743,7 +746,7 @@ class TrialRunner:
             raise
         # every sample is recorded: a Ctrl-C / SIGTERM now waits until the result is whole
         # (at most ~1 s: the plant's counters), then ends the run with this trial finished
-        with signals_held():
+        with end_hold:
             self._close(rec, bag)
             res.status, res.reason = status, reason
             self._publish_status(trial_id=trial_id, status=status, k0=k0, n=n, reason=reason)
@@ -786,14 +789,20 @@ class TrialRunner:
             bag.close()
 
     def _record(self, rec: Recording, bag: BagWriter, name: str, k0: int, n: int,
-                trial_id: int = -1) -> tuple[str, str]:
+                trial_id: int = -1, end_hold: signals_held | None = None) -> tuple[str, str]:
         """Record until every stream has sample k0+n−1 (or a fault), telling the plant how
         far it got (/trial/recorded; active 0 at the end, whatever the end). Returns (status, reason): "finished" only if the
         bag holds every sample of the REQUIRED streams, else "incomplete" naming the first
         missing one; "aborted" at a fault (a dead node, no /e progress for fault_timeout,
-        a fault the controller reports for this trial, e.g. a reference that never came)."""
+        a fault the controller reports for this trial, e.g. a reference that never came).
+        ``end_hold`` is entered once the trial's last /e sample is in (signals held from
+        there on: the caller ends it, or an exception here does)."""
+        end_hold = end_hold if end_hold is not None else signals_held()
         try:
-            return self._record_loop(rec, bag, name, k0, n, trial_id)
+            return self._record_loop(rec, bag, name, k0, n, trial_id, end_hold)
+        except BaseException:
+            end_hold.__exit__(*sys.exc_info())
+            raise
         finally:
             self._recorded(trial_id, -1, active=False)
 
@@ -825,7 +834,7 @@ class TrialRunner:
         return min(ks) if ks else k0 - 1
 
     def _record_loop(self, rec: Recording, bag: BagWriter, name: str, k0: int, n: int,
-                     trial_id: int) -> tuple[str, str]:
+                     trial_id: int, end_hold: signals_held) -> tuple[str, str]:
         k_last = k0 + n - 1
         e_name = T.E.name
         t_prog = time.monotonic()
@@ -870,6 +879,7 @@ class TrialRunner:
                            if self.k_seen[t.name] >= k0 or t.name not in OPTIONAL]
                 missing = rec.missing(present)
                 if not missing or now - t_end_e > 1.0:
+                    end_hold.__enter__()   # the trial's end: held until the result is whole
                     self._drain(rec, bag)
                     missing = rec.missing(present)
                     for h in self.hooks:
@@ -884,7 +894,8 @@ class TrialRunner:
                             for s, m in req.items())
                     return "finished", ""
             if self.progress and now - t_print >= 0.5:
-                done = max(0, min(ke - k0 + 1, n))
+                # /e's count; n/n only once every stream has every sample (the final line)
+                done = max(0, min(ke - k0 + 1, n - 1))
                 self._progress(name, done, n, now - t_rate, max(ke, k0) - k_print)
                 t_print = now
             time.sleep(0.01)
