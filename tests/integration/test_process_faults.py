@@ -77,7 +77,8 @@ class Bringup:
         self.ns, self.out = ns, out
         self.log_dir = LOGS / re.sub(r"[^\w.-]", "_", request.node.name)
         cmd = [str(BIN / "rrr-trial"), "--bringup", "--trajectory", "circle", "--namespace", ns,
-               "--out", str(out), "--log-dir", str(self.log_dir), "--trials", str(trials)]
+               "--out", str(out), "--log-dir", str(self.log_dir), "--trials", str(trials),
+               "--no-plots"]
         cmd += ["--separate"] if separate else []
         for s in SETS:
             cmd += ["--set", s]

@@ -48,7 +48,7 @@ def test_sigterm_mid_trial_closes_the_bag_and_writes_the_summary(request, ns, tm
 
     out = tmp_path / "trials"
     cmd = [str(BIN / "rrr-trial"), "--bringup", "--trajectory", "circle", "--namespace", ns,
-           "--out", str(out), "--log-dir", str(LOGS / request.node.name)]
+           "--out", str(out), "--log-dir", str(LOGS / request.node.name), "--no-plots"]
     for s in CIRCLE[1:]:
         cmd += ["--set", s]
     err_path = tmp_path / "stderr.txt"

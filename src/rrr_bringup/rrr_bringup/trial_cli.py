@@ -63,6 +63,10 @@ def main(argv=None) -> int:
     ap.add_argument("--fault-timeout", type=float, default=None,
                     help="wall seconds without /e progress that abort a trial (5)")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("--no-plots", action="store_true",
+                    help="no PNGs per trial (summary.json/md and the bag as always; "
+                         "`python -m rrr_bringup.analysis <trial folder>` makes them "
+                         "later); saves about 2 s a trial")
     add_graph_arguments(ap)
     args = ap.parse_args(argv)
     fbs = [f.strip() for f in args.feedback.split(",") if f.strip()]
@@ -103,7 +107,8 @@ def main(argv=None) -> int:
                 start_delay = max(start_delay, 2000)
             n = n or plan_n(trajectory_params(graph))
         runner = TrialRunner(graph, namespace=args.namespace, start_delay=start_delay,
-                             margin=margin, fault_timeout=fault, progress=not args.quiet)
+                             margin=margin, fault_timeout=fault, progress=not args.quiet,
+                             plots=not args.no_plots)
         with runner:
             if graph is not None:  # the runner listens before homing can finish
                 print(f"[trial] starting the graph ({graph.mode}, seed {graph.seed}): "
@@ -120,7 +125,7 @@ def main(argv=None) -> int:
             results = run_trials(runner, specs, out, n=n or None, analyse=False)
         if graph is not None:
             graph.stop()  # before the analysis: it would compete with the graph for CPU
-        summarise_all(results, out)
+        summarise_all(results, out, plots=not args.no_plots)
     except TrialError as ex:
         print(f"rrr-trial: {ex}", file=sys.stderr)
         return ex.code
@@ -133,7 +138,7 @@ def main(argv=None) -> int:
             graph.stop()
         started = runner.results if runner is not None else []
         try:
-            summarise_all(started, out) if started else None
+            summarise_all(started, out, plots=False) if started else None
         except Exception as sx:  # the summaries of each trial are written already
             print(f"rrr-trial: summary of all trials: {sx}", file=sys.stderr)
         print(f"rrr-trial: interrupted ({signal_name(ex)}); "
@@ -145,7 +150,8 @@ def main(argv=None) -> int:
             graph.stop()
     rows = [r.summary for r in results]
     print(analysis.trial_table(rows))
-    print(f"[trial] outputs in {out}/ (summary.md, <trial>/bag, <trial>/*.png)")
+    print(f"[trial] outputs in {out}/ (summary.md, <trial>/bag"
+          + (")" if args.no_plots else ", <trial>/*.png)"))
     bad = [r for r in results if not r.ok]
     if bad:
         print(f"rrr-trial: trial {bad[0].spec.name or bad[0].trial_id} {bad[0].status}: "

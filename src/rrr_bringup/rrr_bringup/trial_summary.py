@@ -38,14 +38,14 @@ def summarise(res: TrialResult, plots: bool = True) -> dict:
     return s
 
 
-def summarise_all(results: list[TrialResult], out: str | Path) -> list[dict]:
-    """Summaries of every trial not yet analysed, and summary.json / summary.md of all of
-    them in ``out``."""
+def summarise_all(results: list[TrialResult], out: str | Path, plots: bool = True) -> list[dict]:
+    """Summaries of every trial not yet analysed (``plots``: with its PNGs), and
+    summary.json / summary.md of all of them in ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for r in results:
         if not r.summary and r.bag is not None:
-            summarise(r)
+            summarise(r, plots=plots)
     rows = [r.summary for r in results if r.summary]
     (out / "summary.json").write_text(json.dumps(rows, indent=2,
                                                  default=analysis._json_default) + "\n")

@@ -18,7 +18,7 @@ URL form, as in URDF meshes) names a file relative to :func:`package_share`, e.g
 from __future__ import annotations
 
 import os
-from importlib import resources
+import importlib.util
 from pathlib import Path
 
 URL_PREFIX = "package://"
@@ -44,11 +44,15 @@ def _ament_share(package: str) -> Path | None:
 
 
 def _package_dir(package: str) -> Path | None:
-    """The directory of the importable Python package ``package`` (None if not importable)."""
+    """The directory of the importable Python package ``package`` (None if not importable),
+    found without importing it (rrr_trajectory's import takes scipy: a second)."""
     try:
-        return Path(str(resources.files(package)))
-    except (ModuleNotFoundError, TypeError, ValueError):
+        spec = importlib.util.find_spec(package)
+    except (ImportError, ValueError):
         return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    return Path(next(iter(spec.submodule_search_locations)))
 
 
 def package_share(package: str) -> Path:

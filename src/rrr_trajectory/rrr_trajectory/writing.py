@@ -31,7 +31,6 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from .errors import TrajectoryError
 from .checks import number as _number
@@ -158,7 +157,8 @@ class Writing:
                 c[0, 2] = (run[1] - run[0]) / L
                 c[0, 3] = run[0]
                 T = max(2.0 * L / self.v_max, math.sqrt(2.0 * math.pi * L / self.a_max))
-            else:
+            else:  # scipy.interpolate here, not at import: every node start would pay 0.8 s
+                from scipy.interpolate import CubicSpline
                 cs = CubicSpline(u, run, bc_type="natural")
                 c = np.transpose(cs.c, (1, 0, 2))  # (n_int, 4, 2)
                 tau = np.linspace(0.0, 1.0, _GRID)

@@ -17,6 +17,11 @@
   machine: the reason this profile once enlarged it.)
   The faster heartbeat lets a reliable reader NACK a lost sample while the writer still
   holds it (the default period is 3 s, far longer than a depth-100 history at 1 kHz).
+  Discovery: 10 initial announcements 50 ms apart, then one every 0.5 s (defaults: 5 at
+  100 ms, then every 3 s): a participant that missed the first ones (its peer's socket not
+  yet open) is found within 0.5 s, not 3 s. Measured, rrr-trial --bringup circle: from
+  "starting the graph" to "homing starts" 1.4-3.8 s (3.6 typical) with the defaults,
+  1.8-2.4 s with these.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -33,6 +38,15 @@
           <transport_id>rrr_udp_localhost</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <discovery_config>
+            <initialAnnouncements>
+              <count>10</count>
+              <period><sec>0</sec><nanosec>50000000</nanosec></period>
+            </initialAnnouncements>
+            <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
       </rtps>
     </participant>
     <data_writer profile_name="rrr_writer" is_default_profile="true">
