@@ -119,3 +119,55 @@ def test_a_hold_begun_early_is_ended_by_its_with_block():
 
 def test_exit_code_of_sigint():
     assert exit_code_of(KeyboardInterrupt()) == 130
+
+
+class _Future:
+    def __init__(self, answer_after: float | None, result):
+        import time
+        self.t = None if answer_after is None else time.monotonic() + answer_after
+        self.value = result
+
+    def done(self):
+        import time
+        return self.t is not None and time.monotonic() >= self.t
+
+    def result(self):
+        return self.value if self.done() else None
+
+
+def _ask(monkeypatch, answers, timeout):
+    """TrialRunner._ask over futures that answer (after a delay) or never (None)."""
+    import time
+    import types
+
+    from rrr_bringup import trial
+
+    monkeypatch.setattr(trial, "PARAM_RETRY_S", 0.05)
+    sent = []
+
+    def request():
+        i = len(sent)
+        sent.append(i)
+        return _Future(answers[i] if i < len(answers) else None, f"reply {i}")
+
+    me = types.SimpleNamespace(_check=lambda what: None)
+    got = trial.TrialRunner._ask(me, request, time.monotonic() + timeout, "asking")
+    return got, sent
+
+
+def test_a_parameter_request_whose_reply_is_lost_is_sent_again(monkeypatch):
+    got, sent = _ask(monkeypatch, [None, None, 0.0], timeout=5.0)
+    assert got == "reply 2" and len(sent) == 3   # the first two replies never came
+
+
+def test_a_parameter_reply_that_comes_is_taken_without_a_second_request(monkeypatch):
+    got, sent = _ask(monkeypatch, [0.01], timeout=5.0)
+    assert got == "reply 0" and len(sent) == 1
+
+
+def test_no_reply_at_all_gives_none_at_the_deadline(monkeypatch):
+    import time
+    t0 = time.monotonic()
+    got, sent = _ask(monkeypatch, [], timeout=0.3)
+    assert got is None and 0.3 <= time.monotonic() - t0 < 2.0
+    assert 2 <= len(sent) <= 7   # at most one per PARAM_RETRY_S (0.05 s) from the first

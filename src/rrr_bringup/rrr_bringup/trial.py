@@ -81,6 +81,11 @@ RECORDED_PERIOD = 0.05
 """[s] ... or this long after the last one (a stalled stream is reported too)."""
 
 
+PARAM_RETRY_S = 1.0
+"""[s] A parameter-service request (list, get, set) not answered within this is sent
+again (TrialRunner._ask: Fast DDS may drop the reply to a just-made client)."""
+
+
 GUARD_MAX = 200
 """[samples] The runner does not start a trial accepted less than
 min(max(20, start_delay/10), GUARD_MAX) samples before its k0 (the schedule entry would be late). Below
@@ -493,6 +498,32 @@ class TrialRunner:
         out["mode"] = b.get("mode")
         return out
 
+    def _ask(self, request, end: float, what: str, check: bool = False):
+        """The result of a parameter-service call, ``request()`` re-issued every
+        ``PARAM_RETRY_S`` until one answers or ``end`` (monotonic) passes (None then).
+
+        Only for idempotent requests (list, get, set to given values). Fast DDS drops a
+        service reply when the server has not yet matched the new client's reply reader,
+        though the client already sees the server (wait_for_services true): a client made
+        right after a node (re)starts then waits in vain for that one reply (measured: 1 in
+        2 restarts of ilc_node in test_ilc_node). A second request goes out once both
+        sides have matched."""
+        futures = []
+        nxt = 0.0
+        while True:
+            now = time.monotonic()
+            for f in futures:
+                if f.done() and f.result() is not None:
+                    return f.result()
+            if now >= end:
+                return None
+            if now >= nxt:
+                futures.append(request())
+                nxt = now + PARAM_RETRY_S
+            if check:
+                self._check(what)
+            time.sleep(0.005)
+
     def remote_params(self, node: str = "trajectory_node", timeout: float = 10.0,
                       prefixes: tuple = ()) -> dict:
         """The trajectory parameters (``PLAN_KEYS``, and ``prefixes``) of a running node
@@ -503,25 +534,22 @@ class TrialRunner:
 
         client = AsyncParameterClient(self.node, node)
         try:
+            end = time.monotonic() + timeout
             if not client.wait_for_services(timeout_sec=timeout):
                 return {}
-            fut = client.list_parameters()
-            end = time.monotonic() + timeout
-            while not fut.done() and time.monotonic() < end:
-                time.sleep(0.01)
-            if not fut.done() or fut.result() is None:
+            listed = self._ask(client.list_parameters, end, f"listing {node}'s parameters")
+            if listed is None:
                 return {}
-            names = [n for n in fut.result().result.names
+            names = [n for n in listed.result.names
                      if n.split(".", 1)[0] in PLAN_KEYS + prefixes]
             out = {}
             # one request per name: a single undeclared or unset one empties a batch reply
             for name in names:
-                fut = client.get_parameters([name])
-                while not fut.done() and time.monotonic() < end:
-                    time.sleep(0.005)
-                if not fut.done() or fut.result() is None or not fut.result().values:
+                got = self._ask(lambda: client.get_parameters([name]), end,
+                                f"reading {node}'s {name}")
+                if got is None or not got.values:
                     continue
-                v = parameter_value_to_python(fut.result().values[0])
+                v = parameter_value_to_python(got.values[0])
                 if v is not None:
                     out[name] = list(v) if isinstance(v, (list, tuple)) else v
             return out
@@ -538,16 +566,16 @@ class TrialRunner:
 
         client = AsyncParameterClient(self.node, node)
         try:
+            end = time.monotonic() + timeout
             if not client.wait_for_services(timeout_sec=timeout):
                 raise TrialError(f"{node} has no parameter services within {timeout:g} s")
-            fut = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
-            end = time.monotonic() + timeout
-            while not fut.done() and time.monotonic() < end:
-                self._check(f"setting parameters of {node}")
-                time.sleep(0.005)
-            if not fut.done() or fut.result() is None:
+            params = [Parameter(k, value=v) for k, v in values.items()]
+            # setting the same values again is idempotent (a lost reply is asked again)
+            got = self._ask(lambda: client.set_parameters(params), end,
+                            f"setting parameters of {node}", check=True)
+            if got is None:
                 raise TrialError(f"{node} did not answer the parameter change within {timeout:g} s")
-            for (k, v), r in zip(values.items(), fut.result().results):
+            for (k, v), r in zip(values.items(), got.results):
                 if not r.successful:
                     raise TrialError(f"{node} refused {k} = {v!r}: {r.reason}", EXIT_REFUSED)
         finally:

@@ -98,6 +98,25 @@ def running_trial_end(runner) -> int | None:
     return end if end > runner.k_now else None
 
 
+def _plant_load(runner) -> str | None:
+    """The load case plant_node simulates: its ``load``, else its plant config's
+    robot.load, else robot.yaml's (None if plant_node does not answer: a real arm has no
+    plant_node, its operator says the load)."""
+    from rrr_kinematics.description import load_description
+    from rrr_sim.plant_config import PlantConfig, PlantConfigError
+
+    got = runner.remote_params("plant_node", prefixes=("load", "plant_config"))
+    if "load" not in got:
+        return None
+    if got["load"]:
+        return str(got["load"])
+    try:
+        cfg = PlantConfig.load(got.get("plant_config") or None)
+        return load_description(cfg.robot.description, cfg.robot.load).load
+    except (PlantConfigError, ValueError, OSError):
+        return None
+
+
 def main(args: list[str] | None = None) -> int:
     from rrr_bringup.signals import exit_code_of, install_signal_handlers
     from rrr_bringup.trial import TrialError, TrialRunner
@@ -124,9 +143,11 @@ def main(args: list[str] | None = None) -> int:
             return EXIT_CONFIG
         runner.start_delay, runner.fault_timeout = p.start_delay, p.fault_timeout
         runner.homing_timeout = p.homing_timeout
-        load = p.load
+        load = p.load or _plant_load(runner)
         if not load:
-            load = runner.remote_params("plant_node", prefixes=("load",)).get("load") or "rod"
+            print(f"{NAME}: plant_node does not answer on its parameter services: set the "
+                  "arm's load case (-p load:=no_rod | rod | rod_payload)", file=sys.stderr)
+            return EXIT_CONFIG
         params = runner.remote_params("trajectory_node")
         if not params:
             print(f"{NAME}: trajectory_node does not answer on its parameter services (is "
