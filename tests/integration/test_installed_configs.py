@@ -5,6 +5,8 @@ runs with that file's values (issue #9). The whole graph from another directory:
 test_trial_faults.py's ``rrr-trial --bringup`` runs in a temporary directory."""
 from __future__ import annotations
 
+import time
+
 import rclpy
 import yaml
 from rclpy.context import Context
@@ -35,8 +37,14 @@ def test_plant_node_runs_from_another_directory_with_its_installed_params_file(n
         ex.add_node(node)
         client = AsyncParameterClient(node, f"{nodes.ns}/plant_node")
         assert client.wait_for_services(timeout_sec=DISCOVERY_TIMEOUT), p.log()
-        fut = client.get_parameters(["command_timeout", "mode", "publish_true_state"])
-        ex.spin_until_future_complete(fut, timeout_sec=DISCOVERY_TIMEOUT)
+        # asked again each second: Fast DDS may drop the reply to a just-matched client
+        # (rrr_bringup.trial.TrialRunner._ask)
+        end = time.monotonic() + DISCOVERY_TIMEOUT
+        while True:
+            fut = client.get_parameters(["command_timeout", "mode", "publish_true_state"])
+            ex.spin_until_future_complete(fut, timeout_sec=1.0)
+            if fut.done() or time.monotonic() > end:
+                break
         assert fut.done(), p.log()
         values = [v.double_value if v.type == 3 else v.string_value if v.type == 4
                   else v.bool_value for v in fut.result().values]

@@ -2,9 +2,9 @@
 
 A short session (3 trials of one 2 s circle, PD, the packaged learning filters): the error
 RMS falls from trial to trial; the feedforward each trial ran is in its bag (checked by
-rrr-learn sample by sample); the session run twice with the same seed gives bit-identical
-learnt feedforwards; and --resume of a finished session with more trials goes on from the
-last complete one.
+rrr-learn sample by sample); the session run again with the same seed (two trials of it)
+gives bit-identical learnt feedforwards; and --resume of a finished session with more
+trials goes on from the last complete one.
 """
 from __future__ import annotations
 
@@ -31,8 +31,9 @@ def test_short_session_learns_reproducibly_and_resumes(tmp_path, ns):
     assert rms[1] < rms[0] / 2 and rms[2] < rms[1], rms
     assert (a / "report.md").exists() and (a / "rms_per_trial.png").exists()
 
-    assert learn.main(_args(b, ns, "--trials", "3")) == 0
-    for k in (2, 3, 4):
+    # two trials suffice: u_003 is learnt from a trial that ran a learnt u_002
+    assert learn.main(_args(b, ns, "--trials", "2")) == 0
+    for k in (2, 3):
         assert np.array_equal(np.load(a / f"u_{k:03d}.npy"), np.load(b / f"u_{k:03d}.npy")), k
 
     # one more trial on top of the finished session: it runs u_004 and writes u_005
