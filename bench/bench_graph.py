@@ -226,6 +226,20 @@ def rows() -> list[Row]:
             note += (f"; over the {last['samples']} samples that ran: late {last.get('late')},"
                      f" missed {last.get('missed')}, timeouts {last.get('timeouts')}")
         out.append(Row("real-time samples on time (12.5 s trial)", v, "%", ">= 99.9", note))
+    # over the trial; without one, over what ran (the plant's last status)
+    causes = (pc or {}).get("late_causes") if pc and rt is not None and rt.ok \
+        else last.get("late_causes")
+    if causes is not None:
+        causes = dict(sorted(causes.items(), key=lambda kv: -kv[1]))
+        out.append(Row("  late ticks by cause (rrr_common.looptrace)", sum(causes.values()),
+                       "ticks", "", "; ".join(f"{c} {v}" for c, v in causes.items())
+                       or "none late"))
+    busy = last.get("loop_us") or {}
+    if busy:
+        top = list(busy.items())[:5]
+        out.append(Row("  loop thread: busiest callbacks (mean per call)", top[0][1]["mean_us"],
+                       "µs", "", "; ".join(f"{c} {v['mean_us']:.0f} µs x {v['calls']}"
+                                           for c, v in top)))
     return out
 
 

@@ -202,6 +202,15 @@ def test_realtime_mode_runs_at_wall_clock_speed(nodes):
     assert s["samples"] == n
     for key in ("late", "missed", "timeouts", "stale"):
         assert isinstance(s[key], int)
+    # every late tick is blamed on exactly one cause (rrr_common.looptrace), and the loop
+    # thread's account names the plant's own callbacks, each tick once
+    assert sum(s["late_causes"].values()) == s["late"], s
+    loop = s["loop_us"]
+    assert loop["plant_node timer _on_tick"]["calls"] >= n * 0.5, loop
+    assert loop["plant_node tau"]["calls"] >= n * 0.5, loop
+    assert all(v["mean_us"] > 0 for v in loop.values()), loop
+    tl = s["timing_us"]["tick_late"]
+    assert 0 <= tl["p50"] <= tl["p99"] <= tl["p99.9"] <= tl["max"] + 1.0, tl
     # the NaN command is rejected whether it comes in time or not — if it comes at all
     # before the plant's last sample (on a heavily loaded machine the PD may lag behind)
     assert s["rejected"] <= 1

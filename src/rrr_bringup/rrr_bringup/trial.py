@@ -494,6 +494,11 @@ class TrialRunner:
         keys = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed",
                 "recorder_waits", "recorder_timeouts")
         out = {k: int(b.get(k, 0)) - int(a.get(k, 0)) for k in keys if k in b}
+        if isinstance(b.get("late_causes"), dict):  # real time: what the late ticks waited for
+            ca = a.get("late_causes") if isinstance(a.get("late_causes"), dict) else {}
+            d = {c: int(v) - int(ca.get(c, 0)) for c, v in b["late_causes"].items()}
+            out["late_causes"] = {c: v for c, v in sorted(d.items(), key=lambda kv: -kv[1])
+                                  if v > 0}
         out["window"] = [a["k"], b["k"]]
         out["mode"] = b.get("mode")
         return out

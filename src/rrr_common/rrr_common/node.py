@@ -22,6 +22,10 @@ helpers that take a :class:`rrr_common.topics.Topic`.
   alone costs about 100 µs per callback (it rebuilds its wait set from every entity each
   time); with the fast path a plant ↔ controller ping-pong runs at about 3000-4600 round
   trips/s instead of about 1500 on this machine. ``RRR_PLAIN_EXECUTOR=1`` disables it.
+- The fast path records when each callback it runs starts and ends
+  (:class:`rrr_common.looptrace.LoopTrace`, the last 64); a node with a ``loop_trace``
+  attribute gets the process's trace, so a real-time plant can say which callback a late
+  tick waited for.
 - An exception inside a callback is a bug: logged with its traceback, exit code 1.
 - Always destroys the node and calls ``rclpy.try_shutdown()``.
 
@@ -44,6 +48,8 @@ from rclpy.executors import (ConditionReachedException, ExternalShutdownExceptio
 from rclpy.callback_groups import CallbackGroup
 from rclpy.signals import SignalHandlerGuardCondition
 
+from rrr_common import looptrace
+from rrr_common.looptrace import LoopTrace
 from rrr_common.topics import Topic
 
 EXIT_OK, EXIT_ERROR, EXIT_CONFIG = 0, 1, 2
@@ -133,6 +139,19 @@ def _all_timers(nodes) -> list:
     return [t for n in nodes for t in n.timers]
 
 
+def _relative(node, topic: str) -> str:
+    """A topic's name without the node's namespace (``/ns/tau`` -> ``tau``)."""
+    ns = node.get_namespace().rstrip("/") + "/"
+    return topic[len(ns):] if topic.startswith(ns) else topic
+
+
+def _timer_ids(nodes, timers, trace: LoopTrace) -> list[int]:
+    """The trace's name id of each timer: ``<node> timer <callback>``."""
+    owner = {id(t): n for n in nodes for t in n.timers}
+    return [trace.name_id(f"{owner[id(t)].get_name()} timer "
+                          f"{getattr(t.callback, '__name__', 'callback')}") for t in timers]
+
+
 def drain_period(nodes, default: float = 0.01) -> float:
     """How often the fast path lets the executor run everything else: ``default``, or
     the longest ``drain_period`` a node asks for (a real-time plant does: one drain costs
@@ -158,6 +177,18 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
     ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
     sub_ptrs = [s.handle.pointer for s in hot]
     tmr_ptrs = [t.handle.pointer for t in timers]
+    # which callback held the loop when (rrr_common.looptrace): nodes that ask for it
+    # (loop_trace = None as an attribute) get the process's trace
+    trace = LoopTrace()
+    for n in nodes:
+        if hasattr(n, "loop_trace"):
+            n.loop_trace = trace
+    owner = {id(s): n for n in nodes for s in (getattr(n, "hot_subscriptions", ()) or ())}
+    sub_ids = [trace.name_id(f"{owner[id(s)].get_name()} {_relative(owner[id(s)], s.topic_name)}")
+               for s in hot]
+    tmr_ids = _timer_ids(nodes, timers, trace)
+    drain_id = trace.name_id(looptrace.EXECUTOR)
+    record, clock = trace.record, time.monotonic
     # from here on only this loop serves them (after the last rclpy internal the plain
     # fallback of spin() could trip over: it must still see them)
     fast_group = NotExecutedGroup()
@@ -176,22 +207,27 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
         ws.wait(poll_ns)
         subs_ready = ws.get_ready_entities("subscription")
         if subs_ready:
-            for s, ptr in zip(hot, sub_ptrs):
+            for s, ptr, who in zip(hot, sub_ptrs, sub_ids):
                 if ptr in subs_ready:
+                    t0 = clock()
                     taken = s.handle.take_message(s.msg_type, s.raw)
                     if taken is not None:
                         s.callback(taken[0])
+                    record(who, t0, clock())
         timers_ready = ws.get_ready_entities("timer")
         if timers_ready:
-            for t, ptr in zip(timers, tmr_ptrs):
+            for t, ptr, who in zip(timers, tmr_ptrs, tmr_ids):
                 if ptr in timers_ready and t.handle.is_timer_ready():
+                    t0 = clock()
                     t.handle.call_timer()
                     t.callback()
-        now = time.monotonic()
+                    record(who, t0, clock())
+        now = clock()
         if now - last_drain >= period:  # services, events, other subscriptions
             last_drain = now
             if ctx.ok() and not _stop_requested(nodes):
                 _drain(executor)
+                record(drain_id, now, clock())
         if now - last_poll >= poll:  # new timers
             last_poll = now
             now_timers = _all_timers(nodes)
@@ -201,6 +237,7 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
                     t.callback_group = fast_group
                 ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
                 tmr_ptrs = [t.handle.pointer for t in timers]
+                tmr_ids = _timer_ids(nodes, timers, trace)
 
 
 def _drain(executor, max_callbacks: int = 100) -> None:

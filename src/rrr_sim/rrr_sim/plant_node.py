@@ -37,7 +37,9 @@ from std_msgs.msg import String
 
 from rrr_common import topics as T
 from rrr_common import waits
+from rrr_common.diagnostics import PERIOD as DIAG_PERIOD
 from rrr_common.diagnostics import DiagnosticsPublisher, steady_clock
+from rrr_common.looptrace import LatencyHistogram, SchedStat
 from rrr_common.msgs import MessageError, unpack_command
 from rrr_common.node import publisher, run, wait_acked
 from rrr_common.raw import RawArray, RawClock, RawJointState
@@ -88,7 +90,6 @@ PARAMS = (
           greater_than(0.0)),
 )
 
-RT_RING = 1 << 15  # real time: last tick lateness / command latency samples kept
 COUNTERS = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed",
             "recorder_waits", "recorder_timeouts")
 
@@ -174,13 +175,20 @@ class PlantNode(Node):
             self.ticker.cancel()  # started by the first command
         self.t_begin = time.monotonic()
         self.t_status = self.t_begin
+        self.t_diag = -math.inf               # wall time of the last /diagnostics
         self.k_status = 0
         self.t_sent = self.t_begin          # wall time the current sample was published
         # real time: lateness of each tick (past its slot) and the latency of each valid
         # command (from publishing its sample to its arrival), for the status percentiles
-        self.rt_late = np.zeros(RT_RING)
-        self.rt_answer = np.zeros(RT_RING)
-        self.n_late_rec = self.n_answer_rec = 0
+        self.rt_late = LatencyHistogram()
+        self.rt_answer = LatencyHistogram()
+        # real time: what each late tick waited for (rrr_common.looptrace: a callback of
+        # this process's loop, the run queue, the wake-up), counted by cause. The spin loop
+        # sets loop_trace; the run-queue wait is this (the loop's) thread's own account.
+        self.loop_trace = None
+        self.late_causes: dict[str, int] = {}
+        self.sched = SchedStat() if not self.lockstep else None
+        self.queued_prev = None
         self._t_sent_perf = None            # perf_counter of the same (lock-step timing)
         self.m = self.plant.measure()
         self._publish(self.m)
@@ -263,8 +271,7 @@ class PlantNode(Node):
         self.last_tau[:] = tau
         now = self.t_last_valid = time.monotonic()
         if not self.lockstep and self.started:
-            self.rt_answer[self.n_answer_rec & (RT_RING - 1)] = now - self.t_sent
-            self.n_answer_rec += 1
+            self.rt_answer.add(now - self.t_sent)
         self._start_if_needed()
         if self.lockstep:
             self._count_wait(t_in)
@@ -371,13 +378,16 @@ class PlantNode(Node):
         now = time.monotonic()
         if self.finished:
             return
-        behind = now - (self.slot0 + (self.j + 1) * T.Ts)
+        slot = self.slot0 + (self.j + 1) * T.Ts
+        behind = now - slot
         if behind < 0:  # timer fired early: wait for the next one
             return
-        self.rt_late[self.n_late_rec & (RT_RING - 1)] = behind
-        self.n_late_rec += 1
+        self.rt_late.add(behind)
+        queued = self.sched.wait_s() if self.sched is not None else None
         if behind > self.p.late_threshold:
             self.n["late"] += 1
+            self._count_late_cause(slot, now, queued)
+        self.queued_prev = queued
         if behind > 0.1:  # far behind (machine stalled): re-base instead of a long burst
             self.log.warning(f"realtime: {behind * 1e3:.0f} ms behind at sample {self.m.k}; "
                              "re-basing the wall clock", throttle_duration_sec=1.0)
@@ -401,6 +411,17 @@ class PlantNode(Node):
             if self.finished:
                 return
 
+    def _count_late_cause(self, slot: float, now: float, queued) -> None:
+        """Blame a late tick (rrr_common.looptrace): the run-queue wait is the thread's
+        since the previous tick (an upper bound of its wait since the slot)."""
+        if self.loop_trace is None:
+            cause = "unknown (plain executor)"
+        else:
+            q = (queued - self.queued_prev if queued is not None
+                 and self.queued_prev is not None else None)
+            cause = self.loop_trace.cause(slot, now, q)
+        self.late_causes[cause] = self.late_causes.get(cause, 0) + 1
+
     # --- status and end ----------------------------------------------------------------
     def status(self, now: float | None = None) -> dict:
         now = time.monotonic() if now is None else now
@@ -416,26 +437,31 @@ class PlantNode(Node):
             if self.started and now > self.t_run else 0.0,
             "timing_us": {key: round(v / steps * 1e6, 1) for key, v in self.timing.items()}
             if self.lockstep else self._rt_timing(),
+            **({} if self.lockstep else {
+                "late_causes": dict(self.late_causes),
+                "loop_us": self.loop_trace.busy_us() if self.loop_trace is not None else {}}),
         }
 
     def _rt_timing(self) -> dict:
         """Real time: percentiles [µs] of the tick lateness (``tick_late``) and of the
-        command latency (``answer``: sample published -> its /tau in), last 32768."""
+        command latency (``answer``: sample published -> its /tau in), since the start
+        (rrr_common.looptrace.LatencyHistogram: 1 µs bins)."""
         out = {}
-        for key, ring, n in (("tick_late", self.rt_late, self.n_late_rec),
-                             ("answer", self.rt_answer, self.n_answer_rec)):
-            a = ring[:min(n, RT_RING)] * 1e6
-            if a.size:
-                p50, p99, p999 = np.percentile(a, [50, 99, 99.9])
-                out[key] = {"p50": round(float(p50), 1), "p99": round(float(p99), 1),
-                            "p99.9": round(float(p999), 1), "max": round(float(a.max()), 1)}
+        for key, hist in (("tick_late", self.rt_late), ("answer", self.rt_answer)):
+            if hist.n:
+                out[key] = hist.summary()
         return out
 
-    def _publish_status(self, now: float) -> dict:
+    def _publish_status(self, now: float, final: bool = False) -> dict:
         s = self.status(now)
         self.status_msg.data = json.dumps(s)
         self.pub_status.publish(self.status_msg)
-        self.diag.publish(s)
+        # /diagnostics with each status in lock-step; in real time at most every
+        # diagnostics.PERIOD (1 s) and at the end: building one costs ~0.6 ms in the loop
+        # thread, and at 10 Hz it made late ticks (rrr_common.looptrace: 'timer _on_watchdog')
+        if self.lockstep or final or now - self.t_diag >= DIAG_PERIOD:
+            self.diag.publish(s)
+            self.t_diag = now
         self.t_status, self.k_status = now, self.m.k
         return s
 
@@ -443,7 +469,7 @@ class PlantNode(Node):
         self.finished = True
         if self.ticker is not None:
             self.ticker.cancel()
-        s = self._publish_status(time.monotonic())
+        s = self._publish_status(time.monotonic(), final=True)
         self.log.info(f"finished at sample {self.m.k}: {json.dumps(s)}")
         self.exit_code = 0
 
