@@ -85,6 +85,13 @@ PARAM_RETRY_S = 1.0
 """[s] A parameter-service request (list, get, set) not answered within this is sent
 again (TrialRunner._ask: Fast DDS may drop the reply to a just-made client)."""
 
+PARAM_TIMEOUT_S = 30.0
+"""[s] How long TrialRunner.remote_params waits for a node's parameter services before it
+says the node does not answer. The first call of a process that has just started bears the
+discovery of both sides' endpoints: with two CPU hogs on 2 cores, ilc_node restarted next
+to a running graph (test_ilc_node) got no answer from plant_node within the 10 s this
+once was (CI run); a graph that is up answers in well under a second."""
+
 
 GUARD_MAX = 200
 """[samples] The runner does not start a trial accepted less than
@@ -529,11 +536,11 @@ class TrialRunner:
                 self._check(what)
             time.sleep(0.005)
 
-    def remote_params(self, node: str = "trajectory_node", timeout: float = 10.0,
+    def remote_params(self, node: str = "trajectory_node", timeout: float = PARAM_TIMEOUT_S,
                       prefixes: tuple = ()) -> dict:
         """The trajectory parameters (``PLAN_KEYS``, and ``prefixes``) of a running node
         (dotted name -> value) over its parameter services; {} if it does not answer
-        within ``timeout``."""
+        within ``timeout``. An answer that took more than 5 s is logged (how long)."""
         from rclpy.parameter import parameter_value_to_python
         from rclpy.parameter_client import AsyncParameterClient
 
@@ -557,6 +564,11 @@ class TrialRunner:
                 v = parameter_value_to_python(got.values[0])
                 if v is not None:
                     out[name] = list(v) if isinstance(v, (list, tuple)) else v
+            took = time.monotonic() - (end - timeout)
+            if took > 5.0:
+                self.node.get_logger().warning(
+                    f"{node}'s parameters took {took:.1f} s to read (a slow machine or a "
+                    "node that has just started)")
             return out
         finally:
             client.destroy() if hasattr(client, "destroy") else None
