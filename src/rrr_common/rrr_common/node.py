@@ -145,6 +145,13 @@ def _relative(node, topic: str) -> str:
     return topic[len(ns):] if topic.startswith(ns) else topic
 
 
+def _sub_ids(nodes, hot, trace: LoopTrace) -> list[int]:
+    """The trace's name id of each hot subscription: ``<node> <topic, relative>``."""
+    owner = {id(s): n for n in nodes for s in (getattr(n, "hot_subscriptions", ()) or ())}
+    return [trace.name_id(f"{owner[id(s)].get_name()} {_relative(owner[id(s)], s.topic_name)}")
+            for s in hot]
+
+
 def _timer_ids(nodes, timers, trace: LoopTrace) -> list[int]:
     """The trace's name id of each timer: ``<node> timer <callback>``."""
     owner = {id(t): n for n in nodes for t in n.timers}
@@ -183,9 +190,7 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
     for n in nodes:
         if hasattr(n, "loop_trace"):
             n.loop_trace = trace
-    owner = {id(s): n for n in nodes for s in (getattr(n, "hot_subscriptions", ()) or ())}
-    sub_ids = [trace.name_id(f"{owner[id(s)].get_name()} {_relative(owner[id(s)], s.topic_name)}")
-               for s in hot]
+    sub_ids = _sub_ids(nodes, hot, trace)
     tmr_ids = _timer_ids(nodes, timers, trace)
     drain_id = trace.name_id(looptrace.EXECUTOR)
     record, clock = trace.record, time.monotonic
