@@ -23,7 +23,8 @@ from rrr_trajectory import make_plan
 from rrr_trajectory.plan import joint_reference
 from rrr_trajectory.stream import reference_stream
 from test_reference_nodes import (IK, IK_CFG, LEAD, TRAJ_CFG, TRIAL_STATUS, Driver, by_k,
-                                  counters, start_traj, status_of, subscribers, wait_for)
+                                  counters, start_traj, status_of, subscribers, wait_for,
+                                  wait_status_link)
 
 EXCITING = {"type": "exciting", "exciting.t_rest": 0.2}
 
@@ -57,6 +58,7 @@ def test_exciting_trial_publishes_the_whole_joint_reference(nodes, driver):
         driver.wait_matched(T.CLOCK)
         driver.wait_matched(T.TRIAL)
         driver.pace(500)
+        wait_status_link(rec, traj)
         driver.send_trial(1, k0, 0, 2)
         wait_for(lambda: status_of(rec, 1), 10, "trial 1 status", traj.log)
         s = status_of(rec, 1)
@@ -123,6 +125,7 @@ def test_a_violating_file_is_refused_on_every_trial(nodes, driver, tmp_path):
         driver.wait_matched(T.CLOCK)
         driver.wait_matched(T.TRIAL)
         driver.pace(0)
+        wait_status_link(rec, traj)
         driver.send_trial(7, 1000, 0)
         wait_for(lambda: status_of(rec, 7), 10, "trial 7 status", traj.log)
         s = status_of(rec, 7)

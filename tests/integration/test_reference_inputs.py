@@ -39,7 +39,7 @@ from rrr_trajectory.stream import reference_stream
 
 from test_reference_nodes import (CIRCLE, IK, IK_CFG, LEAD, TRIAL_STATUS, Driver,
                                   by_k, counters, driver, ik_rows, start_traj,  # noqa: F401
-                                  status_of, wait_for)
+                                  status_of, wait_for, wait_status_link)
 
 
 class ClockThread:
@@ -97,6 +97,7 @@ def test_a_stalled_node_checks_k0_against_the_plant_after_the_stall(nodes, drive
         driver.wait_matched(T.TRIAL)
         with ClockThread(driver, 1000, 2000.0) as clk:
             time.sleep(0.5)                       # the node paces along
+            wait_status_link(rec, traj)
             traj.signal(signal.SIGSTOP)
             try:
                 time.sleep(0.05)
@@ -186,6 +187,7 @@ def test_foreign_clock_and_trial_messages_are_rejected_and_the_trial_still_runs(
         driver.wait_matched(T.CLOCK)
         driver.wait_matched(T.TRIAL)
         tick(10)                                   # the plant at 1009
+        wait_status_link(rec, traj)
         # foreign /clock, each followed by one sample of the plant (a reader keeps the 10
         # newest: a stalled node still sees every one of them)
         for sec, nsec in ((1, 10_500_000),         # off the 1 ms grid

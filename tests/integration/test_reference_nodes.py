@@ -137,6 +137,25 @@ def status_of(rec, trial_id):
     return None
 
 
+def wait_status_link(rec, traj, timeout: float = 30.0) -> None:
+    """Wait until the recorder has trajectory_node's "ready" on /trial/status (sent at the
+    node's first pace): from then on a status the node publishes goes to a reader both
+    sides have matched. Call it after the first pace and before the first /trial.
+
+    Why: the test otherwise measures discovery, not the node. /trial/status is latched
+    with depth 1, so a reader matched only after two statuses gets just the second, and
+    matching a process that has just started took seconds on a loaded machine (CI with two
+    CPU hogs: no trial status within 10 s although the node refused the trial 5 ms after
+    it arrived; here, a reader next to a peer killed a moment before got a new writer's
+    latched sample only after about 3 s). The trial runner waits for the same "ready"
+    before homing starts (TrialRunner._pacer_ready); discovery gets its own deadline and
+    its own message here."""
+    wait_for(lambda: any(s.get("state") == "ready" and s.get("node") == "trajectory_node"
+                         for s in statuses(rec)), timeout,
+             "trajectory_node's 'ready' on /trial/status (the recorder's reader matched)",
+             traj.log)
+
+
 def counters(log: str) -> dict:
     found = re.findall(r"finished: (\{.*\})", log)
     assert found, f"no final counters in the log:\n{log[-3000:]}"
@@ -234,6 +253,7 @@ def test_trial_references_equal_the_plan(nodes, driver, pace, cfg):
         driver.wait_matched(pace_topic)
         driver.wait_matched(T.TRIAL)
         driver.pace(500, pace)
+        wait_status_link(rec, traj)
 
         # a wrong n is refused, naming the plan's n; n = 0 is accepted with it
         driver.send_trial(1, k0, 5)
@@ -298,6 +318,7 @@ def test_samples_wait_for_a_late_ik_node(nodes, driver):
         driver.wait_matched(T.CLOCK)
         driver.wait_matched(T.TRIAL)
         driver.pace(k0 - LEAD + 100)
+        wait_status_link(rec, traj)
         driver.send_trial(4, k0, 0)
         wait_for(lambda: status_of(rec, 4), 10, "trial 4 status", traj.log)
         assert status_of(rec, 4)["state"] == "accepted"
@@ -337,6 +358,7 @@ def test_invalid_trial_is_refused_naming_the_sample(nodes, driver, cfg):
         driver.wait_matched(T.CLOCK)
         driver.wait_matched(T.TRIAL)
         driver.pace(0)
+        wait_status_link(rec, traj)
         driver.send_trial(7, 1000, 0)
         wait_for(lambda: status_of(rec, 7), 10, "trial 7 status", traj.log)
         s = status_of(rec, 7)
