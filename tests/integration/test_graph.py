@@ -164,11 +164,14 @@ def test_killed_controller_aborts_the_trial_with_a_readable_bag(request, ns, tmp
         pytest.fail("the trial never got 800 samples in")
 
     def watch_plant(g, res):
-        """/joint_states and /plant/status for a while after the abort (graph still up)."""
+        """/joint_states and /plant/status for a while after the abort (graph still up).
+        Both streams: the two readers match on their own, and 6 /joint_states can arrive
+        before the first /plant/status (CI: an empty status list after 6 samples)."""
         from rrr_common.testing.recorder import Recorder
         with Recorder([T.JOINT_STATES, T.PLANT_STATUS], namespace=ns) as rec:
             end = time.monotonic() + 15
-            while time.monotonic() < end and rec.count(T.JOINT_STATES) < 6:
+            while time.monotonic() < end and (rec.count(T.JOINT_STATES) < 6
+                                               or rec.count(T.PLANT_STATUS) < 1):
                 time.sleep(0.1)
             return rec.messages(T.JOINT_STATES), rec.messages(T.PLANT_STATUS), g.alive()
 
@@ -203,6 +206,7 @@ def test_killed_controller_aborts_the_trial_with_a_readable_bag(request, ns, tmp
     assert all(list(m.effort) == [0.0, 0.0, 0.0] for m in js[-3:]), \
         [list(m.effort) for m in js[-3:]]
     import json
+    assert status, "no /plant/status within 15 s of the abort"
     st = json.loads(status[-1].data)
     assert st["timeouts"] > 0
 
