@@ -42,7 +42,7 @@ from rrr_trajectory.stream import reference_stream
 
 TRAJ_CFG = str(config_path("rrr_trajectory", "trajectory_node.yaml"))
 IK_CFG = str(config_path("rrr_kinematics", "ik_node.yaml"))
-from rrr_common.protocol import Ts  # noqa: E402
+from rrr_common.protocol import Ts, is_pacer_ready  # noqa: E402
 TWO_PI = 2.0 * math.pi
 LEAD = 200
 
@@ -150,8 +150,7 @@ def wait_status_link(rec, traj, timeout: float = 30.0) -> None:
     latched sample only after about 3 s). The trial runner waits for the same "ready"
     before homing starts (TrialRunner._pacer_ready); discovery gets its own deadline and
     its own message here."""
-    wait_for(lambda: any(s.get("state") == "ready" and s.get("node") == "trajectory_node"
-                         for s in statuses(rec)), timeout,
+    wait_for(lambda: any(is_pacer_ready(s) for s in statuses(rec)), timeout,
              "trajectory_node's 'ready' on /trial/status (the recorder's reader matched)",
              traj.log)
 

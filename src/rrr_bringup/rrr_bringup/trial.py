@@ -67,7 +67,8 @@ from rrr_bringup.trial_summary import summarise, summarise_all
 from rrr_common import topics as T
 from rrr_common.qos import SCHEDULE_DEPTH, with_depth
 from rrr_common.node import spin
-from rrr_common.protocol import FEEDBACK_IDS, OWNER_CONTROLLER, OWNER_HOMING
+from rrr_common.protocol import (FEEDBACK_IDS, OWNER_CONTROLLER, OWNER_HOMING,
+                                 is_pacer_ready)
 from rrr_common.samples import SampleGate
 from rrr_control.homing import PHASE_INDEX, PHASES, start_delay_problem
 
@@ -91,6 +92,9 @@ says the node does not answer. The first call of a process that has just started
 discovery of both sides' endpoints: with two CPU hogs on 2 cores, ilc_node restarted next
 to a running graph (test_ilc_node) got no answer from plant_node within the 10 s this
 once was (CI run); a graph that is up answers in well under a second."""
+
+PARAM_SLOW_S = 5.0
+"""[s] remote_params logs an answer that took longer than this (how long)."""
 
 
 GUARD_MAX = 200
@@ -410,8 +414,7 @@ class TrialRunner:
         every 100 ms meanwhile."""
         if self.graph is None or "trajectory_node" not in self.graph.names:
             return True
-        return any(st.get("state") == "ready" and st.get("node") == "trajectory_node"
-                   for _, st in list(self.trial_statuses))
+        return any(is_pacer_ready(st) for _, st in list(self.trial_statuses))
 
     def wait_homed(self, after_k: int = -1, timeout: float | None = None) -> tuple[int, tuple, bytes]:
         """The first /homing/state 'done' with k > after_k: (k_done, values, raw)."""
@@ -540,13 +543,14 @@ class TrialRunner:
                       prefixes: tuple = ()) -> dict:
         """The trajectory parameters (``PLAN_KEYS``, and ``prefixes``) of a running node
         (dotted name -> value) over its parameter services; {} if it does not answer
-        within ``timeout``. An answer that took more than 5 s is logged (how long)."""
+        within ``timeout``. An answer slower than ``PARAM_SLOW_S`` is logged (how long)."""
         from rclpy.parameter import parameter_value_to_python
         from rclpy.parameter_client import AsyncParameterClient
 
         client = AsyncParameterClient(self.node, node)
         try:
-            end = time.monotonic() + timeout
+            t0 = time.monotonic()
+            end = t0 + timeout
             if not client.wait_for_services(timeout_sec=timeout):
                 return {}
             listed = self._ask(client.list_parameters, end, f"listing {node}'s parameters")
@@ -564,8 +568,8 @@ class TrialRunner:
                 v = parameter_value_to_python(got.values[0])
                 if v is not None:
                     out[name] = list(v) if isinstance(v, (list, tuple)) else v
-            took = time.monotonic() - (end - timeout)
-            if took > 5.0:
+            took = time.monotonic() - t0
+            if took > PARAM_SLOW_S:
                 self.node.get_logger().warning(
                     f"{node}'s parameters took {took:.1f} s to read (a slow machine or a "
                     "node that has just started)")
@@ -583,7 +587,8 @@ class TrialRunner:
 
         client = AsyncParameterClient(self.node, node)
         try:
-            end = time.monotonic() + timeout
+            t0 = time.monotonic()
+            end = t0 + timeout
             if not client.wait_for_services(timeout_sec=timeout):
                 raise TrialError(f"{node} has no parameter services within {timeout:g} s")
             params = [Parameter(k, value=v) for k, v in values.items()]

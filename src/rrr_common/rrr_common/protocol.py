@@ -12,6 +12,8 @@ import here: the cores (numpy in, numpy out) use this module too.
   and ``OWNER_NAMES``.
 - Feedback laws of /trial ``feedback``: ``FEEDBACK_PD`` / ``FEEDBACK_HINF`` /
   ``FEEDBACK_TORQUE_PD`` (the identification law), ``FEEDBACK_NAMES`` (id -> name) and ``FEEDBACK_IDS`` (name -> id).
+- trajectory_node's "ready" on /trial/status (its first pace): ``READY`` and
+  :func:`is_pacer_ready`.
 - :class:`Schedule`: the owner of sample k from the /schedule entries [k_from, owner]
   (docs/architecture.md): "the latest entry with k_from <= k; ties: the one received
   later wins", pruning, and :meth:`Schedule.late` (an entry that came after its k_from).
@@ -28,6 +30,15 @@ JOINT_NAMES = ("joint1", "joint2", "joint3")
 
 NS_PER_SAMPLE = 1_000_000
 """Ts in nanoseconds: a stamp of sample k is (k // 1000 s, (k % 1000)·NS_PER_SAMPLE ns)."""
+
+READY = "ready"
+"""/trial/status ``state`` of trajectory_node's first message: it has the plant's sample
+(its first pace) and can judge a /trial's k0. Latched: a reader that has it is matched."""
+
+
+def is_pacer_ready(status: dict) -> bool:
+    """Whether a decoded /trial/status is trajectory_node's "ready" (:data:`READY`)."""
+    return status.get("state") == READY and status.get("node") == "trajectory_node"
 
 LOAD_CASES = ("no_rod", "rod", "rod_payload")
 """Load cases of the arm (robot.yaml ``loads``): without the rod, with it, with the rod and

@@ -98,6 +98,7 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from rrr_common import topics as T
+from rrr_common.protocol import READY
 from rrr_common.node import (LogThrottle, NotExecutedGroup, publisher, report_exit, run,
                              subscription)
 from rrr_common.params import (Param, ParameterError, at_least, check_value, declare,
@@ -620,7 +621,7 @@ class TrajectoryNode(Node):
         k = accepted[-1][0]
         if self.k_pace is None:  # the first: tell a runner that starts homing (latched)
             self.status_msg.data = json.dumps({"node": NAME, "trial_id": None,
-                                               "state": "ready", "k": k})
+                                               "state": READY, "k": k})
             self.pub_status.publish(self.status_msg)
         self.k_pace = k
         self.n["paces"] += 1
