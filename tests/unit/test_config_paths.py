@@ -147,3 +147,28 @@ def test_bringup_params_files_relative_to_the_config_file(tmp_path, monkeypatch)
     with pytest.raises(GraphError, match=r"params file .*rrr_sim/config/nope.yaml of "
                                          r"plant_node not found"):
         load_config(tmp_path / "cfg" / "bad.yaml")
+
+
+def test_the_dds_profile_is_well_formed_xml_with_its_settings():
+    """The packaged Fast DDS profile parses with a strict XML parser (Fast DDS's own parser
+    accepts more: the file once had '--' inside a comment, which XML forbids) and holds
+    what its comment and docs/interfaces.md ("Transport") say: the default participant
+    profile with UDPv4 on 127.0.0.1 as its only own transport, and 50 ms heartbeats."""
+    import xml.etree.ElementTree as ET
+    from rrr_bringup.graph import DDS_PROFILE
+    ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    root = ET.parse(DDS_PROFILE).getroot()   # raises ParseError on malformed XML
+    prof = root.find("f:profiles", ns)
+    (desc,) = prof.findall("f:transport_descriptors/f:transport_descriptor", ns)
+    assert desc.findtext("f:type", namespaces=ns) == "UDPv4"
+    assert [a.text for a in desc.findall("f:interfaceWhiteList/f:address", ns)] == ["127.0.0.1"]
+    (part,) = prof.findall("f:participant", ns)
+    assert part.get("is_default_profile") == "true"
+    rtps = part.find("f:rtps", ns)
+    assert rtps.findtext("f:useBuiltinTransports", namespaces=ns) == "false"
+    assert [t.text for t in rtps.findall("f:userTransports/f:transport_id", ns)] == \
+        [desc.findtext("f:transport_id", namespaces=ns)]
+    (writer,) = prof.findall("f:data_writer", ns)
+    hb = writer.find("f:times/f:heartbeatPeriod", ns)
+    assert (int(hb.findtext("f:sec", namespaces=ns)), int(hb.findtext("f:nanosec", namespaces=ns))) \
+        == (0, 50_000_000)

@@ -32,9 +32,11 @@ DEFAULT_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "5
 
 
 DDS_PROFILE = config_path("rrr_bringup", "fastdds.xml", must_exist=False)
-"""Fast DDS profile for every process of the graph (UDP on 127.0.0.1 only, no shared memory:
-a SIGKILLed participant can leave a shared-memory port locked for every later process;
-faster heartbeats: no lost samples in the recorder; see the file)."""
+"""Fast DDS profile for every process of the graph: faster heartbeats (a lagging recorder's
+lost samples are repaired in time) and discovery announcements, and UDPv4 on 127.0.0.1 as
+its own transport. Under ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (:data:`DEFAULT_ENV`)
+rmw_fastrtps adds shared memory, which then carries the samples between processes
+(docs/interfaces.md, "Transport"; the file says why and what that means)."""
 
 
 TAIL_LINES = 40
