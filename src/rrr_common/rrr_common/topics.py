@@ -38,7 +38,6 @@ class Topic:
     qos: object
     fields: tuple[str, ...] = ()
     description: str = ""
-    planned: bool = False  # reserved name, not yet published by any node
     global_name: bool = False  # True: never namespaced (/clock)
 
     @property
@@ -100,9 +99,8 @@ E = Topic("/e", Float64MultiArray, _qos.STREAM, fields=("k", *_j("e")),
 U_ILC = Topic("/u_ilc", Float64MultiArray, _qos.TRIAL,
               description="ILC feedforward of a whole trial, (N, 3) row-major; layout dim[0] "
                           "'k' (size N, label 'k0=<first sample>'), dim[1] 'joint' (size 3); "
-                          "read by controller_node, published by no node yet (the ILC node, "
-                          "issue #12)",
-              planned=True)
+                          "read by controller_node, published by the trial runner of a "
+                          "learning session (ilc_node, rrr-learn, rrr-frf; docs/learning.md)")
 TAU_FF = Topic("/tau_ff", Float64MultiArray, _qos.TRIAL,
                description="torque feedforward of a whole identification trial [N·m], (N, 3) "
                            "row-major, the /u_ilc layout: dim[0] 'k' (size N, label "
