@@ -1,7 +1,7 @@
 """The full node graph (rrr_bringup's bringup.yaml) over DDS: lock-step rate, real-time timing,
 tracking errors, and where the time goes.
 
-1. Lock-step, seed 0: home, then the writing task with PD and with H∞ (the main job's
+1. Lock-step, seed 0: home, then the writing task with PD and with H∞ (rrr-demo's
    trials). Rate = trial samples / wall time between the trial's first and last /e
    (the recorder of the trial runner is on, as in every real trial). Per-node CPU share
    during the trials from /proc/<pid>/stat (utime + stime) and the plant's own

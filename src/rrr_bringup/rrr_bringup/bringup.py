@@ -3,17 +3,22 @@
     rrr-bringup [--config FILE] [--mode lockstep|realtime] [--seed N]
                 [--load no_rod|rod|rod_payload] [--model identified|nominal|plant_truth|PATH]
                 [--set node.param=value ...] [--namespace /ns] [--log-dir DIR] [--quiet]
+                [--separate]
 
 Starts every node of the bringup config (default: rrr_bringup's config/bringup.yaml,
-found by :mod:`rrr_common.paths` from any working directory) in order (plant first) as
-``.venv/bin/<exe> --ros-args [-r __ns:=NS] --params-file <file> [-p name:=value ...]``,
-with the project's DDS environment (scripts/env.sh: ROS_AUTOMATIC_DISCOVERY_RANGE=
-LOCALHOST, ROS_DOMAIN_ID, RMW_IMPLEMENTATION; set here when unset). Each node's output
-(stdout and stderr, merged) is read by a thread, prefixed ``[name]`` and echoed, and
-written to ``<log dir>/<name>.log``. Ctrl-C / SIGTERM stops every node cleanly: SIGINT
-to each, wait ``stop_grace`` seconds, then SIGKILL. If a node dies, the others are
-stopped and the command exits non-zero naming the node, its exit code and its last log
-lines (a bad parameter: exit code 2 and the node's one-line message).
+found by :mod:`rrr_common.paths` from any working directory) in order, a node alone as
+``.venv/bin/<exe> --ros-args [-r __ns:=NS] --params-file <file> [-p name:=value ...]``, a
+``processes:`` group (default ``loop``: plant, controller, homing) as one
+``rrr-container --node <exe> --ros-args ...`` process started where its last member is
+listed (``--separate``: every node alone, the plant first), with the project's DDS
+environment (scripts/env.sh: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, ROS_DOMAIN_ID,
+RMW_IMPLEMENTATION; set here when unset). Each process's output (stdout and stderr,
+merged) is read by a thread, prefixed ``[name]`` and echoed, and written to
+``<log dir>/<name>.log`` (``loop.log`` for the group). Ctrl-C / SIGTERM stops every
+process cleanly: SIGINT to each, wait ``stop_grace`` seconds, then SIGKILL. If a process
+dies, the others are stopped and the command exits non-zero naming the process, its
+nodes, its exit code and its last log lines (a bad parameter: exit code 2 and the node's
+one-line message).
 
 The graph itself (processes, watching, stopping) is :class:`rrr_bringup.graph.Graph`; the
 configuration and its checks are :mod:`rrr_bringup.graph_config`. ``--load`` sets the

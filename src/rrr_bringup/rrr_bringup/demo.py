@@ -1,4 +1,7 @@
-"""The main job (./run): the simulated RRR stack with the default configuration.
+"""rrr-demo: the writing task once with PD and once with H∞ feedback, without learning.
+
+The simulated RRR stack with the default configuration (the main job, ./run, is rrr-main:
+rrr_ilc.cli.main_job, learning sessions).
 
 1. References, offline: the default writing task and circle through the inverse
    kinematics and the model's inverse dynamics, to out/references/ (CSV and plots).
@@ -148,7 +151,7 @@ def _stage3(out: Path, summaries: dict, data: dict) -> list[str]:
 def main(argv=None) -> int:
     from rrr_bringup.bringup import add_graph_arguments
 
-    ap = argparse.ArgumentParser(prog="./run", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="rrr-demo", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out", help="output folder (default: out/)")
     ap.add_argument("--text", help="text of the writing task (default: config)")
     ap.add_argument("--references-only", action="store_true",

@@ -223,7 +223,7 @@ def main(argv=None) -> int:
                     help="an rrr-frf session: joint 1's posture family gets the torsion modes "
                          "measured at its postures (model.family_modes), then the synthesis")
     ap.add_argument("--predict", type=Path, default=None, metavar="TRIAL",
-                    help="a recorded trial folder (rrr-trial, ./run): predict its joint-error RMS "
+                    help="a recorded trial folder (rrr-trial, rrr-demo): predict its joint-error RMS "
                          "under the designed controllers from its error under its own feedback")
     args = ap.parse_args(argv)
     if args.predict is not None and not (args.predict / "summary.json").exists():

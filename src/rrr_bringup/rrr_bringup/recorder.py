@@ -13,7 +13,8 @@ Bag timestamps are sample time: t = k·Ts in ns (sim time), so a replay lines up
 /clock. Sample-indexed messages carry their own k (JointState ``header.stamp``,
 Float64MultiArray ``data[0]``); read here straight from the CDR bytes (about 1 µs)
 instead of deserialising. Event topics (/trial, /schedule, /homing/state,
-/plant/status, /trial/status) are stamped by the caller with the sample they refer to.
+/plant/status, /trial/status, /controller/status, /tau_ff, /u_ilc) are stamped by the
+caller with the sample they refer to (the feedforwards: the latest sample).
 
 No rclpy at import time (the re-serialise path imports it lazily), so the writer and the
 CDR helpers are unit-testable without ROS.

@@ -6,16 +6,19 @@ docs/architecture.md "A trial, sample by sample":
 1. publish /trial/status awaiting_homing (with ``after``, the previous hand-back or -1) and
    wait for /homing/state = done at sample k_done > after (lock-step homing holds the arm
    from k_done + TRIAL_WAIT until this trial's /trial comes: rrr_control.homing);
-2. k0 = k_done + start_delay; publish /trial [trial_id, k0, n, feedback] (n = the plan's
-   sample count, computed here from the trajectory node's parameters, or 0 if unknown);
+2. k0 = k_done + start_delay; publish the trial's whole-trial feedforward, if it has one
+   (/u_ilc of a learning or FRF trial, /tau_ff of an identification trial, keyed by k0),
+   then /trial [trial_id, k0, n, feedback] (n = the plan's sample count, computed here
+   from the trajectory node's parameters, or 0 if unknown);
 3. wait for trajectory_node's /trial/status: refused -> error naming the sample and the
-   reason, nothing run, exit 2; accepted -> publish /schedule [k0, 2] (if k0 is already
+   reason, nothing run, exit 2; accepted -> wait until /controller/status says the
+   controller holds the feedforward, then publish /schedule [k0, 2] (if k0 is already
    too close the trial is not started: "start_delay too short", the arm stays with homing);
 4. record every 1 kHz topic (/joint_states, /tau, /p_r, /q_r, /e, /controller/state,
    /homing_sensors, /sim/joint_states_true, /sim/tip_true) for k0 … k0+n−1, plus the event
-   topics (/trial, /schedule, /homing/state, /plant/status, /trial/status), into a
-   rosbag2 folder (MCAP, written with rosbags: recorder.py), stamped with sample time
-   k·Ts; progress about twice a second;
+   topics (/trial, /schedule, /homing/state, /plant/status, /trial/status,
+   /controller/status, /tau_ff, /u_ilc), into a rosbag2 folder (MCAP, written with
+   rosbags: recorder.py), stamped with sample time k·Ts; progress about twice a second;
 5. the hand-back /schedule [k0+n+margin, 1] goes out right after [k0, 2], before the
    trial runs (thousands of samples ahead: a runner lagging behind the plant cannot make
    it late); at the end /trial/status finished; summary.json, summary.md and plots

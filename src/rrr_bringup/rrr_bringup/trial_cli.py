@@ -9,9 +9,9 @@ Starts (``--bringup``) or attaches to (``--attach``) the graph and runs the tria
 :class:`rrr_bringup.trial.TrialRunner` (its docstring: the protocol, faults, exit codes).
 
 Output folder ``--out`` (default out/trials/<trajectory>-<time>): one sub-folder per trial
-``NN_<trajectory>_<feedback>/`` with ``bag/`` (metadata.yaml + bag_0.mcap), summary.json,
+``NN_<trajectory>_<feedback>/`` with ``bag/`` (metadata.yaml + bag.mcap), summary.json,
 summary.md, errors.png, tip_path.png; plus summary.json / summary.md of all trials and
-(with --bringup) logs/<node>.log. docs/trials.md has the details.
+(with --bringup) logs/<process>.log. docs/trials.md has the details.
 
 ``--load`` / ``--model`` (rrr_bringup.bringup): with --bringup they set plant_node.load and
 controller_node.load together, and controller_node.model_params; with --attach the running

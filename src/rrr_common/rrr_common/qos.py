@@ -15,8 +15,9 @@ Why these (measured on this 2-core machine, Fast DDS, localhost, docs/interfaces
   recorder, which must get every command too.
 - ``CLOCK``: RELIABLE depth 10 — compatible with rclpy's own /clock subscription
   (BEST_EFFORT, depth 1) and with RELIABLE readers.
-- ``STATUS`` (/plant/status, /homing/state, /trial/status) and ``TRIAL`` (whole-trial
-  messages: /u_ilc, /trial, /schedule): RELIABLE, TRANSIENT_LOCAL, depth 1 ("latched"):
+- ``STATUS`` (/plant/status, /controller/status, /homing/state, /trial/status,
+  /trial/recorded) and ``TRIAL`` (whole-trial messages: /u_ilc, /tau_ff, /trial,
+  /schedule): RELIABLE, TRANSIENT_LOCAL, depth 1 ("latched"):
   published once or at low rate, and a node that starts later still receives the latest.
   Subscribers must use TRANSIENT_LOCAL too to get it (a TRANSIENT_LOCAL reader of a
   VOLATILE writer is incompatible: no data at all). A topic whose late joiners need more

@@ -83,8 +83,8 @@ TAU = Topic("/tau", Float64MultiArray, _qos.COMMAND, fields=("k", *_j("tau")),
 
 # --- references, errors, the trial protocol (docs/interfaces.md, "Reference, error and
 # trial-protocol topics"): published by trajectory_node, ik_node, controller_node,
-# homing_node and the trial runner (/tau_ff: rrr-identify's runner); /u_ilc alone has no
-# publisher yet (controller_node subscribes; the ILC node of issue #12 will publish it) ---
+# homing_node and the trial runner (/tau_ff: rrr-identify's runner; /u_ilc: the runner of
+# a learning or FRF session, ilc_node, rrr-learn, rrr-frf) ---
 P_R = Topic("/p_r", Float64MultiArray, _qos.STREAM,
             fields=("k", "x", "y", "z", "xd", "yd", "zd", "xdd", "ydd", "zdd", "ik"),
             description="tip reference p_r, pd_r, pdd_r of sample k (trajectory_node); ik = 1: "

@@ -1,3 +1,5 @@
 """Computed-torque control with PD or H-infinity feedback, state estimation, homing.
 
-Identification of the model by repeated trials is planned (docs/method.md §4.3, issue #10)."""
+Also the identification trials' torque-level PD with feedforward (``torque_pd``,
+docs/method.md §5.5); the identification itself is rrr_ilc's (rrr-identify,
+docs/method.md §4.3)."""

@@ -3,7 +3,7 @@
 
     τ = K_p e + K_d ė + τ_ff[k − k0],   e = q_r − q (encoder),   ė = q̇_r − q̂̇ (Kalman)
 
-per joint, saturated at tau_max. The batch-adaptive identification (issue #10) sends τ_ff
+per joint, saturated at tau_max. The batch-adaptive identification (rrr-identify) sends τ_ff
 = R(q_r, q̇_r, q̈_r) p_k for a whole trial on /tau_ff and updates p from the recorded e, ė,
 so e and ė are exactly what the controller publishes and records: e is /e (the encoder
 angle, calibrated by homing's offset), ė uses the Kalman speed (/controller/state qd_hat).

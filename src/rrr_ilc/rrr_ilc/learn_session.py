@@ -1,4 +1,4 @@
-"""A folder per learning session (docs/learning.md, "Session folder"). ROS-free.
+"""A folder per learning session (docs/learning.md §2). ROS-free.
 
     folder/
       manifest.json    config, trials (number, status, RMS, gain, guard action), format

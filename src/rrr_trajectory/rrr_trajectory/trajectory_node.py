@@ -74,8 +74,9 @@ far ahead of it unless consecutive samples confirm the jump; counted in ``pace_r
 {reason: n} and ``bad_pace``, with a throttled error; duplicates, e.g. the lock-step
 plant republishing sample 0 before its first command, count in ``pace_duplicates``).
 A RELIABLE KEEP_LAST writer drops unacknowledged samples once its history is full, so
-the writers' history is ``lead`` + 1000 deep, and readers (ik_node, the controller) keep
-at least ``lead`` + a margin too (``qos.with_depth``). In lock-step
+the writers' history is at least ``lead`` + 1000 deep (``qos.with_min_depth``: the STREAM
+profile's whole trial, 30000, unless ``lead`` is larger), and readers (ik_node, the
+controller) keep at least ``lead`` + a margin too. In lock-step
 a reader cannot fall further behind than ``lead``: the plant waits for the controller,
 which waits for its /q_r. The whole trial's messages are serialized once when it is accepted
 (``rrr_common.raw.RawArray``): a publish then costs about 2 µs. The pacing subscription is
@@ -113,7 +114,7 @@ from rrr_trajectory.stream import (accepted_n, k0_refusal, pace_sample, pace_win
                                    parse_trial, reference_stream)
 
 NAME = "trajectory_node"
-WRITER_MARGIN = 1000  # writer history = lead + this: a reader may lag that far without loss
+WRITER_MARGIN = 1000  # writer history >= lead + this: a reader may lag that far without loss
 FRESH_TIMEOUT = 0.5   # [s] the k0 check waits this long for a pacing message newer than the
                       # /trial, then uses the latest (a lock-step plant may be waiting)
 

@@ -1,6 +1,8 @@
 # The RRR node graph for rrr-bringup, rrr-trial --bringup, the main job (./run) and the
 # integration tests (rrr_bringup.graph.Graph). Nodes start in this order (plant first),
-# each as `.venv/bin/<exe> --ros-args --params-file <params_file> -p <name>:=<value> ...`.
+# each as `.venv/bin/<exe> --ros-args --params-file <params_file> -p <name>:=<value> ...`;
+# a `processes:` group runs as one rrr-container process, started where its last member
+# is listed (below).
 # params_file: package://<pkg>/config/<file> (that package's installed config, from any
 # working directory: rrr_common.paths) or a path relative to this file. Override on the
 # command line:

@@ -22,8 +22,9 @@
     # Stribeck drop, 100 rad/s², within the reaction time), so no_rod takes joint 3's kp,
     # kd, kp_hold, kd_hold, ki_hold and pulse_amp from rrr_control.homing.NO_ROD_JOINT3
     # (25, 0.15, 30, 0.15, 300, 0.01: crossover ~150 rad/s, damping ~0.4, pulse mode).
-    # rrr-bringup / rrr-trial / rrr-identify set '' to the load plant_node runs
-    # (rrr_bringup.graph_config.follow_load); with ros2 run, set it yourself for no_rod.
+    # Every graph of rrr_bringup (rrr-bringup, rrr-trial, rrr-identify, rrr-frf, rrr-learn,
+    # ./run) sets '' to the load plant_node runs (rrr_bringup.graph_config.follow_load);
+    # with ros2 run, set it yourself for no_rod.
     load: ""                  # "" | no_rod | rod | rod_payload
 
     # --- search phases (search_sensor, hold_sensor, search_z, hold_z) ---

@@ -19,19 +19,22 @@ One session per load case (docs/identification.md, "Running a session"):
    be continued with ``--resume``);
 4. a trial that did not finish, or an update that would make p non-finite or exceed its
    bound, stops the session with the reason; the last good estimate stays;
-5. cross-check: ordinary and weighted least squares on the same recorded samples;
+5. cross-check: ordinary and weighted least squares on the same recorded samples, and
+   WLS with the weakly excited combinations held at their nominal values (WLS-prior);
 6. validation (unless ``--no-validate``): the writing task with PD feedback and the
-   nominal, the identified and the plant's true model (three graph runs), the identified
-   model's torque prediction against the applied torque (NRMSE per joint), tracking
-   errors side by side;
+   nominal model; every candidate's torque prediction against the applied torque there
+   (NRMSE per joint) chooses the load's model (the best with a positive-definite mass
+   matrix); then trials with it and with the plant's true model, tracking errors side by
+   side (three graph runs);
 7. the report: ``<out>/<load>/report.md`` and ``report.json`` (estimates per trial, their
    error to the truth, the torque NRMSE, the tracking errors), ``convergence.png``,
    ``validation_torque.png``; ``<out>/summary.md`` over the loads.
 
 Only the evaluation reads the plant's truth (``rrr_sim.truth``): the estimates never
-depend on it. ``--write-packaged`` copies each final estimate to the packaged
+depend on it. ``--write-packaged`` copies each load's model (the validation's choice;
+without validation the batch-adaptive estimate) to the packaged
 ``rrr_control/config/model_identified_<load>.yaml`` (what ``controller_node`` loads with
-``model_params: identified``).
+``model_params: identified``); a load whose model is refused is not packaged (exit 1).
 
 Exit codes: 0 every session (and validation) ran; 1 a trial aborted, an update was refused
 or the graph failed; 2 bad options, configuration or trajectory.
@@ -231,8 +234,8 @@ def run_session(args, cfg: IdentifyConfig, load: str, out: Path) -> dict:
               "session": str(out), "validation_trajectory": cfg.validation_trajectory,
               "model_file": str(out / f"p_{estimates[-1][0]:03d}.yaml")}
     from rrr_control.computed_torque import mass_matrix_problem, save_model_params
-    # the candidates for the load's model: the batch-adaptive estimate and the two least-
-    # squares fits of the same samples (files next to the p_NNN.yaml)
+    # the candidates for the load's model: the batch-adaptive estimate and the three least-
+    # squares fits (OLS, WLS, WLS-prior) of the same samples (files next to the p_NNN.yaml)
     cands = {"batch_adaptive": (estimates[-1][1], Path(report["model_file"]))}
     for name in ("wls", "ols", "wls_prior"):
         f = out / f"p_{name}.yaml"
@@ -302,9 +305,9 @@ def validate(args, cfg, load: str, out: Path, cands: dict, problems: dict, reg, 
        prediction R(q, qd, qdd) p̂ against the torque applied there (NRMSE per joint, as
        [T, §4.5.2] compared its model with the PD's output), and the plant truth's (the
        floor no rigid-body + friction model can beat: ripple, Stribeck).
-    2. The load's model: the candidate (batch adaptive, WLS, OLS) with the least mean NRMSE
-       among those the controller accepts (positive-definite D): chosen on data that
-       none of them was fitted to, never on the truth.
+    2. The load's model: the candidate (batch adaptive, WLS, OLS, WLS-prior) with the least
+       mean NRMSE among those the controller accepts (positive-definite D): chosen on data
+       that none of them was fitted to, never on the truth.
     3. Trials with it and with the plant's true model; tracking errors side by side."""
     from rrr_ilc.identification import torque_nrmse
     res_all = {}
