@@ -414,7 +414,7 @@ def main(argv=None) -> int:
                     help="a trial whose error RMS exceeds this times the best reverts")
     ap.add_argument("--settle", type=float, default=0.8,
                     help="a trial whose error RMS is above this times the previous one's "
-                         "halves the gain, down to 0.25 (0: off; docs/learning.md §4)")
+                         "halves the gain, down to 0.25 (0: off; docs/learning.md §3)")
     ap.add_argument("--learn-from", choices=LEARN_FROM, default="joint",
                     help="joint: the encoders' error /e (default); tip: the tip sensor's "
                          "error through J(q_r)^-1")

@@ -16,10 +16,13 @@ law:                        # batch-adaptive update (rrr_ilc.identification.Batc
   gamma: 1.0                # gain factor of K_r
   beta: 3.0                 # weight of s(e) in dy = ed + beta s(e) [1/s]; passivity needs beta D < Kd
   a: 0.05                   # scale of the saturating s(e) = a tanh(e/a) [rad]
-evaluation:                 # scoring against the plant's truth (never used by the estimates)
+evaluation:                 # scoring, and the least-squares candidates' settings; the plant's
+                            # truth is read only to score, never by an estimate
   significance: 0.01        # a base parameter is significant if its torque contribution on
                             # the exciting trajectory is >= this fraction of the joint's RMS torque
-  tolerance: 0.02           # relative error a significant parameter must reach
-  ls_stride: 5              # least squares: every ls_stride-th sample of each trial
+                            # (scored against the truth; WLS-prior holds the combinations that are
+                            # not significant in the *nominal* model at their nominal values)
+  tolerance: 0.02           # relative error a significant parameter must reach (scoring only)
+  ls_stride: 5              # least squares (OLS, WLS, WLS-prior): every ls_stride-th sample of each trial
 validation:
   trajectory: writing       # the task the three models are compared on (PD feedback)

@@ -17,7 +17,7 @@
     guard_factor: 1.5         # error RMS above this times the best: back to the best u,
                               # half the gain
     settle: 0.8               # error RMS above this times the previous trial's: half the
-                              # gain, down to 0.25 (0: off; docs/learning.md §4)
+                              # gain, down to 0.25 (0: off; docs/learning.md §3)
     filters: ""               # ilc_filters.yaml ("": rrr_ilc's config/ilc_filters.yaml)
     load: ""                  # "" (plant_node's) | no_rod | rod | rod_payload
     start_delay: 500          # [samples] k0 = homing done + start_delay
