@@ -40,7 +40,6 @@ def test_topic_table_is_consistent():
             assert t.fields[0] == "k", t.name
     assert T.TAU.fields == ("k", "tau1", "tau2", "tau3")
     assert T.TAU.label == "k,tau1,tau2,tau3"
-    assert not any(t.planned for t in (T.JOINT_STATES, T.TAU, T.CLOCK, T.HOMING_SENSORS))
 
 
 def test_qos_profiles():

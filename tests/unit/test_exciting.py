@@ -192,7 +192,11 @@ def test_joint_reference_of_a_circle_plan_is_the_ik_of_its_tip_rows():
 
 
 def test_optimiser_improves_the_criterion_keeps_the_limits_and_is_deterministic():
-    kw = dict(seed=7, n_starts=1, maxiter=15, n_grid=80)
+    # maxiter: optimise's default (80), so that SLSQP stops converged (45 and 50 iterations
+    # for seeds 7 and 8 here): feasibility after a cut-off run depends on the CPU's
+    # floating-point path (at 15 iterations seed 7 ended feasible on one machine and
+    # infeasible by 0.007 on another)
+    kw = dict(seed=7, n_starts=1, n_grid=80)
     r1 = ex.optimise(3, **kw)
     r2 = ex.optimise(3, **kw)
     assert r1.objective < r1.objective_start - 0.5          # a factor > 3 on 10^objective
