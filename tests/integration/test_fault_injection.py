@@ -1,8 +1,8 @@
 """Fault injection on every topic a node of the graph subscribes to (issue #13 item 3; the
 table of cases and their measured outcomes: docs/faults.md), over real DDS.
 
-One graph for the whole module (rrr_bringup's Graph, lock-step: plant, controller and
-homing composed in the loop process, trajectory and IK nodes, a trial runner), so the
+One graph for the whole module (rrr_bringup's Graph, lock-step: plant, controller,
+homing, trajectory and IK nodes composed in the loop process, a trial runner), so the
 cases cost about a second each: a first trial runs (the reference streams then have a
 latest sample, so "past", "future" and "duplicate" mean something for /p_r), then, while
 homing holds the arm (the loop keeps running at hold_pace), each case publishes its
@@ -553,8 +553,9 @@ def _sum(flat: dict, keys) -> int:
     return sum(int(flat.get(k, 0) or 0) for k in keys)
 
 
-def _log_text(stem: str) -> str:
-    return (LOGS / f"{stem}.log").read_text(errors="replace")
+def _log_text(env, stem: str) -> str:
+    """The log of node (or process) ``stem``: its process's file (composed nodes share one)."""
+    return (LOGS / f"{env.graph.process_of.get(stem, stem)}.log").read_text(errors="replace")
 
 
 @pytest.mark.parametrize("case", CASES, ids=IDS)
@@ -568,7 +569,7 @@ def test_fault_is_rejected_counted_logged_and_never_reaches_the_plant(env, case)
         time.sleep(max(0.0, last + 1.2 - time.monotonic()))
     before = {node: mon.latest(node) for node, *_ in case.expect}
     plant0 = _plant(env)
-    logs0 = {stem: len(_log_text(stem)) for stem, *_ in case.log}
+    logs0 = {stem: len(_log_text(env, stem)) for stem, *_ in case.log}
     js_n0 = mon.js_n
     ctx = Ctx(k=int(plant0["k"]), p_last=env.p_last, trial1=env.trial1,
               offset=list(mon.homing_state[2:5]))
@@ -605,7 +606,7 @@ def test_fault_is_rejected_counted_logged_and_never_reaches_the_plant(env, case)
         named = named[0] if named else True   # False: the line names the trial, not the topic
         end = time.monotonic() + LOG_WAIT
         while True:
-            new = _log_text(stem)[logs0[stem]:]
+            new = _log_text(env, stem)[logs0[stem]:]
             hit = [ln for ln in new.splitlines()
                    if (full in ln or not named) and re.search(pattern, ln)]
             if hit:

@@ -45,7 +45,8 @@ EXE = {"loop": "rrr-container", "trajectory_node": "trajectory_node", "ik_node":
        # with --separate (every node its own process) the loop's members one by one
        "plant_node": "plant_node", "controller_node": "controller_node",
        "homing_node": "homing_node"}
-LOOP_MEMBERS = ("plant_node", "controller_node", "homing_node")
+LOOP_MEMBERS = ("plant_node", "controller_node", "homing_node", "trajectory_node", "ik_node")
+"""The lock-step loop process's nodes (bringup.yaml processes.lockstep.loop)"""
 # bounds the docs state (docs/faults.md "Process faults"), in samples after the fault
 STOP_BOUND = 1000    # samples from the fault to a safe torque: measured ≤ 455, quiet and with
 #                      two CPU hogs (docs/faults.md "Process faults"); about twice that
@@ -222,11 +223,11 @@ def run(request, ns, tmp_path):
 
 # --- a node of the graph killed mid-trial ------------------------------------------------------
 @pytest.mark.parametrize("proc, sig", [
-    (p, s) for p in ("trajectory_node", "ik_node", "loop", *LOOP_MEMBERS)
+    (p, s) for p in ("loop", *LOOP_MEMBERS)
     for s in ("SIGKILL", "SIGTERM")], ids=lambda v: v)
 def test_a_node_killed_mid_trial(run, ns, proc, sig):
-    """The default layout runs plant, controller and homing in one process (``loop``): a
-    fault there takes all three. With --separate each of them is killed alone."""
+    """The default lock-step layout runs the whole graph in one process (``loop``): a
+    fault there takes every node. With --separate each of them is killed alone."""
     separate = proc in LOOP_MEMBERS
     b = run(separate=separate)
     b.mid_trial()
@@ -264,7 +265,7 @@ def test_a_node_killed_mid_trial(run, ns, proc, sig):
 
 # --- the plant stalled -------------------------------------------------------------------------
 def test_a_plant_stalled_for_2_s_is_waited_for(run, ns):
-    """SIGSTOP the loop process (plant, controller, homing) for 2 s mid-trial, then SIGCONT:
+    """SIGSTOP the loop process (the whole graph but the runner) for 2 s mid-trial, then SIGCONT:
     in lock-step the rest of the graph waits (nothing is lost, nothing substituted) and the
     trial finishes complete (the runner's fault_timeout is 5 s)."""
     b = run()

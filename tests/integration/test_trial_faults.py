@@ -3,7 +3,8 @@
 - SIGTERM to ``rrr-trial --bringup`` mid-trial (as ``timeout``, CI and ``docker stop`` send
   it): exit code 143, the bag closed and readable, summary.json says interrupted with the
   samples recorded so far, no node process left behind;
-- a reference stream that stalls mid-trial (ik_node stopped with SIGSTOP): the trial is
+- a reference stream that stalls mid-trial (ik_node, in a process of its own as in the
+  real-time layout, stopped with SIGSTOP): the trial is
   aborted, not reported finished; the runner names the missing reference;
 - a malformed /joint_states from a foreign publisher mid-trial (NaN, stamped far in the
   future, once and repeated): the trial runs to its end, complete, and the runner counts
@@ -22,6 +23,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from loop_helpers import graph_processes
 
@@ -30,6 +32,7 @@ from rrr_bringup.graph import Graph
 from rrr_bringup.trial import TrialRunner, TrialSpec
 from rrr_bringup.trial_plan import plan_n, trajectory_params
 from rrr_common import topics as T
+from rrr_common.paths import config_path
 
 ROOT = Path(__file__).resolve().parents[2]
 LOGS = ROOT / "out" / "test-logs"
@@ -93,13 +96,26 @@ def test_sigterm_mid_trial_closes_the_bag_and_writes_the_summary(request, ns, tm
     assert not _node_pids(ns), "graph processes left behind"
 
 
-def _graph(request, ns, tag, extra=()):
-    return Graph(mode="lockstep", seed=3, overrides=[*CIRCLE, *extra], namespace=ns,
+LOOP3 = ["plant_node", "controller_node", "homing_node"]
+
+
+def _graph(request, ns, tag, extra=(), reference_alone=False):
+    """The shipped graph; ``reference_alone``: with trajectory_node and ik_node in processes
+    of their own (the real-time layout; lock-step composes them into the loop), so that
+    one of them can be stopped alone."""
+    cfg = None
+    if reference_alone:
+        cfg = yaml.safe_load(config_path("rrr_bringup", "bringup.yaml").read_text())
+        cfg["processes"] = {"loop": LOOP3}
+    return Graph(cfg, mode="lockstep", seed=3, overrides=[*CIRCLE, *extra], namespace=ns,
                  log_dir=LOGS / request.node.name / tag, echo="none")
 
 
-def _run(request, ns, tmp_path, tag, during, extra=(), runner_kw=None, runner_cls=None):
-    g = _graph(request, ns, tag, extra)
+def _run(request, ns, tmp_path, tag, during, extra=(), runner_kw=None, runner_cls=None,
+         reference_alone=False):
+    g = _graph(request, ns, tag, extra, reference_alone)
+    if reference_alone:
+        assert g.process_of["ik_node"] == "ik_node" and g.process_of["plant_node"] == "loop"
     n = plan_n(trajectory_params(g))
     with g, (runner_cls or TrialRunner)(g, progress=False, plots=False, **(runner_kw or {})) as runner:
         g.start(wait=False)
@@ -147,7 +163,7 @@ def test_stalled_reference_aborts_the_trial(request, ns, tmp_path):
         stopped["pid"] = pid
 
     try:
-        res, _ = _run(request, ns, tmp_path, "stall", stop_ik)
+        res, _ = _run(request, ns, tmp_path, "stall", stop_ik, reference_alone=True)
     finally:
         if "pid" in stopped:
             try:
@@ -237,7 +253,8 @@ def test_slow_trial_acceptance_is_waited_for_not_a_lost_start_delay(request, ns,
         res, _ = _run(request, ns, tmp_path, "slow", stall_acceptance,
                       extra=("homing_node.handover_timeout=20.0",
                              "plant_node.command_timeout=30.0"),
-                      runner_kw={"fault_timeout": 40.0})   # the outermost wait (checked)
+                      runner_kw={"fault_timeout": 40.0},   # the outermost wait (checked)
+                      reference_alone=True)
     finally:
         if "pid" in stopped:
             os.kill(stopped["pid"], signal.SIGCONT)

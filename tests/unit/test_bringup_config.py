@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import yaml
-from rrr_common.protocol import LOAD_CASES
+from rrr_common.protocol import LOAD_CASES, PLANT_MODES
 
 from rrr_bringup.graph import Graph
 from rrr_bringup.graph_config import (EXIT_CONFIG, GraphError, check_waits, load_config,
@@ -46,7 +46,7 @@ def test_node_param_reads_files_and_overrides():
     assert node_param(plant, "no_such_parameter") is None
 
 
-@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("mode", PLANT_MODES)
 def test_shipped_waits_are_in_order(mode):
     cfg = load_config(mode=mode)
     vals = [sum(node_param(_spec(cfg, n), p) for p in ps) for n, ps in WAITS]
@@ -244,3 +244,53 @@ def test_a_homing_load_other_than_the_plants_is_refused():
     # set to the plant's own load it is accepted
     load_config(overrides=["plant_node.load=no_rod", "controller_node.load=no_rod",
                            "homing_node.load=no_rod"])
+
+
+def _groups(cfg):
+    return [[n.name for n in p.nodes] for p in cfg.process_specs()]
+
+
+def test_the_process_layout_follows_the_mode():
+    """bringup.yaml: lock-step composes the whole graph into one process; real time keeps
+    trajectory_node and ik_node in processes of their own (off the SCHED_FIFO loop)."""
+    loop3 = {"plant_node", "controller_node", "homing_node"}
+    ls = load_config(mode="lockstep")
+    assert list(ls.processes) == ["loop"]
+    assert set(ls.processes["loop"]) == loop3 | {"trajectory_node", "ik_node"}
+    assert len(_groups(ls)) == 1
+    rt = load_config(mode="realtime")
+    assert set(rt.processes["loop"]) == loop3
+    assert sorted(map(sorted, _groups(rt))) == sorted(
+        [sorted(loop3), ["ik_node"], ["trajectory_node"]])
+    for mode in PLANT_MODES:   # --separate: every node alone
+        assert all(len(g) == 1 for g in _groups(load_config(mode=mode, compose=False)))
+
+
+def _doc(processes):
+    doc = yaml.safe_load(config_path("rrr_bringup", "bringup.yaml").read_text())
+    doc["processes"] = processes
+    return doc
+
+
+def test_process_groups_for_both_modes_or_per_mode():
+    both = {"pair": ["plant_node", "controller_node"]}
+    for mode in PLANT_MODES:
+        assert load_config(_doc(both), mode=mode).processes == both
+    per = {"lockstep": both}   # a mode left out composes nothing
+    assert load_config(_doc(per), mode="lockstep").processes == both
+    assert load_config(_doc(per), mode="realtime").processes == {}
+
+
+@pytest.mark.parametrize("processes, words", [
+    ({"lockstep": {"loop": ["plant_node"]}, "pair": ["plant_node", "ik_node"]},
+     ["either a layout per mode", "pair"]),
+    ({"realtime": ["plant_node", "ik_node"]}, ["processes.realtime must be a mapping"]),
+    ({"lockstep": {"loop": ["plant_node", "no_node"]}}, ["no node 'no_node'"]),
+    ({"realtime": {"loop": ["plant_node", "no_node"]}}, ["no node 'no_node'"]),  # not running
+    ({"lockstep": {"a": ["plant_node", "ik_node"], "b": ["ik_node", "homing_node"]}},
+     ["ik_node is in both a and b"]),
+])
+def test_a_bad_process_layout_is_refused_naming_the_key(processes, words):
+    with pytest.raises(GraphError) as ei:
+        load_config(_doc(processes), mode="lockstep")
+    assert all(w in str(ei.value) for w in words), str(ei.value)

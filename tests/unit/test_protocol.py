@@ -1,6 +1,6 @@
 """rrr_common.protocol: the schedule logic, and that its constants have no second home.
 
-The shared constants (Ts, joint names, load cases, owner and feedback ids) are defined
+The shared constants (Ts, joint names, load cases, plant modes, owner and feedback ids) are defined
 once, in rrr_common.protocol; every other module (src, tests, bench) imports them. The
 check reads every file's syntax tree: a module-level assignment of one of those names, a
 literal ``Ts = 1e-3`` anywhere (also as a parameter default), or one of their literal
@@ -23,9 +23,9 @@ HOME = ROOT / "src" / "rrr_common" / "rrr_common" / "protocol.py"
 NAMES = {"Ts", "TS", "JOINT_NAMES", "LOAD_CASES", "OWNER_NONE", "OWNER_HOMING",
          "OWNER_CONTROLLER", "OWNER_NAMES", "OWNERS", "FEEDBACK_PD", "FEEDBACK_HINF",
          "FEEDBACK_TORQUE_PD",
-         "FEEDBACK_NAMES", "FEEDBACK_IDS", "NS_PER_SAMPLE"}
+         "FEEDBACK_NAMES", "FEEDBACK_IDS", "NS_PER_SAMPLE", "PLANT_MODES", "MODES"}
 VALUES = [P.JOINT_NAMES, P.LOAD_CASES, ("", *P.LOAD_CASES), P.OWNER_NAMES, P.FEEDBACK_NAMES,
-          P.FEEDBACK_IDS]
+          P.FEEDBACK_IDS, P.PLANT_MODES]
 
 
 def _literal(node):

@@ -8,7 +8,8 @@
 Starts every node of the bringup config (default: rrr_bringup's config/bringup.yaml,
 found by :mod:`rrr_common.paths` from any working directory) in order, a node alone as
 ``.venv/bin/<exe> --ros-args [-r __ns:=NS] --params-file <file> [-p name:=value ...]``, a
-``processes:`` group (default ``loop``: plant, controller, homing) as one
+``processes:`` group (per mode, default ``loop``: every node in lock-step; plant,
+controller, homing in real time) as one
 ``rrr-container --node <exe> --ros-args ...`` process started where its last member is
 listed (``--separate``: every node alone, the plant first), with the project's DDS
 environment (scripts/env.sh: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, ROS_DOMAIN_ID,
@@ -35,13 +36,13 @@ import time
 
 from rrr_bringup.graph import Graph
 from rrr_bringup.graph_config import EXIT_CONFIG, EXIT_NODE_DIED, GraphError, load_overrides
-from rrr_common.protocol import LOAD_CASES
+from rrr_common.protocol import LOAD_CASES, PLANT_MODES
 
 
 def add_graph_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--config", default=None,
                     help="bringup config (default: rrr_bringup's config/bringup.yaml)")
-    ap.add_argument("--mode", choices=("lockstep", "realtime"), help="plant mode (default: config)")
+    ap.add_argument("--mode", choices=PLANT_MODES, help="plant mode (default: config)")
     ap.add_argument("--seed", type=int, help="seed of the plant (default: config)")
     ap.add_argument("--load", choices=LOAD_CASES, default=None,
                     help="load case of the arm, on plant_node and controller_node (default: "

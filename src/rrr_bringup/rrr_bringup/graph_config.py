@@ -12,6 +12,7 @@ from pathlib import Path
 
 import yaml
 from rrr_common.paths import config_path, resolve
+from rrr_common.protocol import PLANT_MODES
 from rrr_common.waits import TRIAL, file_param, order_problems
 
 
@@ -220,7 +221,7 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
     if bad:
         raise GraphError(f"{src}: unknown key(s) {bad}; known: {sorted(known)}")
     mode = mode or doc.get("mode", "lockstep")
-    if mode not in ("lockstep", "realtime"):
+    if mode not in PLANT_MODES:
         raise GraphError(f"mode must be lockstep or realtime, got {mode!r}")
     seed = int(doc.get("seed", 0) if seed is None else seed)
     if seed < 0:
@@ -282,7 +283,11 @@ def load_config(config=None, mode: str | None = None, seed: int | None = None,
     check_waits(nodes, mode, src)  # (the trial runner checks its fault_timeout itself)
     check_loads(nodes, src)
     follow_load(nodes)
-    processes = _load_processes(doc.get("processes"), list(by_name), [n.name for n in nodes],
+    for m in PLANT_MODES:   # both modes' layouts checked, whichever runs
+        _load_processes(_mode_processes(doc.get("processes"), m, src), list(by_name),
+                        list(by_name), src)
+    processes = _load_processes(_mode_processes(doc.get("processes"), mode, src),
+                                list(by_name), [n.name for n in nodes],
                                 src) if compose is not False else {}
     ns = doc.get("namespace", "") if namespace is None else namespace
     if ns and not ns.startswith("/"):
@@ -420,6 +425,24 @@ def _rt_priority(nd: dict, src: str, i: int) -> int:
         raise GraphError(f"{src}: nodes[{i}] ({nd['name']}): rt_priority must be an integer in "
                          f"[0, 99], got {v!r}")
     return v
+
+
+def _mode_processes(doc, mode: str, src: str):
+    """The ``processes`` groups of ``mode``: ``processes: {lockstep: {group: [...]},
+    realtime: {group: [...]}}`` (a layout per mode; a mode left out composes nothing),
+    or one ``{group: [node, ...]}`` for both modes."""
+    if not isinstance(doc, dict) or not doc:
+        return doc
+    per_mode = [k for k in doc if k in PLANT_MODES]
+    if not per_mode:
+        return doc
+    if len(per_mode) != len(doc):
+        raise GraphError(f"{src}: processes: either a layout per mode ({', '.join(PLANT_MODES)}) or "
+                         f"groups for both modes, not both (keys: {', '.join(map(str, doc))})")
+    for m in per_mode:   # both modes' layouts are checked, whichever runs
+        if doc[m] is not None and not isinstance(doc[m], dict):
+            raise GraphError(f"{src}: processes.{m} must be a mapping group: [node, ...]")
+    return doc.get(mode) or {}
 
 
 def _load_processes(doc, all_names: list[str], node_names: list[str],

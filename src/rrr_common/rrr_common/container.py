@@ -21,7 +21,9 @@ cross-process wake-ups per sample; in one process (Fast DDS delivers between
 publishers and readers of the same process without the shared-memory transport) there
 is no context switch on the critical path. It is what ros2_control does with a robot's
 hardware interface and its controllers. ``rrr-bringup`` composes the nodes listed in a
-``processes:`` group of rrr_bringup's config/bringup.yaml this way.
+``processes:`` group of rrr_bringup's config/bringup.yaml this way (lock-step: the whole
+graph, which also saves the reference nodes' wake-ups; real time: plant, controller and
+homing).
 
 Exit codes as for one node: 2 if a node's parameters are bad (the message names the
 node and the parameter), 1 on a bug, 0 on SIGINT/SIGTERM or when a node finishes

@@ -7,7 +7,7 @@ import here: the cores (numpy in, numpy out) use this module too.
 
 - Sampling: ``Ts`` (t_k = k·Ts), ``NS_PER_SAMPLE``.
 - Joints: ``JOINT_NAMES`` (JointState ``name``, robot.yaml ``joints``).
-- Load cases of the arm: ``LOAD_CASES``.
+- Load cases of the arm: ``LOAD_CASES``; the plant's modes: ``PLANT_MODES``.
 - Torque owners of /schedule: ``OWNER_NONE`` / ``OWNER_HOMING`` / ``OWNER_CONTROLLER``
   and ``OWNER_NAMES``.
 - Feedback laws of /trial ``feedback``: ``FEEDBACK_PD`` / ``FEEDBACK_HINF`` /
@@ -39,6 +39,10 @@ READY = "ready"
 def is_pacer_ready(status: dict) -> bool:
     """Whether a decoded /trial/status is trajectory_node's "ready" (:data:`READY`)."""
     return status.get("state") == READY and status.get("node") == "trajectory_node"
+
+PLANT_MODES = ("lockstep", "realtime")
+"""plant_node's ``mode`` (bringup ``mode``): lock-step (sim time, the plant waits for each
+sample's command) or real time (1 kHz wall clock)."""
 
 LOAD_CASES = ("no_rod", "rod", "rod_payload")
 """Load cases of the arm (robot.yaml ``loads``): without the rod, with it, with the rod and

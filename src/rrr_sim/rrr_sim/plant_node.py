@@ -44,7 +44,7 @@ from rrr_common.msgs import MessageError, unpack_command
 from rrr_common.node import publisher, run, wait_acked
 from rrr_common.raw import RawArray, RawClock, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
-from rrr_common.protocol import LOAD_CASES
+from rrr_common.protocol import LOAD_CASES, PLANT_MODES
 from rrr_sim.plant import Plant, PlantConfig, PlantConfigError
 from rrr_sim.plant_config import EFFECTS
 
@@ -59,7 +59,7 @@ def _effects_rule():
 PARAMS = (
     Param("mode", "lockstep", "lockstep: step when the command for the current sample "
           "arrives (sim time on /clock); realtime: a 1 kHz wall-clock timer steps",
-          one_of("lockstep", "realtime")),
+          one_of(*PLANT_MODES)),
     Param("seed", 0, "seed of the plant's random effects (start angles, disturbances)",
           at_least(0)),
     Param("plant_config", "", "plant core YAML merged over the packaged plant.yaml "

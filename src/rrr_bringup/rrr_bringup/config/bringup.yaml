@@ -27,9 +27,13 @@ mode_overrides:           # parameters set in one mode only (before --set overri
 startup_timeout: 60.0     # [s] wall for every node to appear on the ROS graph
 startup_settle: 0.5       # [s] a node must then stay alive this long more
 stop_grace: 5.0           # [s] after SIGINT before SIGKILL
-processes:                # nodes composed into one process by rrr-container (one loop, no
-  loop: [plant_node, controller_node, homing_node]  # context switch plant <-> torque owner);
-                          # a group starts where its last member is listed; --separate: none
+processes:                # per mode, the nodes composed into one process by rrr-container (one
+                          # loop, no context switch between them); a group starts where its last
+                          # member is listed; --separate: none (docs/trials.md "Process layout")
+  lockstep:               # the whole graph in one loop: about 1.4x the samples/s of the three
+    loop: [plant_node, controller_node, homing_node, trajectory_node, ik_node]
+  realtime:               # the reference nodes in processes of their own: their work stays off
+    loop: [plant_node, controller_node, homing_node]   # the SCHED_FIFO loop's thread
 nodes:                    # in this order; wait: true = start once the nodes before are up
   - name: plant_node
     params_file: package://rrr_sim/config/plant_node.yaml
