@@ -2,7 +2,9 @@
 tracking errors, and where the time goes.
 
 1. Lock-step, seed 0: home, then the writing task with PD and with H∞ (rrr-demo's
-   trials). Rate = trial samples / wall time between the trial's first and last /e
+   trials); then PD again on a graph with the real-time process layout (trajectory_node
+   and ik_node in processes of their own, docs/trials.md "Process layout"): the ratio of
+   the two rates, measured in one run, and whether the two trials' arrays are identical. Rate = trial samples / wall time between the trial's first and last /e
    (the recorder of the trial runner is on, as in every real trial). Per-node CPU share
    during the trials from /proc/<pid>/stat (utime + stime) and the plant's own
    breakdown (step / publish / wait per sample, /plant/status timing_us).
@@ -22,8 +24,11 @@ import shutil
 import time
 from pathlib import Path
 
+import numpy as np
+import yaml
 from bench import Row
 from rrr_bringup.graph import Graph
+from rrr_bringup.graph_config import default_config_path
 from rrr_bringup.trial import TrialError, TrialRunner, TrialSpec
 from rrr_bringup.trial_plan import plan_n, trajectory_params
 from rrr_bringup.trial_summary import summarise
@@ -33,6 +38,7 @@ OUT = ROOT / "out" / "bench-logs" / "graph"
 NS = f"/bench_graph{os.getpid()}"
 TICK = os.sysconf("SC_CLK_TCK")
 # 12.5 s: 1.5 s start-up segment + 5 circles of 2.2 s
+TARGET_RATE = 2000   # [samples/s] lock-step, the full graph recording, a quiet 2-core machine
 RT_CIRCLE = ["trajectory_node.type=circle", "trajectory_node.circle.n_circles=5",
              "trajectory_node.circle.tf=2.2"]
 
@@ -74,24 +80,41 @@ class _CpuMeter:
         return {n: 100.0 * v / self.wall for n, v in self.acc.items()} if self.wall else {}
 
 
-def _lockstep() -> tuple[list, dict, dict]:
-    g = Graph(mode="lockstep", seed=0, overrides=["trajectory_node.type=writing"],
-              namespace=NS + "_ls", log_dir=OUT / "lockstep" / "logs", echo="none")
+def _realtime_layout() -> dict:
+    """bringup.yaml with the real-time process layout in both modes (trajectory_node and
+    ik_node in processes of their own): the lock-step comparison row."""
+    doc = yaml.safe_load(default_config_path().read_text())
+    doc["processes"] = doc["processes"]["realtime"]
+    return doc
+
+
+def _lockstep(config=None, feedbacks=("pd", "hinf"), tag="lockstep") -> tuple[list, dict, dict]:
+    g = Graph(config, mode="lockstep", seed=0, overrides=["trajectory_node.type=writing"],
+              namespace=f"{NS}_{tag}", log_dir=OUT / tag / "logs", echo="none")
     n = plan_n(trajectory_params(g))
     meter = _CpuMeter(g)
     results = []
     with g, TrialRunner(g, progress=False) as runner:
         runner.hooks.append(meter)
         g.start(wait=False)
-        for fb in ("pd", "hinf"):
-            r = runner.run_trial(TrialSpec("writing", fb, n=n), OUT / "lockstep",
-                                 analyse=False)
+        for fb in feedbacks:
+            r = runner.run_trial(TrialSpec("writing", fb, n=n), OUT / tag, analyse=False)
             results.append(r)
             if not r.ok:
                 break
         for r in results:
             summarise(r, plots=False)
     return results, meter.shares(), _plant_timing(results[0]) if results else {}
+
+
+def _same_arrays(a, b) -> bool:
+    """The two trials' recorded arrays are bit-identical (NaN where nothing was recorded)."""
+    from rrr_bringup.analysis import load_bag
+
+    ta, tb = load_bag(a.bag, a.k0, a.n), load_bag(b.bag, b.k0, b.n)
+    return ta.arrays.keys() == tb.arrays.keys() and all(
+        np.array_equal(ta.arrays[k], tb.arrays[k], equal_nan=True) for k in ta.arrays
+        if isinstance(ta.arrays[k], np.ndarray))
 
 
 def _plant_timing(res) -> dict:
@@ -174,16 +197,31 @@ def rows() -> list[Row]:
     pd = res[0] if res else None
     if pd is None or not pd.ok:
         why = pd.reason if pd is not None else "no trial"
-        return [Row("full graph lock-step (writing, PD)", float("nan"), "samples/s", ">= 1000",
-                    f"FAILED: {why}")]
+        return [Row("full graph lock-step (writing, PD)", float("nan"), "samples/s",
+                    f">= {TARGET_RATE}", f"FAILED: {why}")]
     where = ", ".join(f"{n.replace('_node', '')} {v:.0f}" for n, v in
                       sorted(shares.items(), key=lambda kv: -kv[1]))
     out.append(Row("full graph lock-step rate (writing, PD, recorded)", pd.meta["rate_hz"],
-                   "samples/s", ">= 1000",
-                   f"goal 2000, floor 1000; {pd.n} samples, load avg {load:.1f}"))
+                   "samples/s", f">= {TARGET_RATE}",
+                   f"quiet 2-core machine (issue #13; loaded: 1.5x real time); {pd.n} samples, "
+                   f"load avg {load:.1f}"))
     if len(res) > 1 and res[1].ok:
         out.append(Row("full graph lock-step rate (writing, H∞, recorded)",
                        res[1].meta["rate_hz"], "samples/s", "", ""))
+    alt, alt_shares, _ = _lockstep(_realtime_layout(), ("pd",), "lockstep_rt_layout")
+    if alt and alt[0].ok:
+        same = _same_arrays(pd, alt[0])
+        where_alt = ", ".join(f"{n.replace('_node', '')} {v:.0f}" for n, v in
+                              sorted(alt_shares.items(), key=lambda kv: -kv[1]))
+        out.append(Row("  the same, real-time layout (reference nodes alone)",
+                       alt[0].meta["rate_hz"], "samples/s", "",
+                       f"{pd.meta['rate_hz'] / alt[0].meta['rate_hz']:.2f}x slower than the "
+                       f"lock-step layout; CPU % {where_alt}; results "
+                       + ("bit-identical" if same else "DIFFER")))
+    else:
+        why = alt[0].reason if alt else "no trial"
+        out.append(Row("  the same, real-time layout (reference nodes alone)", float("nan"),
+                       "samples/s", "", f"FAILED: {why}"))
     out.append(Row("  CPU % of one core per process during the trials", sum(shares.values()),
                    "% total", "", where))
     if timing:

@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 LOGS = ROOT / "out" / "bench-logs" / "lockstep"
 SIM_SECONDS = 10.0
-TARGET_RATE = 2000
+TARGET_RATE = 3000   # [samples/s] issue #13
 
 
 def _start(exe: str, ns: str, params: dict, log: Path, env: dict) -> subprocess.Popen:

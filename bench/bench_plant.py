@@ -14,6 +14,7 @@ from rrr_sim.plant_config import EFFECTS
 
 N = 3000
 REPEATS = 5
+TARGET_US = 25.0   # [µs] plant step with every effect on (issue #13)
 
 
 def _torques(n: int) -> list[np.ndarray]:
@@ -47,7 +48,7 @@ def rows() -> list[Row]:
     Ts_us = on.Ts * 1e6
     note = f"{on.integration.method}, {on.integration.substeps} substep(s)/sample"
     return [
-        Row("plant step, all effects on", us_on, "µs/sample", "<= 50", note),
+        Row("plant step, all effects on", us_on, "µs/sample", f"<= {TARGET_US:g}", note),
         Row("plant step, all effects on but cogging", us_no_cog, "µs/sample", "",
             "the ripple costs the difference (4 RK stages x 9 harmonics)"),
         Row("plant step, all effects off", us_off, "µs/sample", "", "rigid ABA + RK4 only"),
