@@ -257,6 +257,98 @@ def test_fast_spin_serves_hot_and_other_subscriptions_and_timers():
         ctx.try_shutdown()
 
 
+def test_fast_spin_defers_background_work_while_the_gate_is_closed():
+    """A node's hot timer runs whatever its background_gate() says; another timer runs
+    only while the gate is open, or once it has waited MAX_DEFER; the executor's work (a
+    parameter service request, found by the ExecutorProbe) is served either way."""
+    import threading
+
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.executors import SingleThreadedExecutor
+
+    from rrr_common.node import MAX_DEFER, spin, subscription
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        node = Node("gate_test", namespace="/gate_test", context=ctx)
+        node.declare_parameter("answer", 42)
+        calls = {"hot": 0, "bg": []}
+        gate = {"open": True}
+        node.hot_subscriptions = [subscription(node, T.TAU, lambda m: None)]
+
+        def hot():
+            calls["hot"] += 1
+
+        node.hot_timers = [node.create_timer(0.001, hot)]
+        node.create_timer(0.005, lambda: calls["bg"].append((time.monotonic(), gate["open"])))
+        node.background_gate = lambda: gate["open"]
+        node.exit_code = None
+        thread = threading.Thread(target=spin, args=(node,), daemon=True)
+        thread.start()
+        asker = Node("gate_asker", namespace="/gate_test", context=ctx)
+        client = asker.create_client(GetParameters, "/gate_test/gate_test/get_parameters")
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(asker)
+        assert client.wait_for_service(timeout_sec=10)
+
+        def ask() -> float:
+            t0 = time.monotonic()
+            fut = client.call_async(GetParameters.Request(names=["answer"]))
+            ex.spin_until_future_complete(fut, timeout_sec=5)
+            assert fut.done() and fut.result().values[0].integer_value == 42
+            return time.monotonic() - t0
+
+        time.sleep(0.3)
+        open_calls = sum(1 for _, g in calls["bg"])
+        ask_open = ask()
+        gate["open"] = False
+        t_closed, hot0, n0 = time.monotonic(), calls["hot"], len(calls["bg"])
+        time.sleep(0.4)
+        ask_closed = ask()
+        time.sleep(0.1)
+        closed = [t for t, g in calls["bg"][n0:] if not g and t > t_closed + MAX_DEFER]
+        gate["open"] = True
+        window = time.monotonic() - t_closed
+        time.sleep(0.2)
+        node.exit_code = 0
+        thread.join(timeout=5)
+        assert not thread.is_alive()
+        assert open_calls >= 0.3 / 0.005 * 0.5, calls["bg"][:5]   # ran at its period
+        assert calls["hot"] - hot0 >= 0.5 * 0.5 / 0.001           # the hot timer went on
+        gaps = np.diff(closed)
+        assert len(closed) >= 5 and np.all(gaps >= 0.8 * MAX_DEFER), gaps  # held back
+        assert len(closed) <= window / MAX_DEFER + 2, (len(closed), window)
+        assert sum(1 for t, g in calls["bg"] if g and t > t_closed) > 10  # open again
+        assert ask_open < 1.0 and ask_closed < 1.0, (ask_open, ask_closed)
+    finally:
+        ctx.try_shutdown()
+
+
+def test_executor_probe_sees_guard_conditions_and_keeps_their_trigger():
+    from rclpy.executors import SingleThreadedExecutor
+
+    from rrr_common.node import ExecutorProbe, _drain
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        node = Node("probe_test", namespace="/probe_test", context=ctx,
+                    start_parameter_services=False)
+        fired = []
+        gc = node.create_guard_condition(lambda: fired.append(1))
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        probe = ExecutorProbe(ex, [node], [])
+        _drain(ex)                      # what adding the node left ready
+        assert not probe.ready()
+        gc.trigger()
+        assert probe.ready()            # the probe's wait took the trigger ...
+        _drain(ex)
+        assert fired == [1]             # ... and gave it back: the executor ran it
+        assert not probe.ready()
+    finally:
+        ctx.try_shutdown()
+
+
 # --- rrr-container: several nodes in one process ----------------------------------------------
 def test_container_splits_the_command_line_per_node():
     from rrr_common.container import ContainerError, split_nodes

@@ -22,6 +22,14 @@ helpers that take a :class:`rrr_common.topics.Topic`.
   alone costs about 100 µs per callback (it rebuilds its wait set from every entity each
   time); with the fast path a plant ↔ controller ping-pong runs at about 3000-4600 round
   trips/s instead of about 1500 on this machine. ``RRR_PLAIN_EXECUTOR=1`` disables it.
+- Background work: every timer not in a node's ``hot_timers`` (status, diagnostics,
+  watchdogs) and the executor drain (only when :class:`ExecutorProbe` finds something
+  ready for it) run one job at a time, each only while every node's
+  ``background_gate()`` (if it has one) is true, or once it has waited
+  :data:`MAX_DEFER`; while a gate is closed they are left out of the wait set and polled
+  at each wake-up. A real-time plant opens its gate once the current sample is answered
+  and its next tick is at least 0.25 ms away, so a status or a drain (0.3-1 ms) no
+  longer delays the answer or the next tick; without gates (lock-step) nothing changes.
 - The fast path records when each callback it runs starts and ends
   (:class:`rrr_common.looptrace.LoopTrace`, the last 64); a node with a ``loop_trace``
   attribute gets the process's trace, so a real-time plant can say which callback a late
@@ -53,6 +61,9 @@ from rrr_common.looptrace import LoopTrace
 from rrr_common.topics import Topic
 
 EXIT_OK, EXIT_ERROR, EXIT_CONFIG = 0, 1, 2
+# [s] the longest the fast path defers background work (timers not in hot_timers, the
+# executor drain) while a node's background_gate() is closed (module doc)
+MAX_DEFER = 0.02
 
 
 def publisher(node, topic: Topic):
@@ -167,10 +178,23 @@ def drain_period(nodes, default: float = 0.01) -> float:
     return max(asked) if asked else default
 
 
+def _gates(nodes) -> list:
+    """The nodes' ``background_gate`` methods (module doc: deferring background work)."""
+    return [g for g in (getattr(n, "background_gate", None) for n in nodes) if callable(g)]
+
+
+def _hot_timer_ids(nodes) -> set[int]:
+    return {id(t) for n in nodes for t in (getattr(n, "hot_timers", ()) or ())}
+
+
 def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
     """Serve ``hot`` subscriptions and the nodes' timers from one reused wait set (the
     same rclpy WaitSet calls rclpy.wait_for_message uses); every ``poll`` s (or the
-    nodes' :func:`drain_period`) run what is ready in ``executor`` (the rest)."""
+    nodes' :func:`drain_period`) run what is ready in ``executor`` (the rest).
+
+    Background work (every timer not in a node's ``hot_timers``, and the executor drain)
+    runs only while every node's ``background_gate()`` is true, or once it has waited
+    :data:`MAX_DEFER` (module doc)."""
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     ctx = nodes[0].context
     # The guard condition rclpy's signal handler triggers. It must outlive this loop:
@@ -180,10 +204,7 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
     sigint = getattr(executor, "_sigint_gc", None)
     if sigint is None:
         sigint = executor._rrr_sigint_gc = SignalHandlerGuardCondition(context=ctx)
-    timers = _all_timers(nodes)
-    ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
-    sub_ptrs = [s.handle.pointer for s in hot]
-    tmr_ptrs = [t.handle.pointer for t in timers]
+    gates = _gates(nodes)
     # which callback held the loop when (rrr_common.looptrace): nodes that ask for it
     # (loop_trace = None as an attribute) get the process's trace
     trace = LoopTrace()
@@ -191,25 +212,48 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
         if hasattr(n, "loop_trace"):
             n.loop_trace = trace
     sub_ids = _sub_ids(nodes, hot, trace)
-    tmr_ids = _timer_ids(nodes, timers, trace)
     drain_id = trace.name_id(looptrace.EXECUTOR)
     record, clock = trace.record, time.monotonic
     # from here on only this loop serves them (after the last rclpy internal the plain
     # fallback of spin() could trip over: it must still see them)
     fast_group = NotExecutedGroup()
-    for e in (*hot, *timers):  # (the executor would also take a ready one itself)
+    for e in hot:  # (the executor would also take a ready one itself)
         e.callback_group = fast_group
+
+    def timer_set():
+        timers = _all_timers(nodes)
+        for t in timers:
+            t.callback_group = fast_group
+        hot_ids = _hot_timer_ids(nodes)
+        entries = [(t, t.handle.pointer, who)
+                   for t, who in zip(timers, _timer_ids(nodes, timers, trace))]
+        return (timers, [e for e in entries if id(e[0]) in hot_ids],
+                [e for e in entries if id(e[0]) not in hot_ids])
+
+    timers, hot_timers, bg_timers = timer_set()
+    probe = ExecutorProbe(executor, nodes, hot)
+    ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
+    sub_ptrs = [s.handle.pointer for s in hot]
     poll_ns = int(poll * 1e9)
     period = drain_period(nodes, poll)
     last_poll = last_drain = time.monotonic()
+    deferred = None   # since when ready background work has waited for the gates
     while ctx.ok() and not _stop_requested(nodes):
+        now = clock()
+        gate = all(g() for g in gates) or (deferred is not None and now - deferred >= MAX_DEFER)
         ws.clear_entities()
         for s in hot:
             ws.add_subscription(s.handle)
-        for t in timers:
+        for t, _, _ in hot_timers:
             ws.add_timer(t.handle)
+        if gate:  # closed: they are polled after each wake-up (the 1 kHz tick wakes it)
+            for t, _, _ in bg_timers:
+                ws.add_timer(t.handle)
         ws.add_guard_condition(sigint.handle)
-        ws.wait(poll_ns)
+        wait_ns = poll_ns
+        if deferred is not None and not gate:
+            wait_ns = max(0, min(poll_ns, int((deferred + MAX_DEFER - now) * 1e9)))
+        ws.wait(wait_ns)
         subs_ready = ws.get_ready_entities("subscription")
         if subs_ready:
             for s, ptr, who in zip(hot, sub_ptrs, sub_ids):
@@ -221,28 +265,115 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
                     record(who, t0, clock())
         timers_ready = ws.get_ready_entities("timer")
         if timers_ready:
-            for t, ptr, who in zip(timers, tmr_ptrs, tmr_ids):
+            for t, ptr, who in hot_timers:
                 if ptr in timers_ready and t.handle.is_timer_ready():
                     t0 = clock()
                     t.handle.call_timer()
                     t.callback()
                     record(who, t0, clock())
         now = clock()
-        if now - last_drain >= period:  # services, events, other subscriptions
-            last_drain = now
-            if ctx.ok() and not _stop_requested(nodes):
-                _drain(executor)
-                record(drain_id, now, clock())
+        if gate:  # in the wait set
+            ready = [e for e in bg_timers if e[1] in timers_ready
+                     and e[0].handle.is_timer_ready()] if timers_ready else []
+        else:     # not in it: polled
+            ready = [e for e in bg_timers if e[0].handle.is_timer_ready()]
+        drain = now - last_drain >= period
+        # background work, one job at a time: the gates are asked again before each (a
+        # real-time plant's slack shrinks with every job run); work that has waited
+        # MAX_DEFER runs all of it (whatever the gates say: none of it starves)
+        forced = deferred is not None and now - deferred >= MAX_DEFER
+        while ready or drain:
+            if not (forced or all(g() for g in gates)):
+                if deferred is None:
+                    deferred = now
+                break
+            t0 = clock()
+            if ready:
+                t, _, who = ready.pop(0)
+                t.handle.call_timer()
+                t.callback()
+                record(who, t0, clock())
+            else:  # services, events, other subscriptions: if any is ready
+                drain = False
+                last_drain = t0
+                if ctx.ok() and not _stop_requested(nodes):
+                    if probe.ready():
+                        _drain(executor)
+                    record(drain_id, t0, clock())
+        if not (ready or drain):
+            deferred = None
         if now - last_poll >= poll:  # new timers
             last_poll = now
-            now_timers = _all_timers(nodes)
-            if len(now_timers) != len(timers):  # a timer was created or destroyed
-                timers = now_timers
-                for t in timers:
-                    t.callback_group = fast_group
+            if len(_all_timers(nodes)) != len(timers):  # a timer was created or destroyed
+                timers, hot_timers, bg_timers = timer_set()
                 ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
-                tmr_ptrs = [t.handle.pointer for t in timers]
-                tmr_ids = _timer_ids(nodes, timers, trace)
+
+
+class ExecutorProbe:
+    """Is anything ready for the executor (what the fast path leaves to it: parameter
+    services, clients, QoS events, the other subscriptions, guard conditions, tasks)?
+
+    A drain with nothing to do is two waits of rclpy's executor, each rebuilding its wait
+    set from every entity of every node: about 0.6 ms in the real-time loop process (three
+    nodes, 48 QoS event handlers), where the probe's one wait(0) on a wait set it keeps
+    costs about 0.35 ms (most of it is rmw_wait over the event handlers, which no Python
+    can avoid); so the fast path drains only when there is work. A guard condition
+    the probe's wait finds triggered is triggered again (a wait takes the trigger) so the
+    executor sees it. Anything unexpected (rclpy internals, a handle being destroyed):
+    ready, and the executor's own wait decides."""
+
+    def __init__(self, executor, nodes, fast_entities):
+        self.executor, self.nodes = executor, list(nodes)
+        self.fast = {id(e) for e in fast_entities}   # served by the fast path itself
+        self._ws, self._key = None, None
+
+    def ready(self) -> bool:
+        try:
+            return self._ready()
+        except Exception:  # noqa: BLE001 - see the class doc: let the executor look
+            return True
+
+    def _ready(self) -> bool:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.waitable import NumberOfEntities
+
+        ex = self.executor
+        if getattr(ex, "_tasks", None):
+            return True
+        nodes, fast = self.nodes, self.fast
+        subs = [e for n in nodes for e in n.subscriptions if id(e) not in fast]
+        clients = [e for n in nodes for e in n.clients]
+        services = [e for n in nodes for e in n.services]
+        guards = [e for n in nodes for e in n.guards] + [ex._guard]
+        waitables = [e for n in nodes for e in n.waitables]
+        count = NumberOfEntities(len(subs), len(guards), 0, len(clients), len(services))
+        for w in waitables:
+            count += w.get_num_entities()
+        key = (count.num_subscriptions, count.num_guard_conditions, count.num_timers,
+               count.num_clients, count.num_services, count.num_events)
+        if key != self._key:
+            self._ws = _rclpy.WaitSet(*key, nodes[0].context.handle)
+            self._key = key
+        ws = self._ws
+        ws.clear_entities()
+        for e in subs:
+            ws.add_subscription(e.handle)
+        for e in clients:
+            ws.add_client(e.handle)
+        for e in services:
+            ws.add_service(e.handle)
+        for e in guards:
+            ws.add_guard_condition(e.handle)
+        for w in waitables:
+            w.add_to_wait_set(ws)
+        ws.wait(0)
+        fired = ws.get_ready_entities("guard_condition")
+        for g in guards:
+            if g.handle.pointer in fired:
+                g.trigger()
+        return bool(fired or ws.get_ready_entities("subscription")
+                    or ws.get_ready_entities("client") or ws.get_ready_entities("service")
+                    or any([w.is_ready(ws) for w in waitables]))
 
 
 def _drain(executor, max_callbacks: int = 100) -> None:

@@ -50,6 +50,10 @@ from rrr_sim.plant_config import EFFECTS
 
 NAME = "plant_node"
 START_REPUBLISH = 0.1  # [s] wall: sample 0 is republished this often until a command comes
+# [s] real time: background work of the loop process (status, diagnostics, the executor
+# drain, the other nodes' timers) runs once the current sample is answered and at least
+# this long before the next tick's slot (background_gate; rrr_common.node)
+BACKGROUND_SLACK = 0.25e-3
 
 
 def _effects_rule():
@@ -173,6 +177,9 @@ class PlantNode(Node):
         if not self.lockstep:
             self.ticker = self.create_timer(T.Ts, self._on_tick, clock=steady)
             self.ticker.cancel()  # started by the first command
+        # rrr_common.node fast path: the tick is the loop's one per-sample timer; every
+        # other timer of the process waits for background_gate()
+        self.hot_timers = [self.ticker] if self.ticker is not None else []
         self.t_begin = time.monotonic()
         self.t_status = self.t_begin
         self.t_diag = -math.inf               # wall time of the last /diagnostics
@@ -342,6 +349,17 @@ class PlantNode(Node):
             self.j = 0  # ticks since start: slot j is at slot0 + j·Ts
             self.ticker.reset()
 
+    def background_gate(self) -> bool:
+        """rrr_common.node: may the loop process run background work now? Real time,
+        ticking: only once the current sample's command is in and the next tick's slot is
+        at least BACKGROUND_SLACK away (a 0.3-1 ms status or executor drain at another
+        moment delays the answer or the tick: late ticks, missed samples). Otherwise
+        always."""
+        if self.ticker is None or not self.started or self.finished:
+            return True
+        return (self.cmd_k == self.m.k and self.slot0 + (self.j + 1) * T.Ts
+                - time.monotonic() >= BACKGROUND_SLACK)
+
     def _on_watchdog(self) -> None:
         now = time.monotonic()
         if self.finished:
@@ -373,6 +391,9 @@ class PlantNode(Node):
             self._step(self.zero)
         if now - self.t_status >= self.p.status_period:
             self._publish_status(now)
+        elif not self.lockstep and now - self.t_diag >= DIAG_PERIOD:
+            self.diag.publish(self.status(now))  # real time: not in the same call
+            self.t_diag = now
 
     def _on_tick(self) -> None:
         now = time.monotonic()
@@ -456,10 +477,11 @@ class PlantNode(Node):
         s = self.status(now)
         self.status_msg.data = json.dumps(s)
         self.pub_status.publish(self.status_msg)
-        # /diagnostics with each status in lock-step; in real time at most every
-        # diagnostics.PERIOD (1 s) and at the end: building one costs ~0.6 ms in the loop
-        # thread, and at 10 Hz it made late ticks (rrr_common.looptrace: 'timer _on_watchdog')
-        if self.lockstep or final or now - self.t_diag >= DIAG_PERIOD:
+        # /diagnostics with each status in lock-step; in real time every
+        # diagnostics.PERIOD (1 s), by a watchdog call that publishes no status (one
+        # background job is one of them: _on_watchdog), and at the end: at 10 Hz, with
+        # each status, it made late ticks (rrr_common.looptrace: 'timer _on_watchdog')
+        if self.lockstep or final:
             self.diag.publish(s)
             self.t_diag = now
         self.t_status, self.k_status = now, self.m.k
