@@ -260,6 +260,42 @@ def test_raw_stamp_k_error_paths():
     assert raw_stamp_k(be, "/clock") == 2003
 
 
+# --- DiagnosticArray (rrr_common.cdr.diagnostic_array) -----------------------------------
+def _diag_msg(sec, nanosec, frame_id, statuses):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    m = DiagnosticArray(status=[DiagnosticStatus(
+        level=bytes([lv]), name=n, message=msg, hardware_id=hw,
+        values=[KeyValue(key=k, value=v) for k, v in vals]) for lv, n, msg, hw, vals in statuses])
+    m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = sec, nanosec, frame_id
+    return m
+
+
+def test_diagnostic_array_bytes_are_the_message_rclpy_serialises():
+    """Every string length mod 4 (the padding), empty strings and sequences, non-ASCII
+    text, several statuses: deserialised, the bytes give the message built with rclpy,
+    and they are as long as rclpy's (Fast DDS leaves padding bytes unset, so the bytes
+    themselves may differ there)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from rrr_common.cdr import diagnostic_array
+
+    texts = ["", "a", "ab", "abc", "abcd", "abcde", "héllo µs", "x" * 300]
+    cases = [
+        (0, 0, "", []),
+        (7, 999_999_999, "frame", []),
+        (1, 2, "", [(0, "/plant_node", "ok", "rrr_sim", [])]),
+        (-3, 5, "ab", [(2, n, m, "", [(k, v) for k in texts for v in texts[:3]])
+                       for n, m in zip(texts, reversed(texts))]),
+        (1, 2, "", [(1, "/c", "w", "hw", [("k", "")]), (0, "", "", "", [])]),
+    ]
+    for sec, nanosec, frame, statuses in cases:
+        raw = diagnostic_array(sec, nanosec, frame, statuses)
+        want = _diag_msg(sec, nanosec, frame, statuses)
+        assert deserialize_message(raw, DiagnosticArray) == want, (sec, frame, statuses[:1])
+        assert len(raw) == len(serialize_message(want))
+
+
 # --- QoS depth ----------------------------------------------------------------------------
 def test_with_min_depth_never_lowers_the_depth():
     deep = qos.with_min_depth(qos.STREAM, qos.STREAM.depth + 2000)

@@ -21,6 +21,18 @@ CONTROLLER_LIKE = {
 }
 
 
+def test_leaf_values_are_what_json_dumps_writes():
+    """flatten's fast paths for numbers give json.dumps' text, bools and non-finite
+    floats included."""
+    import math
+    leaves = [0, -7, 2**70, True, False, None, 0.25, -0.0, 1e-300, 1.5e300, 1 / 3,
+              math.nan, math.inf, -math.inf, [1, 2.5], {"a": 1}]
+    got = dict(flatten({f"v{i}": v for i, v in enumerate(leaves)}))
+    assert got.pop("v15.a") == "1"
+    assert list(got.values()) == [json.dumps(v) for v in leaves[:-1]]
+    assert dict(flatten({"s": "text"})) == {"s": "text"}  # strings without quotes
+
+
 def test_flatten_joins_nested_keys_and_writes_json_values():
     got = dict(flatten(CONTROLLER_LIKE))
     assert got["node"] == "controller_node"          # strings as they are

@@ -102,8 +102,8 @@ def test_schedstat_sees_the_run_queue_wait_a_competitor_causes():
 
 def test_busy_time_per_callback():
     tr = _trace([("a", 0.0, 0.001), ("b", 0.001, 0.004), ("a", 0.004, 0.007)])
-    assert tr.busy_us() == {"a": {"calls": 2, "mean_us": 2000.0},
-                            "b": {"calls": 1, "mean_us": 3000.0}}
+    assert tr.busy_us() == {"a": {"calls": 2, "mean_us": 2000.0, "max_us": 3000.0},
+                            "b": {"calls": 1, "mean_us": 3000.0, "max_us": 3000.0}}
     assert list(tr.busy_us()) == ["a", "b"]  # the busiest (total time) first
 
 
@@ -130,7 +130,8 @@ def test_histogram_percentiles_match_the_exact_order_statistics_within_one_bin()
         else:
             assert 0.0 <= got - exact < 1e-6 + 1e-15, (p, got, exact)
     s = h.summary()
-    assert set(s) == {"p50", "p99", "p99.9", "max"} and s["max"] == round(x.max() * 1e6, 1)
+    assert set(s) == {"mean", "p50", "p99", "p99.9", "max"} and s["max"] == round(x.max() * 1e6, 1)
+    assert s["mean"] == pytest.approx(x.mean() * 1e6, abs=0.06)
     assert LatencyHistogram().summary() == {}
     with pytest.raises(ValueError, match="resolution"):
         LatencyHistogram(resolution=0.0)

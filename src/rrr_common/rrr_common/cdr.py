@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import struct
 
-__all__ = ["f64_array_data", "f64_array_offset"]
+__all__ = ["diagnostic_array", "f64_array_data", "f64_array_offset"]
 
 
 def f64_array_offset(raw: bytes) -> tuple[str, int, int]:
@@ -49,3 +49,44 @@ def f64_array_data(raw: bytes) -> tuple:
     deserialize_message). LookupError / ValueError: see :func:`f64_array_offset`."""
     e, pos, count = f64_array_offset(raw)
     return struct.unpack_from(f"{e}{count}d", raw, pos)
+
+
+
+# a CDR string is uint32 length (with the NUL), the bytes, the NUL: _NUL_PAD[(len + 1) & 3]
+# is the NUL and the zeros that 4-align what follows (a uint32 or another string)
+_NUL_PAD = (b"\0", b"\0\0\0\0", b"\0\0\0", b"\0\0")
+
+
+def _strings(parts: list, texts) -> None:
+    """Append CDR strings (each 4-aligned at its start and padded to 4 at its end)."""
+    pad = _NUL_PAD
+    for text in texts:
+        b = text.encode()
+        n = len(b) + 1
+        parts += (n.to_bytes(4, "little"), b, pad[n & 3])
+
+
+def diagnostic_array(sec: int, nanosec: int, frame_id: str, statuses) -> bytes:
+    """The plain-CDR (little-endian) bytes of a diagnostic_msgs/DiagnosticArray:
+    header (stamp ``sec``, ``nanosec``; ``frame_id``) and ``statuses``, each
+    ``(level, name, message, hardware_id, [(key, value), ...])``: the message rclpy's
+    serialize_message gives (unit-tested: the same message once deserialised; Fast DDS
+    leaves its padding bytes unset), without building it (a status of 80 values: about
+    25 µs instead of about 200 µs, in a real-time loop's thread)."""
+    parts = [b"\0\1\0\0", struct.pack("<iI", sec, nanosec)]
+    _strings(parts, (frame_id,))           # 4-aligned from here on
+    parts.append(len(statuses).to_bytes(4, "little"))
+    after_string = False
+    for level, name, message, hardware_id, values in statuses:
+        if after_string:  # the octet follows the NUL directly (alignment 1)
+            parts[-1] = b"\0"
+        pos = sum(map(len, parts)) - 4     # offset in the body
+        parts.append(bytes((level,)) + b"\0" * (-(pos + 1) & 3))  # then up to the string
+        _strings(parts, (name, message, hardware_id))
+        parts.append(len(values).to_bytes(4, "little"))
+        _strings(parts, [t for kv in values for t in kv])
+        after_string = bool(values)
+    out = b"".join(parts)
+    if after_string:  # it ends with a string: no padding after its NUL
+        return out[:len(out) + 1 - len(parts[-1])]
+    return out

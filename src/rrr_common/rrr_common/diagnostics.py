@@ -78,7 +78,17 @@ def status_level(status: dict) -> tuple[int, str]:
 
 
 def _text(v) -> str:
-    return v if isinstance(v, str) else json.dumps(v)
+    """A leaf as JSON (a string as it is); numbers without json.dumps where the text is
+    the same (int: str, finite float: repr, as json itself does): about 10x faster, and
+    a status is flattened in a real-time loop's thread."""
+    t = type(v)
+    if t is str:
+        return v
+    if t is int:
+        return str(v)
+    if t is float and v - v == 0.0:
+        return repr(v)
+    return json.dumps(v)
 
 
 def flatten(status: dict, prefix: str = "") -> list[tuple[str, str]]:
@@ -138,6 +148,17 @@ class DiagnosticsPublisher:
         msg.header.stamp = self.node.get_clock().now().to_msg()
         return msg
 
+    def serialized(self, status: dict) -> bytes:
+        """The CDR bytes of :meth:`message` (rrr_common.cdr.diagnostic_array: the same
+        message, built in about a tenth of the time; nodes publish it from a 1 kHz
+        loop's thread)."""
+        from rrr_common.cdr import diagnostic_array
+
+        f = diagnostic_fields(self.name, self.hardware_id, status)
+        sec, nanosec = self.node.get_clock().now().seconds_nanoseconds()
+        return diagnostic_array(sec, nanosec, "", [(f["level"], f["name"], f["message"],
+                                                    f["hardware_id"], f["values"])])
+
     def publish(self, status: dict) -> None:
         if self.node.context.ok():
-            self.pub.publish(self.message(status))
+            self.pub.publish(self.serialized(status))

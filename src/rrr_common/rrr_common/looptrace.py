@@ -79,6 +79,7 @@ class LoopTrace:
         self.n = 0   # callbacks recorded so far
         self.calls: list[int] = []     # per name id: callbacks run
         self.busy: list[float] = []    # per name id: their total time [s]
+        self.longest: list[float] = [] # per name id: the longest call [s]
 
     def name_id(self, name: str) -> int:
         """A small integer for ``name`` (what :meth:`record` takes)."""
@@ -88,6 +89,7 @@ class LoopTrace:
             self.names.append(name)
             self.calls.append(0)
             self.busy.append(0.0)
+            self.longest.append(0.0)
         return i
 
     def record(self, who: int, t0: float, t1: float) -> None:
@@ -96,14 +98,19 @@ class LoopTrace:
         self.who[j], self.t0[j], self.t1[j] = who, t0, t1
         self.n += 1
         self.calls[who] += 1
-        self.busy[who] += t1 - t0
+        d = t1 - t0
+        self.busy[who] += d
+        if d > self.longest[who]:
+            self.longest[who] = d
 
     def busy_us(self) -> dict[str, dict]:
-        """Per callback name: ``calls`` and ``mean_us`` (its mean duration) since start,
-        the busiest first: where the loop thread's time goes."""
-        rows = sorted(((self.busy[i], self.calls[i], name) for i, name in enumerate(self.names)
-                       if self.calls[i]), reverse=True)
-        return {name: {"calls": c, "mean_us": round(b / c * 1e6, 1)} for b, c, name in rows}
+        """Per callback name: ``calls``, ``mean_us`` (its mean duration) and ``max_us``
+        (its longest call) since start, the busiest first: where the loop thread's time
+        goes."""
+        rows = sorted(((self.busy[i], self.calls[i], self.longest[i], name)
+                       for i, name in enumerate(self.names) if self.calls[i]), reverse=True)
+        return {name: {"calls": c, "mean_us": round(b / c * 1e6, 1),
+                       "max_us": round(m * 1e6, 1)} for b, c, m, name in rows}
 
     def culprit(self, slot: float, now: float) -> str | None:
         """The callback that held the loop the longest between ``slot`` (when the tick
@@ -157,6 +164,7 @@ class LatencyHistogram:
         self.over: list[float] = []   # values >= span, exact
         self.n = 0
         self.max = 0.0
+        self.total = 0.0              # the sum of the values (the mean)
 
     def add(self, x: float) -> None:
         """One value [s] (negative ones count as 0)."""
@@ -167,24 +175,27 @@ class LatencyHistogram:
             self.over.append(x)
         if x > self.max:
             self.max = x
+        self.total += x
         self.n += 1
 
-    def percentile(self, p: float) -> float:
+    def percentile(self, p: float, _cum=None) -> float:
         """The p-th percentile [s] (0 < p <= 100; NaN if empty), see the class doc."""
         if self.n == 0:
             return math.nan
         rank = max(1, math.ceil(p / 100.0 * self.n))  # the rank-th smallest value
-        cum = np.cumsum(self.counts)
+        cum = np.cumsum(self.counts) if _cum is None else _cum
         if rank <= cum[-1]:
             return (int(np.searchsorted(cum, rank)) + 1) * self.resolution
         return sorted(self.over)[rank - int(cum[-1]) - 1]
 
     def summary(self, scale: float = 1e6) -> dict:
-        """{p50, p99, p99.9, max} in units of 1/``scale`` s (µs by default), rounded to
-        0.1; {} if empty."""
+        """{mean, p50, p99, p99.9, max} in units of 1/``scale`` s (µs by default),
+        rounded to 0.1; {} if empty."""
         if self.n == 0:
             return {}
-        out = {key: round(self.percentile(p) * scale, 1)
+        out = {"mean": round(self.total / self.n * scale, 1)}
+        cum = np.cumsum(self.counts)  # once for the three
+        out |= {key: round(self.percentile(p, cum) * scale, 1)
                for key, p in (("p50", 50.0), ("p99", 99.0), ("p99.9", 99.9))}
         out["max"] = round(self.max * scale, 1)
         return out

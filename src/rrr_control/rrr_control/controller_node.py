@@ -76,6 +76,7 @@ from rrr_common import qos as Q
 from rrr_common import topics as T
 from rrr_common import waits
 from rrr_common.diagnostics import DiagnosticsPublisher, steady_clock
+from rrr_common.looptrace import LatencyHistogram
 from rrr_common.msgs import MessageError, unpack_array, unpack_joint_state
 from rrr_common.node import publisher, report_exit, run, subscription
 from rrr_common.protocol import FEEDBACK_HINF, FEEDBACK_IDS, FEEDBACK_PD, LOAD_CASES, Ts
@@ -111,7 +112,6 @@ come at most ``lead`` (500) samples ahead; half the reference ring (RefBuffer ca
 pretend that later references have arrived."""
 Q_R_REASONS = ("nan", "size", "index", "past", "future")
 LOG_THROTTLE = 1.0   # [s] wall between log lines of one kind
-TIMING_RING = 1 << 16  # callback durations kept for the percentiles in the status
 
 
 def _vec3(text: str, pred):
@@ -237,10 +237,12 @@ class ControllerNode(Node):
         self.status_msg = String()
         self._y = np.zeros(3)  # encoder angles of the sample (reused)
         # timing of the answering callbacks (wall: entry -> /tau sent, entry -> all sent)
-        self.t_tau = np.zeros(TIMING_RING)
-        self.t_all = np.zeros(TIMING_RING)
-        self.t_cpu = np.zeros(TIMING_RING)   # CPU time of the same (no preemption)
-        self.t_compute = np.zeros(TIMING_RING)  # wall: entry -> /tau packed (before publish)
+        # callback durations since start, for the status (1 µs bins: percentiles of a ring
+        # by np.percentile took about 1 ms per status, in the real-time loop's thread)
+        self.t_tau = LatencyHistogram()      # wall: entry -> /tau published
+        self.t_all = LatencyHistogram()      # wall: the whole callback
+        self.t_cpu = LatencyHistogram()      # CPU time of the same (no preemption)
+        self.t_compute = LatencyHistogram()  # wall: entry -> /tau packed (before publish)
         self.n_timed = 0
 
         # deep writer histories: a RELIABLE KEEP_LAST writer drops samples a lagging reader
@@ -351,11 +353,10 @@ class ControllerNode(Node):
         self.pub_state.publish(self.state_raw.pack(
             k, *core.q_hat.tolist(), *core.qd_hat.tolist(), *core.v.tolist(), *core.u.tolist()))
         t2 = time.perf_counter()
-        i = self.n_timed & (TIMING_RING - 1)
-        self.t_tau[i] = t1 - t0
-        self.t_compute[i] = tp - t0
-        self.t_all[i] = t2 - t0
-        self.t_cpu[i] = time.thread_time() - c0
+        self.t_tau.add(t1 - t0)
+        self.t_compute.add(tp - t0)
+        self.t_all.add(t2 - t0)
+        self.t_cpu.add(time.thread_time() - c0)
         self.n_timed += 1
 
     def _on_js(self, raw: bytes) -> None:
@@ -526,16 +527,9 @@ class ControllerNode(Node):
         """The /controller/status JSON; ``cause``: why it is published (period | fault |
         feedforward (a valid /u_ilc or /tau_ff was taken) | exit)."""
         core = self.core
-        n = min(self.n_timed, TIMING_RING)
-        timing = {}
-        for key, arr in (("compute", self.t_compute), ("tau", self.t_tau),
-                         ("callback", self.t_all), ("callback_cpu", self.t_cpu)):
-            if n:
-                a = arr[:n] * 1e6
-                timing[key] = {"mean": round(float(a.mean()), 1),
-                               "p50": round(float(np.percentile(a, 50)), 1),
-                               "p99": round(float(np.percentile(a, 99)), 1),
-                               "max": round(float(a.max()), 1)}
+        timing = {key: h.summary() for key, h in (
+            ("compute", self.t_compute), ("tau", self.t_tau), ("callback", self.t_all),
+            ("callback_cpu", self.t_cpu)) if h.n}
         tr = core.seg_trial if core.owning else core.trial
         return {
             "node": NAME, "cause": cause, "k": int(core.k_last), "owning": core.owning,
