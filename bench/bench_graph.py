@@ -11,7 +11,9 @@ tracking errors, and where the time goes.
 2. Real time, seed 0: home, then a 12.5 s trial (1.5 s start-up + 5 circles of 2.2 s);
    share of samples on time = 1 − (late + missed) / samples from the plant's counters
    over the trial (late: tick > 0.5 ms past its slot; missed: no /tau for the sample at
-   its tick, the previous command held).
+   its tick, the previous command held). Beside it, in the same run: the machine's bare
+   1 kHz loop, and the same trial with the loop process publishing synchronously (the
+   real-time environment's RMW_FASTRTPS_PUBLICATION_MODE overridden).
 3. RMS joint and tip errors of the two writing trials (information: the controllers'
    quality, not a speed).
 
@@ -128,15 +130,17 @@ def _plant_timing(res) -> dict:
     return sts[-1].get("timing_us", {}) if sts else {}
 
 
-def _realtime():
-    """(trial result or None, error text, the plant's last status)."""
-    g = Graph(mode="realtime", seed=0, overrides=RT_CIRCLE, namespace=NS + "_rt",
-              log_dir=OUT / "realtime" / "logs", echo="none")
+def _realtime(env: dict | None = None, tag: str = "realtime"):
+    """(trial result or None, error text, the plant's last status); ``env``: variables
+    over this process's environment for the graph's processes."""
+    g = Graph(mode="realtime", seed=0, overrides=RT_CIRCLE, namespace=f"{NS}_{tag}",
+              log_dir=OUT / tag / "logs", echo="none",
+              env={**os.environ, **env} if env else None)
     n = plan_n(trajectory_params(g))
     with g, TrialRunner(g, progress=False, start_delay=2000) as runner:
         g.start(wait=False)
         try:
-            r = runner.run_trial(TrialSpec("circle", "pd", n=n), OUT / "realtime",
+            r = runner.run_trial(TrialSpec("circle", "pd", n=n), OUT / tag,
                                  analyse=False)
             err = "" if r.ok else f"{r.status}: {r.reason}"
         except TrialError as ex:
@@ -278,6 +282,22 @@ def rows() -> list[Row]:
         out.append(Row("  loop thread: busiest callbacks (mean per call)", top[0][1]["mean_us"],
                        "µs", "", "; ".join(f"{c} {v['mean_us']:.0f} µs x {v['calls']}"
                                            for c, v in top)))
+    # the same trial with the loop's writers publishing synchronously (as before the
+    # real-time environment, rrr_bringup.graph.REALTIME_ENV): the share both ways, one run
+    sync, err, last = _realtime({"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"},
+                                "realtime_sync")
+    sc = ((sync.summary or {}).get("plant") or sync.meta.get("plant")) if sync is not None \
+        else None
+    if sync is not None and sync.ok and sc and sc.get("samples"):
+        bad = sc.get("late", 0) + sc.get("missed", 0)
+        causes = dict(sorted((sc.get("late_causes") or {}).items(), key=lambda kv: -kv[1])[:3])
+        out.append(Row("  the same, the loop publishing synchronously", 100.0 * (
+            1.0 - min(bad, sc["samples"]) / sc["samples"]), "%", "",
+            f"late {sc.get('late')}, missed {sc.get('missed')}; most late ticks: "
+            + "; ".join(f"{c} {v}" for c, v in causes.items())))
+    else:
+        out.append(Row("  the same, the loop publishing synchronously", float("nan"), "%", "",
+                       f"no trial: {err[:160]}"))
     return out
 
 

@@ -266,6 +266,21 @@ def test_the_process_layout_follows_the_mode():
         assert all(len(g) == 1 for g in _groups(load_config(mode=mode, compose=False)))
 
 
+def test_only_the_real_time_loop_gets_the_real_time_environment():
+    """The loop process of real-time mode (SCHED_FIFO) publishes asynchronously and keeps
+    BLAS single-threaded unless the environment says otherwise; lock-step has no
+    real-time process."""
+    from rrr_bringup.graph import REALTIME_ENV, realtime_env
+    rt = {p.name: p.rt_priority for p in load_config(mode="realtime").process_specs()}
+    assert rt["loop"] == 50 and rt["trajectory_node"] == 0 and rt["ik_node"] == 0
+    assert all(p.rt_priority == 0 for p in load_config(mode="lockstep").process_specs())
+    env = realtime_env({"PATH": "/bin", "OMP_NUM_THREADS": "4",
+                        "RMW_FASTRTPS_PUBLICATION_MODE": ""})
+    assert env["PATH"] == "/bin" and env["OMP_NUM_THREADS"] == "4"   # the user's own
+    assert env["RMW_FASTRTPS_PUBLICATION_MODE"] == "ASYNCHRONOUS"    # empty: unset
+    assert env["OPENBLAS_NUM_THREADS"] == REALTIME_ENV["OPENBLAS_NUM_THREADS"] == "1"
+
+
 def _doc(processes):
     doc = yaml.safe_load(config_path("rrr_bringup", "bringup.yaml").read_text())
     doc["processes"] = processes

@@ -59,6 +59,25 @@ def ensure_env(env: dict | None = None) -> dict:
     return env
 
 
+# A real-time process's environment (a process with rt_priority, in real-time mode), where
+# the environment does not say otherwise (docs/interfaces.md, "Real-time mode"):
+REALTIME_ENV = {
+    # its writers publish from Fast DDS's own (inherited SCHED_FIFO) thread: a synchronous
+    # publish pushes the sample into every reading process's shared-memory port in the
+    # loop's thread, under that port's lock, which a normal-priority process may hold
+    # while preempted (measured: 36-72 /tau publishes a trial blocked 0.3-3 ms)
+    "RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS",
+    # a BLAS worker thread spin-waiting at SCHED_FIFO would hold a core
+    "OPENBLAS_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+}
+
+
+def realtime_env(env: dict) -> dict:
+    """``env`` with :data:`REALTIME_ENV` where it has no value of its own."""
+    return {**env, **{k: v for k, v in REALTIME_ENV.items() if not env.get(k)}}
+
+
 _libc = None
 
 
@@ -118,6 +137,9 @@ class NodeProcess:
             self.rt_note = (f"rt_priority {rt}: SCHED_FIFO not permitted here (needs root or "
                             "CAP_SYS_NICE / an rtprio limit); running with normal priority")
             rt = 0
+
+        if spec.rt_priority:
+            env = realtime_env(env)
 
         def preexec():
             _default_stop_signals()
