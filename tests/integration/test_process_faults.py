@@ -74,14 +74,15 @@ class Bringup:
     graph's processes have sessions of their own), its stdout read line by line, and an
     observer of /joint_states (sample, applied torque) in this process."""
 
-    def __init__(self, request, ns: str, out: Path, trials: int = 1, separate: bool = False):
+    def __init__(self, request, ns: str, out: Path, trials: int = 1, separate: bool = False,
+                 sets=()):
         self.ns, self.out = ns, out
         self.log_dir = LOGS / re.sub(r"[^\w.-]", "_", request.node.name)
         cmd = [str(BIN / "rrr-trial"), "--bringup", "--trajectory", "circle", "--namespace", ns,
                "--out", str(out), "--log-dir", str(self.log_dir), "--trials", str(trials),
                "--no-plots"]
         cmd += ["--separate"] if separate else []
-        for s in SETS:
+        for s in (*SETS, *sets):  # a later --set of the same parameter wins
             cmd += ["--set", s]
         self.err_path = out.parent / f"{out.name}.stderr"
         self._err = open(self.err_path, "w")
@@ -212,8 +213,8 @@ def _outcome(case: str, **fields) -> None:
 def run(request, ns, tmp_path):
     runs = []
 
-    def start(trials=1, separate=False):
-        b = Bringup(request, ns, tmp_path / "trials", trials, separate)
+    def start(trials=1, separate=False, sets=()):
+        b = Bringup(request, ns, tmp_path / "trials", trials, separate, sets)
         runs.append(b)
         return b
     yield start
@@ -298,8 +299,12 @@ def test_the_runner_killed_leaves_a_recoverable_bag_and_no_process(run, ns):
     it (PDEATHSIG), the trial's summary still says running, and rrr-bag-recover makes the bag
     readable with every sample the runner had checkpointed: at least those of a progress line
     printed CHECKPOINTED_AFTER before the kill (a checkpoint every CHECKPOINT_PERIOD, 0.5 s,
-    of the runner's wall clock, plus a second for a loaded machine)."""
-    b = run()
+    of the runner's wall clock, plus a second for a loaded machine). The trial is long
+    enough to be still under way then at any lock-step rate up to 4000 samples/s: 13500
+    samples (8 circles), 3.4 s of wall time there, against the 3000 of the other tests'
+    trials, which the whole-graph loop can run in 1.5 s: then the trial had finished
+    before the runner was killed."""
+    b = run(sets=["trajectory_node.circle.n_circles=8"])
     b.mid_trial()
 
     def settled():  # a progress line of trial 1 old enough that a checkpoint followed it
@@ -310,6 +315,9 @@ def test_the_runner_killed_leaves_a_recoverable_bag_and_no_process(run, ns):
     t_kill = time.monotonic()
     done_before = [p for p in b.progress if p[3].startswith("01_")
                    and p[0] <= t_kill - CHECKPOINTED_AFTER][-1][1]
+    last = [p for p in b.progress if p[3].startswith("01_")][-1]
+    assert last[1] < last[2], (  # n/n: only the trial's final line
+        "the trial ended before the runner could be killed mid-trial: make it longer", last)
     k_f = b.k_now()
     os.kill(b.p.pid, signal.SIGKILL)
     rc = b.finish()
