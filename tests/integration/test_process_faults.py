@@ -118,10 +118,22 @@ class Bringup:
         pytest.fail(f"never {what}:\n" + self.tail())
 
     def mid_trial(self, trial: int = 1):
-        """Wait until trial ``trial`` is a fifth of its way (and far from its end)."""
+        """Wait until trial ``trial`` is a fifth of its way and not yet half: the plant's
+        sample (this process's /joint_states observer) against the trial's k0 and n (the
+        runner's "trial N from k0 = K (..., n = N)" line). Not the runner's progress lines:
+        one every 0.5 s, they stepped over the window when the whole-graph loop ran the
+        3001 samples at about 1900 samples/s (4.6 %, then 50.4 %: CI with two CPU hogs)."""
+        pat = re.compile(rf"trial {trial} from k0 = (\d+) \(.*n = (\d+|plan)\)")
+
         def cond():
+            m = next((m for m in map(pat.search, (ln for _, ln in list(self.lines))) if m),
+                     None)
             mine = [p for p in self.progress if p[3].startswith(f"{trial:02d}_")]
-            return bool(mine) and mine[-1][2] // 5 <= mine[-1][1] < mine[-1][2] // 2
+            if m is None or (m.group(2) == "plan" and not mine):
+                return False
+            k0 = int(m.group(1))
+            n = int(m.group(2)) if m.group(2) != "plan" else mine[-1][2]
+            return n // 5 <= self.k_now() - k0 < n // 2
         self.wait_for(f"trial {trial} under way", cond)
 
     def said(self, pattern: str) -> bool:
