@@ -301,3 +301,36 @@ def test_a_runner_late_to_see_homing_done_still_starts_at_k_done_plus_start_dela
     st = _homing_final_status(request, "late_done")
     assert st["trial_waits"] >= 1 and st["trial_wait_timeouts"] == 0, st
     assert st["handover_timeouts"] == 0, st
+
+
+def test_a_signal_during_a_drain_waits_for_it_and_the_bag_stays_readable(tmp_path):
+    """A Ctrl-C while the runner writes queued samples to the bag is raised only once the
+    batch is written: raised inside a write it left half a record in the MCAP chunk, which
+    closing the bag wrote out (rosbags: OverflowError reading it; CI, Ctrl-C mid-trial)."""
+    import collections
+    import types
+
+    from rclpy.serialization import serialize_message
+    from rosbags.highlevel import AnyReader
+    from std_msgs.msg import Float64MultiArray
+
+    from rrr_bringup.recorder import BagWriter
+    bag = BagWriter(tmp_path / "bag")
+    bag.add_topic("/e", Float64MultiArray)
+    data = serialize_message(Float64MultiArray(data=[1.0, 2.0, 3.0]))
+    write = bag.write
+
+    def write_then_ctrl_c(topic, k, raw):  # the signal comes in the middle of the drain
+        write(topic, k, raw)
+        if k == 5:
+            os.kill(os.getpid(), signal.SIGINT)
+    bag.write = write_then_ctrl_c
+    rec = types.SimpleNamespace(q=collections.deque(("/e", k, data) for k in range(20)),
+                                k_end=10**9, have={}, k0=0, duplicates={})
+    with pytest.raises(KeyboardInterrupt):
+        TrialRunner._drain(types.SimpleNamespace(names={"/e": "/e"}), rec, bag)
+    assert not rec.q                    # the whole batch was written first
+    bag.write = write
+    bag.close()
+    with AnyReader([tmp_path / "bag"]) as r:
+        assert [ts for _, ts, _ in r.messages()] == [k * 1_000_000 for k in range(20)]

@@ -687,7 +687,8 @@ class TrialRunner:
         offset = [float(x) for x in hstate[2:5]] if len(hstate) >= 5 else None
         self._say(f"[trial] {name}: homed at sample {k_done}; trial {trial_id} from k0 = {k0}"
                   f" ({spec.trajectory}, {spec.feedback}, n = {n_req or 'plan'})")
-        bag.write(self.names[T.HOMING_STATE.name], k_done, hraw)
+        with signals_held():  # a whole record or none (_drain)
+            bag.write(self.names[T.HOMING_STATE.name], k_done, hraw)
         t_wall0 = time.monotonic()
         meta = {"name": name, "trial_id": trial_id, "trajectory": spec.trajectory,
                 "feedback": spec.feedback, "k0": k0, "k_done": k_done, "offset": offset,
@@ -812,6 +813,10 @@ class TrialRunner:
         return res
 
     def _drain(self, rec: Recording, bag: BagWriter) -> int:
+        """Write what the recorder has queued. SIGINT / SIGTERM are held meanwhile and
+        delivered right after: a KeyboardInterrupt inside a write left a half-written
+        record in the MCAP chunk, which closing the bag then wrote out (rosbags could not
+        read the bag: a Ctrl-C mid-trial in CI)."""
         q = rec.q
         names = self.names
         w = bag.write
@@ -819,18 +824,19 @@ class TrialRunner:
         have = rec.have
         k0 = rec.k0
         m = 0
-        while q:
-            base, k, data = q.popleft()
-            if base in STREAM_NAMES:
-                if k >= k_end:
-                    continue  # queued before n was known
-                h = have.get(base)
-                if h is not None:
-                    if h[k - k0]:
-                        rec.duplicates[base] += 1
-                    h[k - k0] = True
-            w(names.get(base, base), k, data)
-            m += 1
+        with signals_held():
+            while q:
+                base, k, data = q.popleft()
+                if base in STREAM_NAMES:
+                    if k >= k_end:
+                        continue  # queued before n was known
+                    h = have.get(base)
+                    if h is not None:
+                        if h[k - k0]:
+                            rec.duplicates[base] += 1
+                        h[k - k0] = True
+                w(names.get(base, base), k, data)
+                m += 1
         return m
 
     def _close(self, rec: Recording, bag: BagWriter) -> None:
@@ -901,7 +907,8 @@ class TrialRunner:
             self._drain(rec, bag)
             now = time.monotonic()
             if now - t_checkpoint >= CHECKPOINT_PERIOD:  # a kill loses at most this much
-                bag.checkpoint()
+                with signals_held():  # not cut in the middle of the chunk (as _drain)
+                    bag.checkpoint()
                 t_checkpoint = now
             try:
                 self._check(f"trial {name} at sample {self.k_now}")
