@@ -174,6 +174,17 @@ print(n, late, worst, fifo)
 """
 
 
+def _plant_counts(r) -> dict | None:
+    """The plant's counters over trial ``r`` (None without a trial)."""
+    return ((r.summary or {}).get("plant") or r.meta.get("plant")) if r is not None else None
+
+
+def _on_time(c: dict) -> float:
+    """Share [%] of samples on time, 1 - (late + missed) / samples, from plant counters."""
+    bad = c.get("late", 0) + c.get("missed", 0)
+    return 100.0 * (1.0 - min(bad, c["samples"]) / c["samples"])
+
+
 def _machine_baseline(n: int = 12500) -> tuple[float, str]:
     """The machine's own real-time ceiling: a bare Python 1 kHz sleep loop (no ROS, no
     work), SCHED_FIFO 50 as the graph's loop gets when permitted; share of ticks within
@@ -247,10 +258,9 @@ def rows() -> list[Row]:
     out.append(Row("machine: bare 1 kHz sleep loop, ticks on time (12.5 s)", base, "%", "",
                    base_note + " (the ceiling of the row below)"))
     rt, err, last = _realtime()
-    pc = ((rt.summary or {}).get("plant") or rt.meta.get("plant")) if rt is not None else None
+    pc = _plant_counts(rt)
     if rt is not None and rt.ok and pc and pc.get("samples"):
-        bad = pc.get("late", 0) + pc.get("missed", 0)
-        share = 100.0 * (1.0 - min(bad, pc["samples"]) / pc["samples"])
+        share = _on_time(pc)
         tm = last.get("timing_us") or {}
         tl, ans = tm.get("tick_late") or {}, tm.get("answer") or {}
         where = (f"; tick lateness p50 {tl.get('p50')} / p99 {tl.get('p99')} / max "
@@ -263,8 +273,7 @@ def rows() -> list[Row]:
         note = f"no trial: {err[:160]}"
         v = float("nan")
         if last.get("samples"):  # the plant's counters over what did run (homing)
-            bad = last.get("late", 0) + last.get("missed", 0)
-            v = 100.0 * (1.0 - min(bad, last["samples"]) / last["samples"])
+            v = _on_time(last)
             note += (f"; over the {last['samples']} samples that ran: late {last.get('late')},"
                      f" missed {last.get('missed')}, timeouts {last.get('timeouts')}")
         out.append(Row("real-time samples on time (12.5 s trial)", v, "%", ">= 99.9", note))
@@ -286,15 +295,12 @@ def rows() -> list[Row]:
     # real-time environment, rrr_bringup.graph.REALTIME_ENV): the share both ways, one run
     sync, err, last = _realtime({"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"},
                                 "realtime_sync")
-    sc = ((sync.summary or {}).get("plant") or sync.meta.get("plant")) if sync is not None \
-        else None
+    sc = _plant_counts(sync)
     if sync is not None and sync.ok and sc and sc.get("samples"):
-        bad = sc.get("late", 0) + sc.get("missed", 0)
         causes = dict(sorted((sc.get("late_causes") or {}).items(), key=lambda kv: -kv[1])[:3])
-        out.append(Row("  the same, the loop publishing synchronously", 100.0 * (
-            1.0 - min(bad, sc["samples"]) / sc["samples"]), "%", "",
-            f"late {sc.get('late')}, missed {sc.get('missed')}; most late ticks: "
-            + "; ".join(f"{c} {v}" for c, v in causes.items())))
+        out.append(Row("  the same, the loop publishing synchronously", _on_time(sc), "%", "",
+                       f"late {sc.get('late')}, missed {sc.get('missed')}; most late ticks: "
+                       + "; ".join(f"{c} {v}" for c, v in causes.items())))
     else:
         out.append(Row("  the same, the loop publishing synchronously", float("nan"), "%", "",
                        f"no trial: {err[:160]}"))

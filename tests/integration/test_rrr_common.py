@@ -210,54 +210,58 @@ def test_bad_parameters_name_parameter_and_rule(make_node, overrides, message):
 
 
 # --- the fast spin path -------------------------------------------------------------------------
-def test_fast_spin_serves_hot_and_other_subscriptions_and_timers():
+@pytest.fixture
+def ctx():
+    """An rclpy context of the test's own, shut down after it."""
+    c = Context()
+    rclpy.init(context=c)
+    yield c
+    c.try_shutdown()
+
+
+def test_fast_spin_serves_hot_and_other_subscriptions_and_timers(ctx):
     import threading
 
     from rrr_common.node import spin, subscription
-    ctx = Context()
-    rclpy.init(context=ctx)
-    try:
-        node = Node("spin_test", namespace="/spin_test", context=ctx,
-                    start_parameter_services=False)
-        got = {"hot": [], "other": [], "timer": 0}
-        deep = qos.with_depth(qos.STREAM, 1000)  # no reader-side drops if this thread lags
-        hot = subscription(node, T.TAU, lambda m: got["hot"].append(int(m.data[0])), deep)
-        subscription(node, T.E, lambda m: got["other"].append(int(m.data[0])), deep)
+    node = Node("spin_test", namespace="/spin_test", context=ctx,
+                start_parameter_services=False)
+    got = {"hot": [], "other": [], "timer": 0}
+    deep = qos.with_depth(qos.STREAM, 1000)  # no reader-side drops if this thread lags
+    hot = subscription(node, T.TAU, lambda m: got["hot"].append(int(m.data[0])), deep)
+    subscription(node, T.E, lambda m: got["other"].append(int(m.data[0])), deep)
 
-        def tick():
-            got["timer"] += 1
-        node.create_timer(0.01, tick)
-        node.hot_subscriptions = [hot]
-        node.exit_code = None
-        src = Node("spin_src", namespace="/spin_test", context=ctx,
-                   start_parameter_services=False)
-        pub_hot = src.create_publisher(T.TAU.type, T.TAU.ros_name, deep)
-        pub_other = src.create_publisher(T.E.type, T.E.ros_name, deep)
-        thread = threading.Thread(target=spin, args=(node,), daemon=True)
-        thread.start()
-        end = time.monotonic() + 10
-        while (pub_hot.get_subscription_count() == 0 or pub_other.get_subscription_count() == 0
-               ) and time.monotonic() < end:
-            time.sleep(0.01)
-        cmd, err = CommandPacker(), ArrayPacker(T.E)
-        n = 300  # more than the executor could serve at one callback per 10 ms poll
-        for k in range(n):
-            pub_hot.publish(cmd.pack(k, np.zeros(3)))
-            pub_other.publish(err.pack(k, np.zeros(3)))
-            time.sleep(0.0002)
-        while (len(got["hot"]) < n or len(got["other"]) < n) and time.monotonic() < end:
-            time.sleep(0.01)
-        node.exit_code = 0
-        thread.join(timeout=5)
-        assert not thread.is_alive()
-        assert (len(got["hot"]), len(got["other"])) == (n, n)
-        assert got["hot"] == list(range(n)) and got["other"] == list(range(n))
-        assert got["timer"] > 0
-    finally:
-        ctx.try_shutdown()
+    def tick():
+        got["timer"] += 1
+    node.create_timer(0.01, tick)
+    node.hot_subscriptions = [hot]
+    node.exit_code = None
+    src = Node("spin_src", namespace="/spin_test", context=ctx,
+               start_parameter_services=False)
+    pub_hot = src.create_publisher(T.TAU.type, T.TAU.ros_name, deep)
+    pub_other = src.create_publisher(T.E.type, T.E.ros_name, deep)
+    thread = threading.Thread(target=spin, args=(node,), daemon=True)
+    thread.start()
+    end = time.monotonic() + 10
+    while (pub_hot.get_subscription_count() == 0 or pub_other.get_subscription_count() == 0
+           ) and time.monotonic() < end:
+        time.sleep(0.01)
+    cmd, err = CommandPacker(), ArrayPacker(T.E)
+    n = 300  # more than the executor could serve at one callback per 10 ms poll
+    for k in range(n):
+        pub_hot.publish(cmd.pack(k, np.zeros(3)))
+        pub_other.publish(err.pack(k, np.zeros(3)))
+        time.sleep(0.0002)
+    while (len(got["hot"]) < n or len(got["other"]) < n) and time.monotonic() < end:
+        time.sleep(0.01)
+    node.exit_code = 0
+    thread.join(timeout=5)
+    assert not thread.is_alive()
+    assert (len(got["hot"]), len(got["other"])) == (n, n)
+    assert got["hot"] == list(range(n)) and got["other"] == list(range(n))
+    assert got["timer"] > 0
 
 
-def test_fast_spin_defers_background_work_while_the_gate_is_closed():
+def test_fast_spin_defers_background_work_while_the_gate_is_closed(ctx):
     """A node's hot timer runs whatever its background_gate() says; another timer runs
     only while the gate is open, or once it has waited MAX_DEFER; the executor's work (a
     parameter service request, found by the ExecutorProbe) is served either way."""
@@ -267,86 +271,76 @@ def test_fast_spin_defers_background_work_while_the_gate_is_closed():
     from rclpy.executors import SingleThreadedExecutor
 
     from rrr_common.node import MAX_DEFER, spin, subscription
-    ctx = Context()
-    rclpy.init(context=ctx)
-    try:
-        node = Node("gate_test", namespace="/gate_test", context=ctx)
-        node.declare_parameter("answer", 42)
-        calls = {"hot": 0, "bg": []}
-        gate = {"open": True}
-        node.hot_subscriptions = [subscription(node, T.TAU, lambda m: None)]
+    node = Node("gate_test", namespace="/gate_test", context=ctx)
+    node.declare_parameter("answer", 42)
+    calls = {"hot": 0, "bg": []}
+    gate = {"open": True}
+    node.hot_subscriptions = [subscription(node, T.TAU, lambda m: None)]
 
-        def hot():
-            calls["hot"] += 1
+    def hot():
+        calls["hot"] += 1
 
-        node.hot_timers = [node.create_timer(0.001, hot)]
-        node.create_timer(0.005, lambda: calls["bg"].append((time.monotonic(), gate["open"])))
-        node.background_gate = lambda: gate["open"]
-        node.exit_code = None
-        thread = threading.Thread(target=spin, args=(node,), daemon=True)
-        thread.start()
-        asker = Node("gate_asker", namespace="/gate_test", context=ctx)
-        client = asker.create_client(GetParameters, "/gate_test/gate_test/get_parameters")
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(asker)
-        assert client.wait_for_service(timeout_sec=10)
+    node.hot_timers = [node.create_timer(0.001, hot)]
+    node.create_timer(0.005, lambda: calls["bg"].append((time.monotonic(), gate["open"])))
+    node.background_gate = lambda: gate["open"]
+    node.exit_code = None
+    thread = threading.Thread(target=spin, args=(node,), daemon=True)
+    thread.start()
+    asker = Node("gate_asker", namespace="/gate_test", context=ctx)
+    client = asker.create_client(GetParameters, "/gate_test/gate_test/get_parameters")
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(asker)
+    assert client.wait_for_service(timeout_sec=10)
 
-        def ask() -> float:
-            t0 = time.monotonic()
-            fut = client.call_async(GetParameters.Request(names=["answer"]))
-            ex.spin_until_future_complete(fut, timeout_sec=5)
-            assert fut.done() and fut.result().values[0].integer_value == 42
-            return time.monotonic() - t0
+    def ask() -> float:
+        t0 = time.monotonic()
+        fut = client.call_async(GetParameters.Request(names=["answer"]))
+        ex.spin_until_future_complete(fut, timeout_sec=5)
+        assert fut.done() and fut.result().values[0].integer_value == 42
+        return time.monotonic() - t0
 
-        time.sleep(0.3)
-        open_calls = sum(1 for _, g in calls["bg"])
-        ask_open = ask()
-        gate["open"] = False
-        t_closed, hot0, n0 = time.monotonic(), calls["hot"], len(calls["bg"])
-        time.sleep(0.4)
-        ask_closed = ask()
-        time.sleep(0.1)
-        closed = [t for t, g in calls["bg"][n0:] if not g and t > t_closed + MAX_DEFER]
-        gate["open"] = True
-        window = time.monotonic() - t_closed
-        time.sleep(0.2)
-        node.exit_code = 0
-        thread.join(timeout=5)
-        assert not thread.is_alive()
-        assert open_calls >= 0.3 / 0.005 * 0.5, calls["bg"][:5]   # ran at its period
-        assert calls["hot"] - hot0 >= 0.5 * 0.5 / 0.001           # the hot timer went on
-        gaps = np.diff(closed)
-        assert len(closed) >= 5 and np.all(gaps >= 0.8 * MAX_DEFER), gaps  # held back
-        assert len(closed) <= window / MAX_DEFER + 2, (len(closed), window)
-        assert sum(1 for t, g in calls["bg"] if g and t > t_closed) > 10  # open again
-        assert ask_open < 1.0 and ask_closed < 1.0, (ask_open, ask_closed)
-    finally:
-        ctx.try_shutdown()
+    time.sleep(0.3)
+    open_calls = sum(1 for _, g in calls["bg"])
+    ask_open = ask()
+    gate["open"] = False
+    t_closed, hot0, n0 = time.monotonic(), calls["hot"], len(calls["bg"])
+    time.sleep(0.4)
+    ask_closed = ask()
+    time.sleep(0.1)
+    closed = [t for t, g in calls["bg"][n0:] if not g and t > t_closed + MAX_DEFER]
+    gate["open"] = True
+    window = time.monotonic() - t_closed
+    time.sleep(0.2)
+    node.exit_code = 0
+    thread.join(timeout=5)
+    assert not thread.is_alive()
+    assert open_calls >= 0.3 / 0.005 * 0.5, calls["bg"][:5]   # ran at its period
+    assert calls["hot"] - hot0 >= 0.5 * 0.5 / 0.001           # the hot timer went on
+    gaps = np.diff(closed)
+    assert len(closed) >= 5 and np.all(gaps >= 0.8 * MAX_DEFER), gaps  # held back
+    assert len(closed) <= window / MAX_DEFER + 2, (len(closed), window)
+    assert sum(1 for t, g in calls["bg"] if g and t > t_closed) > 10  # open again
+    assert ask_open < 1.0 and ask_closed < 1.0, (ask_open, ask_closed)
 
 
-def test_executor_probe_sees_guard_conditions_and_keeps_their_trigger():
+def test_executor_probe_sees_guard_conditions_and_keeps_their_trigger(ctx):
     from rclpy.executors import SingleThreadedExecutor
 
     from rrr_common.node import ExecutorProbe, _drain
-    ctx = Context()
-    rclpy.init(context=ctx)
-    try:
-        node = Node("probe_test", namespace="/probe_test", context=ctx,
-                    start_parameter_services=False)
-        fired = []
-        gc = node.create_guard_condition(lambda: fired.append(1))
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        probe = ExecutorProbe(ex, [node], [])
-        _drain(ex)                      # what adding the node left ready
-        assert not probe.ready()
-        gc.trigger()
-        assert probe.ready()            # the probe's wait took the trigger ...
-        _drain(ex)
-        assert fired == [1]             # ... and gave it back: the executor ran it
-        assert not probe.ready()
-    finally:
-        ctx.try_shutdown()
+    node = Node("probe_test", namespace="/probe_test", context=ctx,
+                start_parameter_services=False)
+    fired = []
+    gc = node.create_guard_condition(lambda: fired.append(1))
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    probe = ExecutorProbe(ex, [node], [])
+    _drain(ex)                      # what adding the node left ready
+    assert not probe.ready()
+    gc.trigger()
+    assert probe.ready()            # the probe's wait took the trigger ...
+    _drain(ex)
+    assert fired == [1]             # ... and gave it back: the executor ran it
+    assert not probe.ready()
 
 
 # --- rrr-container: several nodes in one process ----------------------------------------------
