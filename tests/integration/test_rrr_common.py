@@ -323,6 +323,77 @@ def test_fast_spin_defers_background_work_while_the_gate_is_closed(ctx):
     assert ask_open < 1.0 and ask_closed < 1.0, (ask_open, ask_closed)
 
 
+def test_in_process_handoff_delivers_each_sample_once_and_dds_still_carries_it(ctx):
+    """Two nodes spun in one loop (as composed in the real-time loop process): the
+    reader's hot raw subscription gets every sample of the writer once, in order, handed
+    over in the loop (its DDS copies dropped); another participant still gets every
+    sample over DDS, and its own messages (a duplicate, a new one) reach the reader."""
+    import threading
+
+    from rrr_common.node import spin
+    deep = qos.with_depth(qos.STREAM, 1000)
+    writer = Node("ho_writer", namespace="/ho_test", context=ctx,
+                  start_parameter_services=False)
+    reader = Node("ho_reader", namespace="/ho_test", context=ctx,
+                  start_parameter_services=False)
+    got = []
+    sub = reader.create_subscription(T.TAU.type, T.TAU.ros_name,
+                                     lambda b: got.append(bytes(b)), deep, raw=True)
+    reader.hot_subscriptions = [sub]
+    reader.handoff = None         # the loop's Handoff, for the counters
+    pub = writer.create_publisher(T.TAU.type, T.TAU.ros_name, deep)
+    cmd, n, sent = CommandPacker(), 400, []
+    from rclpy.serialization import serialize_message
+
+    def tick():
+        if len(sent) < n and pub.get_subscription_count() >= 2:
+            b = serialize_message(cmd.pack(len(sent), np.full(3, 0.5)))
+            sent.append(b)
+            pub.publish(b)
+    tick_timer = writer.create_timer(0.001, tick)
+    writer.hot_timers = [tick_timer]
+    writer.local_handoff = True
+    for nd in (writer, reader):
+        nd.exit_code = None
+    # another participant: a DDS reader and a foreign writer
+    other = Context()
+    rclpy.init(context=other)
+    try:
+        far = Node("ho_far", namespace="/ho_test", context=other,
+                   start_parameter_services=False)
+        far_got = []
+        far.create_subscription(T.TAU.type, T.TAU.ros_name,
+                                lambda b: far_got.append(bytes(b)), deep, raw=True)
+        far_pub = far.create_publisher(T.TAU.type, T.TAU.ros_name, deep)
+        from rclpy.executors import SingleThreadedExecutor
+        ex = SingleThreadedExecutor(context=other)
+        ex.add_node(far)
+        thread = threading.Thread(target=spin, args=([writer, reader],), daemon=True)
+        thread.start()
+        end = time.monotonic() + 30
+        while (len(far_got) < n or len(got) < n) and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        while far_pub.get_subscription_count() < 2 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        foreign = [sent[5], serialize_message(cmd.pack(n + 7, np.zeros(3)))]
+        for b in foreign:
+            far_pub.publish(b)
+        while len(got) < n + 2 and time.monotonic() < end:
+            time.sleep(0.01)
+        time.sleep(0.2)  # nothing more may come
+        writer.exit_code = 0
+        thread.join(timeout=5)
+        assert not thread.is_alive()
+        ho = reader.handoff
+        assert ho is not None and ("ho_writer", "/ho_test/tau", "ho_reader") in ho.edges
+        assert got[:n] == sent, "each sample once, in order"
+        assert got[n:] == foreign, got[n:]   # the foreign duplicate and the new one
+        assert far_got[:n] == sent           # DDS still carries every sample
+        assert ho.dropped[id(sub)] == n and ho.lost[id(sub)] == 0, (ho.dropped, ho.lost)
+    finally:
+        other.try_shutdown()
+
+
 def test_executor_probe_sees_guard_conditions_and_keeps_their_trigger(ctx):
     from rclpy.executors import SingleThreadedExecutor
 

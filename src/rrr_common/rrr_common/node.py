@@ -56,6 +56,7 @@ from rclpy.executors import (ConditionReachedException, ExternalShutdownExceptio
 from rclpy.callback_groups import CallbackGroup
 from rclpy.signals import SignalHandlerGuardCondition
 
+from rrr_common import handoff as _handoff
 from rrr_common import looptrace
 from rrr_common.looptrace import LoopTrace
 from rrr_common.topics import Topic
@@ -232,81 +233,122 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
 
     timers, hot_timers, bg_timers = timer_set()
     probe = ExecutorProbe(executor, nodes, hot)
-    ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
-    sub_ptrs = [s.handle.pointer for s in hot]
-    poll_ns = int(poll * 1e9)
-    period = drain_period(nodes, poll)
-    last_poll = last_drain = time.monotonic()
-    deferred = None   # since when ready background work has waited for the gates
-    while ctx.ok() and not _stop_requested(nodes):
-        now = clock()
-        gate = all(g() for g in gates) or (deferred is not None and now - deferred >= MAX_DEFER)
-        ws.clear_entities()
-        for s in hot:
-            ws.add_subscription(s.handle)
-        for t, _, _ in hot_timers:
-            ws.add_timer(t.handle)
-        if gate:  # closed: they are polled after each wake-up (the 1 kHz tick wakes it)
-            for t, _, _ in bg_timers:
+    # samples between the process's own nodes: handed over in the loop (rrr_common.handoff)
+    handoff = _handoff.Handoff(nodes, hot) if _handoff.enabled(nodes) else None
+    queue, is_copy = (handoff.queue, handoff.is_copy) if handoff else ((), None)
+    if handoff:
+        nodes[0].get_logger().info(f"in-process handoff: {handoff.describe()}")
+    for n in nodes:  # nodes that ask for it (handoff = None as an attribute) get it
+        if hasattr(n, "handoff"):
+            n.handoff = handoff
+    local_ids = {id(s): trace.name_id(f"{owner.get_name()} {_relative(owner, s.topic_name)}"
+                                      " in process")
+                 for owner in nodes for s in (getattr(owner, "hot_subscriptions", ()) or ())}
+
+    def deliver():  # the handed-off samples, in publication order (rrr_common.handoff)
+        for _ in range(_handoff.DELIVER_MAX):  # then back to the loop (module doc there)
+            if not queue:
+                return
+            s, data = queue.popleft()
+            t0 = clock()
+            s.callback(data)
+            record(local_ids[id(s)], t0, clock())
+
+    try:
+        ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
+        sub_ptrs = [s.handle.pointer for s in hot]
+        poll_ns = int(poll * 1e9)
+        period = drain_period(nodes, poll)
+        last_poll = last_drain = time.monotonic()
+        deferred = None   # since when ready background work has waited for the gates
+        while ctx.ok() and not _stop_requested(nodes):
+            now = clock()
+            gate = all(g() for g in gates) or (deferred is not None
+                                               and now - deferred >= MAX_DEFER)
+            ws.clear_entities()
+            for s in hot:
+                ws.add_subscription(s.handle)
+            for t, _, _ in hot_timers:
                 ws.add_timer(t.handle)
-        ws.add_guard_condition(sigint.handle)
-        wait_ns = poll_ns
-        if deferred is not None and not gate:
-            wait_ns = max(0, min(poll_ns, int((deferred + MAX_DEFER - now) * 1e9)))
-        ws.wait(wait_ns)
-        subs_ready = ws.get_ready_entities("subscription")
-        if subs_ready:
-            for s, ptr, who in zip(hot, sub_ptrs, sub_ids):
-                if ptr in subs_ready:
-                    t0 = clock()
-                    taken = s.handle.take_message(s.msg_type, s.raw)
-                    if taken is not None:
-                        s.callback(taken[0])
-                    record(who, t0, clock())
-        timers_ready = ws.get_ready_entities("timer")
-        if timers_ready:
-            for t, ptr, who in hot_timers:
-                if ptr in timers_ready and t.handle.is_timer_ready():
-                    t0 = clock()
+            if gate:  # closed: they are polled after each wake-up (the 1 kHz tick wakes it)
+                for t, _, _ in bg_timers:
+                    ws.add_timer(t.handle)
+            ws.add_guard_condition(sigint.handle)
+            wait_ns = poll_ns
+            if queue:  # handed-off samples left for the next round: no waiting
+                wait_ns = 0
+            elif deferred is not None and not gate:
+                wait_ns = max(0, min(poll_ns, int((deferred + MAX_DEFER - now) * 1e9)))
+            ws.wait(wait_ns)
+            if queue:
+                deliver()
+            subs_ready = ws.get_ready_entities("subscription")
+            if subs_ready:
+                for s, ptr, who in zip(hot, sub_ptrs, sub_ids):
+                    if ptr in subs_ready:
+                        t0 = clock()
+                        taken = s.handle.take_message(s.msg_type, s.raw)
+                        if is_copy:  # the DDS copies of handed-off samples: all at once
+                            while taken is not None and is_copy(s, taken[0]):
+                                taken = s.handle.take_message(s.msg_type, s.raw)
+                        if taken is not None:
+                            s.callback(taken[0])
+                        record(who, t0, clock())
+                        if queue:
+                            deliver()
+            timers_ready = ws.get_ready_entities("timer")
+            if timers_ready:
+                for t, ptr, who in hot_timers:
+                    if ptr in timers_ready and t.handle.is_timer_ready():
+                        t0 = clock()
+                        t.handle.call_timer()
+                        t.callback()
+                        record(who, t0, clock())
+                        if queue:
+                            deliver()
+            now = clock()
+            if gate:  # in the wait set
+                ready = [e for e in bg_timers if e[1] in timers_ready
+                         and e[0].handle.is_timer_ready()] if timers_ready else []
+            else:     # not in it: polled
+                ready = [e for e in bg_timers if e[0].handle.is_timer_ready()]
+            drain = now - last_drain >= period
+            # background work, one job at a time: the gates are asked again before each (a
+            # real-time plant's slack shrinks with every job run); work that has waited
+            # MAX_DEFER runs all of it (whatever the gates say: none of it starves)
+            forced = deferred is not None and now - deferred >= MAX_DEFER
+            while ready or drain:
+                if not (forced or all(g() for g in gates)):
+                    if deferred is None:
+                        deferred = now
+                    break
+                t0 = clock()
+                if ready:
+                    t, _, who = ready.pop(0)
                     t.handle.call_timer()
                     t.callback()
                     record(who, t0, clock())
-        now = clock()
-        if gate:  # in the wait set
-            ready = [e for e in bg_timers if e[1] in timers_ready
-                     and e[0].handle.is_timer_ready()] if timers_ready else []
-        else:     # not in it: polled
-            ready = [e for e in bg_timers if e[0].handle.is_timer_ready()]
-        drain = now - last_drain >= period
-        # background work, one job at a time: the gates are asked again before each (a
-        # real-time plant's slack shrinks with every job run); work that has waited
-        # MAX_DEFER runs all of it (whatever the gates say: none of it starves)
-        forced = deferred is not None and now - deferred >= MAX_DEFER
-        while ready or drain:
-            if not (forced or all(g() for g in gates)):
-                if deferred is None:
-                    deferred = now
-                break
-            t0 = clock()
-            if ready:
-                t, _, who = ready.pop(0)
-                t.handle.call_timer()
-                t.callback()
-                record(who, t0, clock())
-            else:  # services, events, other subscriptions: if any is ready
-                drain = False
-                last_drain = t0
-                if ctx.ok() and not _stop_requested(nodes):
-                    if probe.ready():
-                        _drain(executor)
-                    record(drain_id, t0, clock())
-        if not (ready or drain):
-            deferred = None
-        if now - last_poll >= poll:  # new timers
-            last_poll = now
-            if len(_all_timers(nodes)) != len(timers):  # a timer was created or destroyed
-                timers, hot_timers, bg_timers = timer_set()
-                ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
+                    if queue:
+                        deliver()
+                else:  # services, events, other subscriptions: if any is ready
+                    drain = False
+                    last_drain = t0
+                    if ctx.ok() and not _stop_requested(nodes):
+                        if probe.ready():
+                            _drain(executor)
+                        record(drain_id, t0, clock())
+                        if queue:
+                            deliver()
+            if not (ready or drain):
+                deferred = None
+            if now - last_poll >= poll:  # new timers
+                last_poll = now
+                if len(_all_timers(nodes)) != len(timers):  # a timer created or destroyed
+                    timers, hot_timers, bg_timers = timer_set()
+                    ws = _rclpy.WaitSet(len(hot), 1, len(timers), 0, 0, 0, ctx.handle)
+    finally:
+        if handoff:
+            handoff.restore()
 
 
 class ExecutorProbe:
