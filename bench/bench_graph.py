@@ -4,7 +4,8 @@ tracking errors, and where the time goes.
 1. Lock-step, seed 0: home, then the writing task with PD and with H∞ (rrr-demo's
    trials); then PD again on a graph with the real-time process layout (trajectory_node
    and ik_node in processes of their own, docs/trials.md "Process layout"): the ratio of
-   the two rates, measured in one run, and whether the two trials' arrays are identical. Rate = trial samples / wall time between the trial's first and last /e
+   the two rates, measured in one run, and whether the two trials' arrays are identical.
+   Rate = trial samples / wall time between the trial's first and last /e
    (the recorder of the trial runner is on, as in every real trial). Per-node CPU share
    during the trials from /proc/<pid>/stat (utime + stime) and the plant's own
    breakdown (step / publish / wait per sample, /plant/status timing_us).
@@ -12,8 +13,10 @@ tracking errors, and where the time goes.
    share of samples on time = 1 − (late + missed) / samples from the plant's counters
    over the trial (late: tick > 0.5 ms past its slot; missed: no /tau for the sample at
    its tick, the previous command held). Beside it, in the same run: the machine's bare
-   1 kHz loop, and the same trial with the loop process publishing synchronously (the
-   real-time environment's RMW_FASTRTPS_PUBLICATION_MODE overridden).
+   1 kHz loop, the same trial with the samples between the loop process's nodes going
+   through DDS (RRR_LOCAL_HANDOFF=0, rrr_common.handoff), and with the loop process
+   publishing synchronously (the real-time environment's RMW_FASTRTPS_PUBLICATION_MODE
+   overridden).
 3. RMS joint and tip errors of the two writing trials (information: the controllers'
    quality, not a speed).
 
@@ -90,9 +93,13 @@ def _realtime_layout() -> dict:
     return doc
 
 
-def _lockstep(config=None, feedbacks=("pd", "hinf"), tag="lockstep") -> tuple[list, dict, dict]:
+def _lockstep(config=None, feedbacks=("pd", "hinf"), tag="lockstep",
+              env: dict | None = None) -> tuple[list, dict, dict]:
+    """The writing trial(s) in lock-step; ``env``: variables over this process's
+    environment for the graph's processes."""
     g = Graph(config, mode="lockstep", seed=0, overrides=["trajectory_node.type=writing"],
-              namespace=f"{NS}_{tag}", log_dir=OUT / tag / "logs", echo="none")
+              namespace=f"{NS}_{tag}", log_dir=OUT / tag / "logs", echo="none",
+              env={**os.environ, **env} if env else None)
     n = plan_n(trajectory_params(g))
     meter = _CpuMeter(g)
     results = []
@@ -203,6 +210,18 @@ def _machine_baseline(n: int = 12500) -> tuple[float, str]:
                    f"{'SCHED_FIFO 50' if fifo == '1' else 'normal priority'}")
 
 
+def _realtime_variant(label: str, env: dict, tag: str) -> Row:
+    """One row: the real-time trial again with ``env`` over the graph's environment."""
+    r, err, _last = _realtime(env, tag)
+    c = _plant_counts(r)
+    if r is None or not r.ok or not c or not c.get("samples"):
+        return Row(label, float("nan"), "%", "", f"no trial: {err[:160]}")
+    causes = dict(sorted((c.get("late_causes") or {}).items(), key=lambda kv: -kv[1])[:3])
+    return Row(label, _on_time(c), "%", "",
+               f"late {c.get('late')}, missed {c.get('missed')}; most late ticks: "
+               + "; ".join(f"{k} {v}" for k, v in causes.items()))
+
+
 def rows() -> list[Row]:
     shutil.rmtree(OUT, ignore_errors=True)
     OUT.mkdir(parents=True)
@@ -291,19 +310,16 @@ def rows() -> list[Row]:
         out.append(Row("  loop thread: busiest callbacks (mean per call)", top[0][1]["mean_us"],
                        "µs", "", "; ".join(f"{c} {v['mean_us']:.0f} µs x {v['calls']}"
                                            for c, v in top)))
-    # the same trial with the loop's writers publishing synchronously (as before the
-    # real-time environment, rrr_bringup.graph.REALTIME_ENV): the share both ways, one run
-    sync, err, last = _realtime({"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"},
-                                "realtime_sync")
-    sc = _plant_counts(sync)
-    if sync is not None and sync.ok and sc and sc.get("samples"):
-        causes = dict(sorted((sc.get("late_causes") or {}).items(), key=lambda kv: -kv[1])[:3])
-        out.append(Row("  the same, the loop publishing synchronously", _on_time(sc), "%", "",
-                       f"late {sc.get('late')}, missed {sc.get('missed')}; most late ticks: "
-                       + "; ".join(f"{c} {v}" for c, v in causes.items())))
-    else:
-        out.append(Row("  the same, the loop publishing synchronously", float("nan"), "%", "",
-                       f"no trial: {err[:160]}"))
+    # the same trial without the in-process handoff (rrr_common.handoff: plant, controller
+    # and homing hand their samples over through DDS) and with the loop's writers
+    # publishing synchronously (as before the real-time environment,
+    # rrr_bringup.graph.REALTIME_ENV): the share each way, in the same run
+    for label, env, tag in (
+            ("  the same, without the in-process handoff", {"RRR_LOCAL_HANDOFF": "0"},
+             "realtime_dds"),
+            ("  the same, the loop publishing synchronously",
+             {"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"}, "realtime_sync")):
+        out.append(_realtime_variant(label, env, tag))
     return out
 
 
