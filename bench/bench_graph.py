@@ -218,7 +218,8 @@ def _realtime_variant(label: str, env: dict, tag: str) -> Row:
         return Row(label, float("nan"), "%", "", f"no trial: {err[:160]}")
     causes = dict(sorted((c.get("late_causes") or {}).items(), key=lambda kv: -kv[1])[:3])
     return Row(label, _on_time(c), "%", "",
-               f"late {c.get('late')}, missed {c.get('missed')}; most late ticks: "
+               f"late {c.get('late')}, missed {c.get('missed')} ({c.get('missed_catch_up')} "
+               f"in catch-ups); most late ticks: "
                + "; ".join(f"{k} {v}" for k, v in causes.items()))
 
 
@@ -287,7 +288,8 @@ def rows() -> list[Row]:
                  f"{ans.get('p99')} µs") if tl else ""
         out.append(Row("real-time samples on time (12.5 s trial)", share, "%", ">= 99.9",
                        f"{pc['samples']} samples: late {pc.get('late')}, missed "
-                       f"{pc.get('missed')}, timeouts {pc.get('timeouts')}{where}"))
+                       f"{pc.get('missed')} ({pc.get('missed_catch_up')} in catch-ups after "
+                       f"a late tick), timeouts {pc.get('timeouts')}{where}"))
     else:
         note = f"no trial: {err[:160]}"
         v = float("nan")

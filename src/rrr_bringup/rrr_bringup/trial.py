@@ -84,6 +84,15 @@ RECORDED_EVERY = 20
 RECORDED_PERIOD = 0.05
 """[s] ... or this long after the last one (a stalled stream is reported too)."""
 
+END_WAIT = 3.0
+"""[s] After the last sample of /e, how long the runner waits for the other streams'
+missing samples before it calls the trial incomplete. A sample the runner's port lost
+(the runner starved of CPU: one CPU hog beside a real-time trial on 2 cores) comes again
+once its reliable writer learns of the loss (heartbeat every 50 ms, config/fastdds.xml)
+and is sent again by it, which on a loaded machine took more than the 1 s this once was
+(the last 57-388 samples of /tau and /e missing, two trials in seven). A trial whose
+streams are whole ends at once."""
+
 
 PARAM_RETRY_S = 1.0
 """[s] A parameter-service request (list, get, set) not answered within this is sent
@@ -505,7 +514,7 @@ class TrialRunner:
             return None
         a, b = before[-1], after[0]
         keys = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed",
-                "recorder_waits", "recorder_timeouts")
+                "missed_catch_up", "recorder_waits", "recorder_timeouts")
         out = {k: int(b.get(k, 0)) - int(a.get(k, 0)) for k in keys if k in b}
         if isinstance(b.get("late_causes"), dict):  # real time: what the late ticks waited for
             ca = a.get("late_causes") if isinstance(a.get("late_causes"), dict) else {}
@@ -938,7 +947,7 @@ class TrialRunner:
                 present = [t.name for t in self.streams
                            if self.k_seen[t.name] >= k0 or t.name not in OPTIONAL]
                 missing = rec.missing(present)
-                if not missing or now - t_end_e > 1.0:
+                if not missing or now - t_end_e > END_WAIT:
                     end_hold.__enter__()   # the trial's end: held until the result is whole
                     self._drain(rec, bag)
                     missing = rec.missing(present)

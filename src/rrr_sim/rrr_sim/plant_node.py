@@ -15,7 +15,9 @@ matter (``start_timeout`` > 0: start anyway after that many seconds).
 real time (``mode: realtime``): a 1 kHz wall-clock timer steps the plant with a
 zero-order hold of the last valid command; a tick more than ``late_threshold`` past its
 slot counts as ``late`` (missed slots are caught up), a tick without a command for the
-current sample as ``missed``; no valid command for ``command_timeout``: zero torque.
+current sample as ``missed`` (of which ``missed_catch_up``: the slots a late tick steps
+after its own, which no controller could answer in time); no valid command for
+``command_timeout``: zero torque.
 
 Both modes: a malformed command (wrong size, NaN/inf) is rejected with a throttled error
 naming topic and field and counted; the last valid command (or zero) is applied. Torques
@@ -95,7 +97,7 @@ PARAMS = (
 )
 
 COUNTERS = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed",
-            "recorder_waits", "recorder_timeouts")
+            "missed_catch_up", "recorder_waits", "recorder_timeouts")
 
 
 class PlantNode(Node):
@@ -420,12 +422,14 @@ class PlantNode(Node):
             self.slot0 = now - (self.j + 1) * T.Ts
             behind = 0.0
         n = 1 + int(behind / T.Ts)  # catch up missed slots
-        for _ in range(n):
+        for i in range(n):
             self.j += 1
             if self.cmd_k == self.m.k:
                 tau = self.last_tau
             else:
                 self.n["missed"] += 1
+                if i:  # a slot stepped in a catch-up: nothing could answer it in time
+                    self.n["missed_catch_up"] += 1
                 tau = self.last_tau
                 if self.t_last_valid is None or now - self.t_last_valid >= self.p.command_timeout:
                     self.n["timeouts"] += 1
