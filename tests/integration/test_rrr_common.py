@@ -394,6 +394,47 @@ def test_in_process_handoff_delivers_each_sample_once_and_dds_still_carries_it(c
         other.try_shutdown()
 
 
+def test_real_time_plant_composed_with_a_responder_has_every_tick_answered(ctx):
+    """The real-time plant asks for the in-process handoff; composed with a node that
+    answers each /joint_states at once (raw, as the controller), every tick that was on
+    time finds its sample answered: the answer comes in the same loop wake-up as the
+    tick, so a missed sample can only be a slot stepped in a late tick's catch-up, however
+    loaded the machine (through DDS it can come after the next tick)."""
+    import threading
+
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+
+    from rrr_common.msgs import stamp_to_k
+    from rrr_common.node import spin
+    from rrr_sim.plant_node import PlantNode
+
+    n = 1500
+    plant = PlantNode(context=ctx, namespace="/rt_ho", parameter_overrides=[
+        Parameter("mode", value="realtime"), Parameter("max_samples", value=n)])
+    assert plant.local_handoff
+    responder = Node("responder", namespace="/rt_ho", context=ctx,
+                     start_parameter_services=False)
+    pub = responder.create_publisher(T.TAU.type, T.TAU.ros_name, T.TAU.qos)
+    cmd = CommandPacker()
+
+    def answer(data):
+        k = stamp_to_k(deserialize_message(data, JointState).header.stamp)
+        pub.publish(serialize_message(cmd.pack(k, np.zeros(3))))
+    responder.hot_subscriptions = [responder.create_subscription(
+        T.JOINT_STATES.type, T.JOINT_STATES.ros_name, answer, T.JOINT_STATES.qos, raw=True)]
+    responder.exit_code = None
+    thread = threading.Thread(target=spin, args=([plant, responder],), daemon=True)
+    thread.start()
+    thread.join(timeout=60)
+    assert not thread.is_alive() and plant.exit_code == 0
+    s = plant.status()
+    assert s["samples"] == n and s["timeouts"] == 0, s
+    assert s["missed"] == s["missed_catch_up"], s      # every tick on time was answered
+    assert s["loop_us"]["responder joint_states in process"]["calls"] >= n, s["loop_us"]
+    print(f"real time, composed: late {s['late']}, missed {s['missed']} (all in catch-ups)")
+
+
 def test_executor_probe_sees_guard_conditions_and_keeps_their_trigger(ctx):
     from rclpy.executors import SingleThreadedExecutor
 
