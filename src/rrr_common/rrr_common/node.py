@@ -30,6 +30,10 @@ helpers that take a :class:`rrr_common.topics.Topic`.
   at each wake-up. A real-time plant opens its gate once the current sample is answered
   and its next tick is at least 0.25 ms away, so a status or a drain (0.3-1 ms) no
   longer delays the answer or the next tick; without gates (lock-step) nothing changes.
+- In-process handoff (:mod:`rrr_common.handoff`, where a node asks for it with
+  ``local_handoff``: the real-time plant): a sample one node publishes as bytes reaches
+  the other nodes' raw hot subscriptions right after the publishing callback, in the same
+  wake-up; its DDS copy to them is dropped.
 - The fast path records when each callback it runs starts and ends
   (:class:`rrr_common.looptrace.LoopTrace`, the last 64); a node with a ``loop_trace``
   attribute gets the process's trace, so a real-time plant can say which callback a late
