@@ -3,8 +3,9 @@ tracking errors, and where the time goes.
 
 1. Lock-step, seed 0: home, then the writing task with PD and with H∞ (rrr-demo's
    trials); then PD again on a graph with the real-time process layout (trajectory_node
-   and ik_node in processes of their own, docs/trials.md "Process layout"): the ratio of
-   the two rates, measured in one run, and whether the two trials' arrays are identical.
+   and ik_node in processes of their own, docs/trials.md "Process layout"), and PD with
+   the in-process handoff off (RRR_LOCAL_HANDOFF=0, rrr_common.handoff): the ratios of
+   the rates, measured in one run, and whether the trials' arrays are identical.
    Rate = trial samples / wall time between the trial's first and last /e
    (the recorder of the trial runner is on, as in every real trial). Per-node CPU share
    during the trials from /proc/<pid>/stat (utime + stime) and the plant's own
@@ -243,6 +244,18 @@ def rows() -> list[Row]:
     if len(res) > 1 and res[1].ok:
         out.append(Row("full graph lock-step rate (writing, H∞, recorded)",
                        res[1].meta["rate_hz"], "samples/s", "", ""))
+    # the same PD trial with the samples between the composed nodes going through DDS
+    # (rrr_common.handoff off): the ratio in one run, and the arrays must not change
+    dds, _, _ = _lockstep(None, ("pd",), "lockstep_dds", env={"RRR_LOCAL_HANDOFF": "0"})
+    if dds and dds[0].ok:
+        same = _same_arrays(pd, dds[0])
+        out.append(Row("  the same, without the in-process handoff", dds[0].meta["rate_hz"],
+                       "samples/s", "", f"{pd.meta['rate_hz'] / dds[0].meta['rate_hz']:.2f}x "
+                       "slower than with it; results " + ("bit-identical" if same else "DIFFER")))
+    else:
+        why = dds[0].reason if dds else "no trial"
+        out.append(Row("  the same, without the in-process handoff", float("nan"),
+                       "samples/s", "", f"FAILED: {why}"))
     alt, alt_shares, _ = _lockstep(_realtime_layout(), ("pd",), "lockstep_rt_layout")
     if alt and alt[0].ok:
         same = _same_arrays(pd, alt[0])

@@ -5,7 +5,7 @@ The Handoff is ROS-free (it wraps whatever ``publish`` a publisher has); here th
 plays the fast loop: deliver the queue, take the DDS copies through ``is_copy``."""
 from __future__ import annotations
 
-from rrr_common.handoff import AWAITED_MAX, Handoff, enabled
+from rrr_common.handoff import AWAITED_MAX, LAG_MAX, STALL_MAX, Handoff, enabled
 
 
 class Sub:
@@ -36,8 +36,8 @@ class FakeNode:
 
 def loop(h, subs):
     """What the fast loop does: deliver the queue, then take every DDS copy."""
-    while h.queue:
-        s, data = h.queue.popleft()
+    while (item := h.take(0.0)) is not None:
+        s, data = item
         s.callback(data)
     for s in subs:
         while s.dds:
@@ -105,10 +105,8 @@ def test_copies_that_never_come_are_forgotten_and_the_rest_still_match():
     h = Handoff([plant, ctrl], ctrl.hot_subscriptions)
     for k in range(10):
         pub.publish(b"x%d" % k)
-    loop_queue_only = list(h.queue)
-    h.queue.clear()
-    for s, d in loop_queue_only:
-        s.callback(d)
+    while (item := h.take(0.0)) is not None:
+        item[0].callback(item[1])
     del js.dds[:7]                     # a KEEP_LAST history overwrote the oldest seven
     loop(h, [js])
     assert js.got == [b"x%d" % k for k in range(10)]
@@ -165,3 +163,31 @@ def test_on_where_a_node_asks_unless_the_environment_says_otherwise():
     assert not enabled([plain, asks], {"RRR_LOCAL_HANDOFF": "0"})
     assert not enabled([asks], {"RRR_LOCAL_HANDOFF": "off"})
     assert enabled([plain], {"RRR_LOCAL_HANDOFF": "1"})
+
+
+def test_the_queue_waits_for_the_dds_copies_of_a_publisher_far_ahead():
+    plant, ctrl, pub, js = graph()
+    h = Handoff([plant, ctrl], ctrl.hot_subscriptions)
+    sent = [b"s%d" % k for k in range(LAG_MAX + 10)]
+    for b in sent:
+        pub.publish(b)
+    assert h.take(0.0) is None and h.held_since == 0.0       # more than LAG_MAX ahead
+    assert h.take(0.5 * STALL_MAX) is None
+    for _ in range(20):                                      # 20 copies come
+        assert h.is_copy(js, js.dds.pop(0))
+    loop(h, [js])                                            # now below: it goes on
+    assert js.got == sent and h.held_since is None and h.forgotten == 0
+
+
+def test_copies_that_stop_coming_are_given_up_after_stall_max():
+    plant, ctrl, pub, js = graph()
+    h = Handoff([plant, ctrl], ctrl.hot_subscriptions)
+    for k in range(LAG_MAX + 10):
+        pub.publish(b"s%d" % k)
+    js.dds.clear()                                           # none will come
+    assert h.take(1.0) is None
+    item = h.take(1.0 + STALL_MAX)
+    assert item == (js, b"s0")
+    assert h.forgotten == LAG_MAX + 10 - LAG_MAX // 2 == h.lost[id(js)]
+    loop(h, [js])
+    assert len(js.got) == LAG_MAX + 9 and h.held_since is None

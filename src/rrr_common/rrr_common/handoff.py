@@ -22,8 +22,15 @@ How (:class:`Handoff`, used by the fast spin loop of :mod:`rrr_common.node`):
   runs inside another), at most :data:`DELIVER_MAX` callbacks at a time; what is left
   goes in the next round of the loop, which then does not wait. Without that bound a
   lock-step loop that needs nothing from outside the process (the plant and homing
-  between trials) would go on in the queue forever: no DDS take (the copies pile up),
-  no timer, no signal, no stop request.
+  between trials) would go on in the queue forever: no DDS take, no timer, no signal,
+  no stop request.
+- Back-pressure: the queue also waits while the next sample's publisher is more than
+  :data:`LAG_MAX` samples ahead of the DDS copies to that subscription (:meth:`take`).
+  In lock-step between trials nothing else paces the chain plant -> homing -> plant,
+  and without this it ran 1.5 s ahead of its copies (more than :data:`AWAITED_MAX`: each
+  late copy was then taken for a new sample, a "past" rejection; the fault suite's
+  test_foreign_joint_states found it). Copies that never come are given up on after
+  :data:`STALL_MAX`.
 - The DDS copy of a handed-off sample reaches the same subscription later: the loop drops
   it without calling the callback. rclpy cannot tell a subscription to ignore its own
   participant's publications (rmw's ``ignore_local_publications`` is not exposed) and its
@@ -37,14 +44,12 @@ How (:class:`Handoff`, used by the fast spin loop of :mod:`rrr_common.node`):
 - Exactly once: a sample whose DDS copy is taken before the queue delivers it (another
   subscription's callback in the same round) is still delivered once, by the queue.
 
-When: a node of the process asks for it with ``local_handoff = True`` -- the plant in
-real-time mode, whose 1 kHz tick bounds how far the handed-off chain can run ahead of its
-DDS copies. Lock-step does not: there the chain plant -> controller or homing -> plant
-needs nothing from outside the process between trials and would outrun the copies
-without bound (seen: 1.5 s behind, more than :data:`AWAITED_MAX`, each late copy then a
-"past" rejection), and it was no faster (writing trial, whole graph: 1996, 2139 samples/s
-with it, 1805, 2186 without, in alternate runs). ``RRR_LOCAL_HANDOFF=0`` turns it off,
-``=1`` on (bench_graph measures the real-time trial both ways in one run). Publishers
+When: a node of the process asks for it with ``local_handoff = True`` -- the plant, in
+both modes. Real time: the answer in the same wake-up as the tick. Lock-step: the writing
+trial over the whole graph ran 1.05-1.34x faster (2070, 2770, 1871, 1949 samples/s
+against 1969, 2071, 1653, 1670 in alternate runs; arrays bit-identical).
+``RRR_LOCAL_HANDOFF=0`` turns it off, ``=1`` on (bench_graph measures both ways in one
+run). Publishers
 created after the loop started are not wrapped (DDS only)."""
 from __future__ import annotations
 
@@ -58,6 +63,11 @@ AWAITED_MAX = 1024
 # callbacks the loop runs from the queue before it looks at DDS, timers and signals again
 # (about 20 lock-step samples of plant, controller and homing)
 DELIVER_MAX = 64
+# [samples] how far a publisher's handed-off samples may run ahead of their DDS copies to
+# one subscription before the queue waits for DDS (lock-step: nothing else bounds it)
+LAG_MAX = 256
+# [s] how long the queue waits for copies that do not come before it gives them up
+STALL_MAX = 0.5
 
 
 def enabled(nodes, environ=os.environ) -> bool:
@@ -76,7 +86,9 @@ class Handoff:
     DDS (module doc). ``nodes``: the process's nodes; ``hot``: their hot subscriptions."""
 
     def __init__(self, nodes, hot):
-        self.queue: deque = deque()         # (subscription, bytes), publication order
+        self.queue: deque = deque()  # (subscription, bytes, its awaited), publication order
+        self.held_since: float | None = None  # the queue waits for DDS copies (take)
+        self.forgotten = 0                  # awaited copies given up on (STALL_MAX)
         # id(subscription) -> one deque per local publisher of its topic: the bytes handed
         # to it whose DDS copy has not come yet (DDS keeps each writer's order)
         self.awaited: dict[int, list[deque]] = {}
@@ -124,10 +136,36 @@ class Handoff:
             if type(msg) is bytes:
                 for s, awaited in targets:
                     awaited.append(msg)
-                    queue.append((s, msg))
+                    queue.append((s, msg, awaited))
 
         pub.publish = publish
         self._restore.append(pub)
+
+    def take(self, now: float):
+        """The next (subscription, bytes) to deliver, or None: the queue is empty, or its
+        next sample's publisher is more than :data:`LAG_MAX` samples ahead of that
+        subscription's DDS copies (``held_since`` says since when; the loop then waits for
+        DDS instead). Held longer than :data:`STALL_MAX`, the oldest awaited copies are
+        given up on (counted in ``lost`` and ``forgotten``) and the queue goes on."""
+        q = self.queue
+        if not q:
+            self.held_since = None
+            return None
+        s, data, awaited = q[0]
+        if len(awaited) > LAG_MAX:
+            if self.held_since is None:
+                self.held_since = now
+                return None
+            if now - self.held_since < STALL_MAX:
+                return None
+            n = len(awaited) - LAG_MAX // 2
+            for _ in range(n):
+                awaited.popleft()
+            self.lost[id(s)] += n
+            self.forgotten += n
+        self.held_since = None
+        q.popleft()
+        return s, data
 
     def is_copy(self, sub, data) -> bool:
         """True (and forgotten) if ``data``, just taken from DDS by ``sub``, is the copy

@@ -240,6 +240,7 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
     # samples between the process's own nodes: handed over in the loop (rrr_common.handoff)
     handoff = _handoff.Handoff(nodes, hot) if _handoff.enabled(nodes) else None
     queue, is_copy = (handoff.queue, handoff.is_copy) if handoff else ((), None)
+    take = handoff.take if handoff else None
     if handoff:
         nodes[0].get_logger().info(f"in-process handoff: {handoff.describe()}")
     for n in nodes:  # nodes that ask for it (handoff = None as an attribute) get it
@@ -251,9 +252,10 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
 
     def deliver():  # the handed-off samples, in publication order (rrr_common.handoff)
         for _ in range(_handoff.DELIVER_MAX):  # then back to the loop (module doc there)
-            if not queue:
+            item = take(clock())
+            if item is None:  # empty, or waiting for DDS copies (back-pressure)
                 return
-            s, data = queue.popleft()
+            s, data = item
             t0 = clock()
             s.callback(data)
             record(local_ids[id(s)], t0, clock())
@@ -279,8 +281,9 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
                     ws.add_timer(t.handle)
             ws.add_guard_condition(sigint.handle)
             wait_ns = poll_ns
-            if queue:  # handed-off samples left for the next round: no waiting
-                wait_ns = 0
+            if queue:  # handed-off samples left for the next round: no waiting, unless
+                # they wait for their DDS copies (then at most 1 ms, for STALL_MAX)
+                wait_ns = 0 if handoff.held_since is None else min(poll_ns, 1_000_000)
             elif deferred is not None and not gate:
                 wait_ns = max(0, min(poll_ns, int((deferred + MAX_DEFER - now) * 1e9)))
             ws.wait(wait_ns)

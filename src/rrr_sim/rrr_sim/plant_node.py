@@ -182,11 +182,10 @@ class PlantNode(Node):
         # rrr_common.node fast path: the tick is the loop's one per-sample timer; every
         # other timer of the process waits for background_gate()
         self.hot_timers = [self.ticker] if self.ticker is not None else []
-        # real time: samples between the nodes composed with the plant are handed over in
-        # the loop (rrr_common.handoff: no DDS hop between the tick and its answer); the
-        # 1 kHz tick bounds how far that runs ahead of the DDS copies. Lock-step: not
-        # asked for (no faster there, and nothing would pace it)
-        self.local_handoff = not self.lockstep
+        # samples between the nodes composed with the plant are handed over in the loop
+        # (rrr_common.handoff): real time, no DDS hop between the tick and its answer;
+        # lock-step, 1.05-1.34x the samples/s of the whole graph
+        self.local_handoff = True
         self.t_begin = time.monotonic()
         self.t_status = self.t_begin
         self.t_diag = -math.inf               # wall time of the last /diagnostics
