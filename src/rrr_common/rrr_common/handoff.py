@@ -46,8 +46,8 @@ How (:class:`Handoff`, used by the fast spin loop of :mod:`rrr_common.node`):
 
 When: a node of the process asks for it with ``local_handoff = True`` -- the plant, in
 both modes. Real time: the answer in the same wake-up as the tick. Lock-step: the writing
-trial over the whole graph ran 1.05-1.34x faster (2070, 2770, 1871, 1949 samples/s
-against 1969, 2071, 1653, 1670 in alternate runs; arrays bit-identical).
+trial over the whole graph ran 1.03-1.67x faster (e.g. 1985, 2502 samples/s against
+1633, 1498 in alternate runs; arrays bit-identical).
 ``RRR_LOCAL_HANDOFF=0`` turns it off, ``=1`` on (bench_graph measures both ways in one
 run). Publishers
 created after the loop started are not wrapped (DDS only)."""

@@ -184,7 +184,7 @@ class PlantNode(Node):
         self.hot_timers = [self.ticker] if self.ticker is not None else []
         # samples between the nodes composed with the plant are handed over in the loop
         # (rrr_common.handoff): real time, no DDS hop between the tick and its answer;
-        # lock-step, 1.05-1.34x the samples/s of the whole graph
+        # lock-step, 1.03-1.67x the samples/s of the whole graph
         self.local_handoff = True
         self.t_begin = time.monotonic()
         self.t_status = self.t_begin
