@@ -71,7 +71,7 @@ from rrr_common import topics as T
 from rrr_common.qos import SCHEDULE_DEPTH, with_depth
 from rrr_common.node import spin
 from rrr_common.protocol import (FEEDBACK_IDS, OWNER_CONTROLLER, OWNER_HOMING,
-                                 is_pacer_ready)
+                                 PLANT_COUNTERS, is_pacer_ready)
 from rrr_common.samples import SampleGate
 from rrr_control.homing import PHASE_INDEX, PHASES, start_delay_problem
 
@@ -513,9 +513,7 @@ class TrialRunner:
         if not before or not after:
             return None
         a, b = before[-1], after[0]
-        keys = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed",
-                "missed_catch_up", "recorder_waits", "recorder_timeouts")
-        out = {k: int(b.get(k, 0)) - int(a.get(k, 0)) for k in keys if k in b}
+        out = {k: int(b.get(k, 0)) - int(a.get(k, 0)) for k in PLANT_COUNTERS if k in b}
         if isinstance(b.get("late_causes"), dict):  # real time: what the late ticks waited for
             ca = a.get("late_causes") if isinstance(a.get("late_causes"), dict) else {}
             d = {c: int(v) - int(ca.get(c, 0)) for c, v in b["late_causes"].items()}

@@ -49,8 +49,7 @@ both modes. Real time: the answer in the same wake-up as the tick. Lock-step: th
 trial over the whole graph ran 1.03-1.67x faster (e.g. 1985, 2502 samples/s against
 1633, 1498 in alternate runs; arrays bit-identical).
 ``RRR_LOCAL_HANDOFF=0`` turns it off, ``=1`` on (bench_graph measures both ways in one
-run). Publishers
-created after the loop started are not wrapped (DDS only)."""
+run). Publishers created after the loop started are not wrapped (DDS only)."""
 from __future__ import annotations
 
 import os
@@ -71,8 +70,8 @@ STALL_MAX = 0.5
 
 
 def enabled(nodes, environ=os.environ) -> bool:
-    """On if a node of the process asks for it (``local_handoff = True``: the real-time
-    plant), unless ``RRR_LOCAL_HANDOFF`` says 0 (or 1: on in any case)."""
+    """On if a node of the process asks for it (``local_handoff = True``: the plant),
+    unless ``RRR_LOCAL_HANDOFF`` says 0 (or 1: on in any case)."""
     v = environ.get(ENV, "").strip().lower()
     if v in ("0", "false", "no", "off"):
         return False

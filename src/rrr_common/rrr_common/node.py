@@ -31,7 +31,7 @@ helpers that take a :class:`rrr_common.topics.Topic`.
   and its next tick is at least 0.25 ms away, so a status or a drain (0.3-1 ms) no
   longer delays the answer or the next tick; without gates (lock-step) nothing changes.
 - In-process handoff (:mod:`rrr_common.handoff`, where a node asks for it with
-  ``local_handoff``: the real-time plant): a sample one node publishes as bytes reaches
+  ``local_handoff``: the plant, in both modes): a sample one node publishes as bytes reaches
   the other nodes' raw hot subscriptions right after the publishing callback, in the same
   wake-up; its DDS copy to them is dropped.
 - The fast path records when each callback it runs starts and ends
@@ -161,11 +161,15 @@ def _relative(node, topic: str) -> str:
     return topic[len(ns):] if topic.startswith(ns) else topic
 
 
-def _sub_ids(nodes, hot, trace: LoopTrace) -> list[int]:
-    """The trace's name id of each hot subscription: ``<node> <topic, relative>``."""
+def _sub_names(nodes, hot) -> list[str]:
+    """The trace's name of each hot subscription: ``<node> <topic, relative>``."""
     owner = {id(s): n for n in nodes for s in (getattr(n, "hot_subscriptions", ()) or ())}
-    return [trace.name_id(f"{owner[id(s)].get_name()} {_relative(owner[id(s)], s.topic_name)}")
-            for s in hot]
+    return [f"{owner[id(s)].get_name()} {_relative(owner[id(s)], s.topic_name)}" for s in hot]
+
+
+def _sub_ids(nodes, hot, trace: LoopTrace, suffix: str = "") -> list[int]:
+    """The trace's name id of each hot subscription (``suffix``: e.g. " in process")."""
+    return [trace.name_id(name + suffix) for name in _sub_names(nodes, hot)]
 
 
 def _timer_ids(nodes, timers, trace: LoopTrace) -> list[int]:
@@ -246,9 +250,7 @@ def _spin_fast(nodes, executor, hot, poll: float = 0.01) -> None:
     for n in nodes:  # nodes that ask for it (handoff = None as an attribute) get it
         if hasattr(n, "handoff"):
             n.handoff = handoff
-    local_ids = {id(s): trace.name_id(f"{owner.get_name()} {_relative(owner, s.topic_name)}"
-                                      " in process")
-                 for owner in nodes for s in (getattr(owner, "hot_subscriptions", ()) or ())}
+    local_ids = dict(zip(map(id, hot), _sub_ids(nodes, hot, trace, " in process")))
 
     def deliver():  # the handed-off samples, in publication order (rrr_common.handoff)
         for _ in range(_handoff.DELIVER_MAX):  # then back to the loop (module doc there)

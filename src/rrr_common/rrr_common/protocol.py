@@ -7,7 +7,8 @@ import here: the cores (numpy in, numpy out) use this module too.
 
 - Sampling: ``Ts`` (t_k = k·Ts), ``NS_PER_SAMPLE``.
 - Joints: ``JOINT_NAMES`` (JointState ``name``, robot.yaml ``joints``).
-- Load cases of the arm: ``LOAD_CASES``; the plant's modes: ``PLANT_MODES``.
+- Load cases of the arm: ``LOAD_CASES``; the plant's modes: ``PLANT_MODES``; the
+  counters of its /plant/status: ``PLANT_COUNTERS``.
 - Torque owners of /schedule: ``OWNER_NONE`` / ``OWNER_HOMING`` / ``OWNER_CONTROLLER``
   and ``OWNER_NAMES``.
 - Feedback laws of /trial ``feedback``: ``FEEDBACK_PD`` / ``FEEDBACK_HINF`` /
@@ -43,6 +44,11 @@ def is_pacer_ready(status: dict) -> bool:
 PLANT_MODES = ("lockstep", "realtime")
 """plant_node's ``mode`` (bringup ``mode``): lock-step (sim time, the plant waits for each
 sample's command) or real time (1 kHz wall clock)."""
+
+PLANT_COUNTERS = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed",
+                  "missed_catch_up", "recorder_waits", "recorder_timeouts")
+"""plant_node's counters in /plant/status (docs/interfaces.md); the trial runner takes
+their increments over a trial."""
 
 LOAD_CASES = ("no_rod", "rod", "rod_payload")
 """Load cases of the arm (robot.yaml ``loads``): without the rod, with it, with the rod and

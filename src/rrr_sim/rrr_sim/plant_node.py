@@ -46,7 +46,7 @@ from rrr_common.msgs import MessageError, unpack_command
 from rrr_common.node import publisher, run, wait_acked
 from rrr_common.raw import RawArray, RawClock, RawJointState
 from rrr_common.params import Param, ParameterError, at_least, declare, greater_than, one_of
-from rrr_common.protocol import LOAD_CASES, PLANT_MODES
+from rrr_common.protocol import LOAD_CASES, PLANT_COUNTERS, PLANT_MODES
 from rrr_sim.plant import Plant, PlantConfig, PlantConfigError
 from rrr_sim.plant_config import EFFECTS
 
@@ -96,8 +96,7 @@ PARAMS = (
           greater_than(0.0)),
 )
 
-COUNTERS = ("samples", "rejected", "stale", "timeouts", "saturated", "late", "missed",
-            "missed_catch_up", "recorder_waits", "recorder_timeouts")
+COUNTERS = PLANT_COUNTERS
 
 
 class PlantNode(Node):
